@@ -1,0 +1,38 @@
+# mbpaac: every target does its own set-up.
+PYTHON        ?= python3
+VENV          ?= .venv
+TORCH_VERSION ?= 2.13.0
+SCALE         ?= smoke
+LAUNCHER      ?= local
+PY            := $(VENV)/bin/python
+STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
+
+.PHONY: setup test bench train-smoke clean-venv
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade "pip>=23" "setuptools<81" wheel
+	$(PY) -m pip install -q "torch==$(TORCH_VERSION)"
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $@
+
+test: setup
+	$(PY) -m pytest -q tests
+
+bench: setup
+	$(PY) -m pytest tests/benchmarks --benchmark-only --benchmark-columns=mean,stddev,rounds -p no:cacheprovider
+
+# A short real PAAC run (a few minutes on 2 cores).
+train-smoke: setup
+	$(VENV)/bin/mbpaac train with game=Breakout total_steps=200000
+
+study-%: setup
+	$(VENV)/bin/mbpaac study run $(subst -,_,$*) --scale $(SCALE) --launcher $(LAUNCHER)
+
+report-%: setup
+	$(VENV)/bin/mbpaac report $(subst -,_,$*) --scale $(SCALE)
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,83 @@
+"""`mbpaac` command line: a thin wrapper over importable functions.
+
+    mbpaac train [--run-dir DIR] with game=Breakout total_steps=200000
+    mbpaac config                       # every key, its default and description
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from pathlib import Path
+
+from mbpaac import config as C
+
+
+def parse_with(pairs: list[str]) -> dict:
+    """sacred-style `key=value` pairs; values are Python literals, else strings."""
+    updates = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise C.ConfigError(pair, "expected key=value after 'with'")
+        key, raw = pair.split("=", 1)
+        try:
+            value = ast.literal_eval(raw)
+        except (ValueError, SyntaxError):
+            value = raw
+        updates[key.strip()] = value
+    return updates
+
+
+def _fail(msg: str, code: int = 2) -> int:
+    print(f"mbpaac: error: {msg}", file=sys.stderr)
+    return code
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    rest = args.rest
+    if rest and rest[0] == "with":
+        rest = rest[1:]
+    try:
+        updates = parse_with(rest)
+        cfg = C.resolve(updates)
+    except C.ConfigError as e:
+        return _fail(str(e))
+    run_dir = args.run_dir or Path("results/adhoc") / (
+        f"{cfg['game']}-{cfg['bonus']}-s{cfg['seed']}-{C.run_key(cfg)}")
+    from mbpaac.experiment import run_training
+
+    print(f"run directory: {run_dir}", file=sys.stderr)
+    run = run_training(updates, run_dir)
+    print(f"status {run.status}; result: {run.result}")
+    return 0 if run.status == "COMPLETED" else 1
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    for key, spec in C.SCHEMA.items():
+        allowed = f"  [{', '.join(map(str, spec.allowed))}]" if spec.allowed else ""
+        print(f"{key:28s} {spec.default!r:>14}  {spec.doc}{allowed}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mbpaac", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("train", help="train one run (sacred 'with key=value' overrides)")
+    p.add_argument("--run-dir", type=Path, help="run directory (default results/adhoc/...)")
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="with key=value ...")
+    p.set_defaults(func=cmd_train)
+    p = sub.add_parser("config", help="list every config key with default and description")
+    p.set_defaults(func=cmd_config)
+    try:
+        from mbpaac.study.cli import add_study_parser
+
+        add_study_parser(sub)
+    except ImportError:
+        pass
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""The one source of truth for a training run's configuration.
+
+Every knob of the sacred experiment is declared here once, with its thesis default, a
+one-line description with units, and (where it is an enumeration) the allowed values.
+Studies and the CLI only override these keys; `validate` refuses unknown keys and bad
+values before anything runs. This module imports nothing heavy (no torch, no ALE), so the
+study layer can check a study file cheaply.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A bad configuration value. `key` names the offending key."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(f"config key '{key}': {message}")
+        self.key = key
+
+
+@dataclass(frozen=True)
+class Key:
+    default: Any
+    doc: str
+    allowed: tuple | None = None
+
+
+# Short names of the thesis's five games -> ALE ROM ids (any other ALE ROM id works too).
+THESIS_GAMES = {
+    "Pong": "pong",
+    "Breakout": "breakout",
+    "Seaquest": "seaquest",
+    "Qbert": "qbert",
+    "MontezumaRevenge": "montezuma_revenge",
+}
+# Random-play scores (thesis Table 6.2), used by the report to shift curves.
+RANDOM_SCORES = {"Pong": -20.7, "Breakout": 1.7, "Seaquest": 68.4, "Qbert": 163.9,
+                 "MontezumaRevenge": 0.0}
+
+NETWORKS = ("nips", "nature")
+AE_ARCHS = ("fc", "cmp", "cd", "vcd")
+BONUSES = ("none", "al", "dl", "du", "bdu")
+PRECISIONS = ("auto", "fp32", "bf16")
+
+SCHEMA: dict[str, Key] = {
+    # --- environment (thesis 5.2, Appendix A; SPEC "Environment") ---
+    "game": Key("Breakout", "ALE game: a thesis short name (Pong, Breakout, Seaquest, Qbert, "
+                "MontezumaRevenge) or any ALE ROM id such as 'space_invaders'"),
+    "n_envs": Key(32, "number of parallel environments n_e"),
+    "env_threads": Key(0, "C++ threads stepping the envs (0 = one per core)"),
+    "frame_skip": Key(4, "action repeat, max over the last 2 frames [frames]"),
+    "noop_max": Key(30, "random no-ops at each reset, at most [actions]"),
+    "repeat_action_probability": Key(0.0, "sticky actions; thesis code 0.0, ALE v5 uses 0.25"),
+    "fire_reset": Key(False, "press FIRE on reset (the thesis code did not)"),
+    "max_episode_frames": Key(108_000, "episode truncation [emulator frames] (30 min)"),
+    # --- PAAC (thesis 2.4.3, Appendix B; SPEC "PAAC") ---
+    "network": Key("nips", "policy/value network", NETWORKS),
+    "t_max": Key(5, "rollout length per update [steps per env]"),
+    "gamma": Key(0.99, "discount factor"),
+    "lr": Key(0.0224, "RMSProp initial learning rate, annealed linearly to 0 over total_steps"),
+    "rms_alpha": Key(0.99, "RMSProp decay"),
+    "rms_eps": Key(0.1, "RMSProp epsilon"),
+    "entropy_coef": Key(0.01, "entropy regularisation weight"),
+    "value_coef": Key(0.5, "value-loss weight"),
+    "clip_norm": Key(40.0, "global gradient-norm clip"),
+    "total_steps": Key(80_000_000, "training budget [agent steps, summed over envs]"),
+    "seed": Key(0, "seed of torch, numpy and the environments"),
+    "device": Key("auto", "torch device: auto (cuda if present, else cpu), cpu, cuda, cuda:N"),
+    "torch_threads": Key(0, "torch intra-op threads on CPU (0 = one per core)"),
+    # --- tracking ---
+    "log_every": Key(10_000, "scalar logging interval [agent steps]"),
+    "max_episodes_per_log": Key(64, "at most this many episode returns are logged per "
+                                "log_every window (a uniform subsample; bounds metrics.json)"),
+    "checkpoint_every": Key(500_000, "checkpoint interval [agent steps]"),
+    "eval_episodes": Key(30, "episodes of the final evaluation (stochastic policy, no-op starts)"),
+    "eval_max_frames": Key(108_000, "truncation of evaluation episodes [emulator frames]"),
+    # --- deep dynamics model (thesis 4.1, 5.3, 5.4; SPEC "Deep dynamics model") ---
+    "bonus": Key("none", "curiosity bonus: none (plain PAAC), al, dl, du, bdu", BONUSES),
+    "extrinsic": Key(True, "learn from the game reward (False: intrinsic reward only, 6.4.3)"),
+    "ae_arch": Key("cd", "autoencoder architecture", AE_ARCHS),
+    "latent_dim": Key(256, "autoencoder latent size |z|"),
+    "attention_loss": Key(True, "difference-based attention loss (eq. 4.1); False = plain MSE"),
+    "attention_mu": Key(4.0, "attention weight mu: unchanged pixels mu, changed 2*mu"),
+    "attention_signed": Key(False, "thesis-code variant: changed = ceil(x_t - x_{t-1}) > 0"),
+    "ddm_lr": Key(5e-4, "Adam learning rate of AE and TPM"),
+    "tpm_width": Key(512, "TPM hidden width (text 512, thesis code 1024)"),
+    "tpm_dropout": Key(0.05, "TPM dropout rate (text 0.05, thesis code 0.1)"),
+    "tpm_head_tanh": Key(True, "tanh on the TPM output layer (as the thesis code)"),
+    "heads": Key(1, "bootstrap heads of the TPM (BDU: 10)"),
+    "mc_passes": Key(30, "MC-dropout passes T for DU/BDU"),
+    "du_scale": Key(1.0, "multiplier of the DU/BDU std (thesis code: 2.0)"),
+    "replay_capacity": Key(16_000, "replay FIFO size [observations] (text 16k, code 64k)"),
+    "ddm_warmup": Key(16_000, "agent steps before the first DDM training round"),
+    "ddm_every": Key(5_120, "DDM training interval [agent steps]"),
+    "ddm_batches": Key(100, "minibatches per DDM training round"),
+    "ddm_batch_size": Key(32, "transitions per DDM minibatch"),
+    "ddm_precision": Key("auto", "DDM compute precision: auto (bf16 where supported), fp32, "
+                         "bf16; losses and bonuses are accumulated in fp32", PRECISIONS),
+    "stochastic_adjust": Key(False, "multiply DL/DU/BDU by clip(L_AE / mean L_AE, 0.5, 2) (4.2.1)"),
+    "beta_start": Key(0.1, "bonus scale beta at step 0"),
+    "beta_end": Key(1e-4, "bonus scale beta at the end of the schedule"),
+    "beta_horizon": Key(0, "steps over which beta falls linearly (0 = total_steps, the text; "
+                        "thesis code 40_000_000)"),
+    "bonus_clip": Key(0.1, "clip of beta*bonus to [-c, c] (thesis code)"),
+    "sample_every": Key(250_000, "interval of AE/DDM image samples [agent steps]"),
+}
+
+DEFAULTS: dict[str, Any] = {k: v.default for k, v in SCHEMA.items()}
+
+_POSITIVE_INT = ("n_envs", "t_max", "total_steps", "log_every", "checkpoint_every",
+                 "latent_dim", "tpm_width", "heads", "replay_capacity", "ddm_every",
+                 "ddm_batches", "ddm_batch_size", "sample_every", "max_episode_frames",
+                 "eval_max_frames", "frame_skip", "max_episodes_per_log")
+_NONNEG_INT = ("noop_max", "env_threads", "torch_threads", "eval_episodes", "ddm_warmup",
+               "beta_horizon", "seed")
+
+
+def known_games() -> list[str]:
+    """The thesis short names plus every ROM id that ale-py ships."""
+    from ale_py import roms  # light: lists ROM files
+
+    return sorted(THESIS_GAMES) + sorted(roms.get_all_rom_ids())
+
+
+def rom_id(game: str) -> str:
+    """Map a game name to its ALE ROM id, or raise ConfigError naming the allowed values."""
+    if game in THESIS_GAMES:
+        return THESIS_GAMES[game]
+    from ale_py import roms
+
+    ids = roms.get_all_rom_ids()
+    if game in ids:
+        return game
+    raise ConfigError("game", f"unknown game {game!r}; allowed: the thesis games "
+                      f"{', '.join(THESIS_GAMES)} or an ALE ROM id ({len(ids)} shipped, "
+                      f"e.g. {', '.join(sorted(ids)[:5])}, ...)")
+
+
+def _type_ok(value: Any, default: Any) -> bool:
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, type(default))
+
+
+def check_keys(updates: dict) -> None:
+    """Unknown keys and wrong types fail here, before any run starts."""
+    for key, value in updates.items():
+        if key not in SCHEMA:
+            raise ConfigError(key, f"unknown key; allowed keys: {', '.join(SCHEMA)}")
+        default = SCHEMA[key].default
+        if not _type_ok(value, default):
+            raise ConfigError(key, f"expected {type(default).__name__}, got "
+                              f"{type(value).__name__} {value!r}")
+
+
+def resolve(updates: dict | None = None) -> dict:
+    """Defaults overridden by `updates`, validated. Returns a new dict."""
+    updates = dict(updates or {})
+    check_keys(updates)
+    cfg = {**DEFAULTS, **updates}
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: dict) -> None:
+    """Check every value of a full config; raise ConfigError naming the first bad key."""
+    check_keys(cfg)
+    for key, spec in SCHEMA.items():
+        if spec.allowed is not None and cfg[key] not in spec.allowed:
+            raise ConfigError(key, f"{cfg[key]!r} is not allowed; allowed: "
+                              f"{', '.join(map(str, spec.allowed))}")
+    for key in _POSITIVE_INT:
+        if cfg[key] < 1:
+            raise ConfigError(key, f"must be a positive integer, got {cfg[key]}")
+    for key in _NONNEG_INT:
+        if cfg[key] < 0:
+            raise ConfigError(key, f"must be >= 0, got {cfg[key]}")
+    rom_id(cfg["game"])
+    if not 0.0 <= cfg["tpm_dropout"] < 1.0:
+        raise ConfigError("tpm_dropout", f"must lie in [0, 1), got {cfg['tpm_dropout']}")
+    if not 0.0 <= cfg["repeat_action_probability"] < 1.0:
+        raise ConfigError("repeat_action_probability", "must lie in [0, 1)")
+    if cfg["bonus"] in ("du", "bdu") and cfg["mc_passes"] < 2:
+        raise ConfigError("mc_passes", f"DU/BDU need T >= 2 MC passes, got {cfg['mc_passes']}")
+    if cfg["heads"] > 1 and cfg["bonus"] != "bdu":
+        raise ConfigError("heads", f"heads={cfg['heads']} needs bonus='bdu' (bonus "
+                          f"{cfg['bonus']!r} has no heads); allowed: 1, or bonus=bdu")
+    if cfg["bonus"] == "bdu" and cfg["heads"] < 2:
+        raise ConfigError("heads", "bonus='bdu' needs heads >= 2 (the thesis used 10)")
+    if not cfg["extrinsic"] and cfg["bonus"] == "none":
+        raise ConfigError("extrinsic", "extrinsic=False needs a bonus other than 'none' "
+                          "(there would be no reward at all)")
+    dev = cfg["device"]
+    if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
+        raise ConfigError("device", f"{dev!r}; allowed: auto, cpu, cuda, cuda:N")
+
+
+def run_key(cfg: dict) -> str:
+    """A stable 10-hex-digit hash of a full resolved config (same across processes)."""
+    import hashlib
+    import json
+
+    blob = json.dumps({k: cfg[k] for k in sorted(cfg)}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:10]

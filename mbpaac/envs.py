@@ -1,0 +1,85 @@
+"""The thesis's Atari setup on ale-py's C++ vector env (thesis 5.2; SPEC "Environment").
+
+84x84 grayscale, 4-frame stack, action repeat 4 with a max over the last 2 frames, 0-30
+no-op starts, no sticky actions, the minimal action set, no episode end on life loss.
+`AtariVectorEnv` is built directly: `gymnasium.make_vec("ALE/...-v5")` would bring sticky
+actions (0.25). Rewards come back raw; `AtariVec` clips them for learning and keeps the raw
+episode returns for reporting.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from ale_py.vector_env import AtariVectorEnv
+
+from mbpaac.config import rom_id
+
+
+def env_settings(cfg: dict) -> dict:
+    """The keyword arguments given to AtariVectorEnv (recorded in each run's info)."""
+    return dict(
+        game=rom_id(cfg["game"]),
+        frameskip=cfg["frame_skip"],
+        maxpool=True,
+        stack_num=4,
+        img_height=84,
+        img_width=84,
+        grayscale=True,
+        noop_max=cfg["noop_max"],
+        repeat_action_probability=float(cfg["repeat_action_probability"]),
+        use_fire_reset=cfg["fire_reset"],
+        episodic_life=False,
+        reward_clipping=False,  # raw rewards out; clipped in AtariVec for learning
+        full_action_space=False,
+        max_num_frames_per_episode=cfg["max_episode_frames"],
+        autoreset_mode="SameStep",  # a done env returns its reset observation at once
+    )
+
+
+class AtariVec:
+    """n_envs Atari games stepped in C++ threads.
+
+    step(actions (N,)) -> obs (N,4,84,84) uint8, clipped reward (N,) float32, done (N,) bool,
+    and appends each finished episode's raw return to `self.finished` as (env, return).
+    """
+
+    def __init__(self, cfg: dict, n_envs: int | None = None, seed: int | None = None,
+                 max_frames: int | None = None):
+        self.n_envs = n_envs or cfg["n_envs"]
+        settings = env_settings(cfg)
+        if max_frames is not None:
+            settings["max_num_frames_per_episode"] = max_frames
+        threads = cfg["env_threads"] or min(os.cpu_count() or 1, self.n_envs)
+        game = settings.pop("game")
+        self.env = AtariVectorEnv(game, self.n_envs, num_threads=threads, **settings)
+        self.n_actions = int(self.env.single_action_space.n)
+        self.seed = cfg["seed"] if seed is None else seed
+        self.returns = np.zeros(self.n_envs, np.float64)
+        self.lengths = np.zeros(self.n_envs, np.int64)
+        self.finished: list[tuple[int, float, int]] = []
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        obs, _ = self.env.reset(seed=self.seed if seed is None else seed)
+        self.returns[:] = 0.0
+        self.lengths[:] = 0
+        return obs
+
+    def step(self, actions: np.ndarray):
+        obs, reward, term, trunc, _ = self.env.step(actions.astype(np.int32, copy=False))
+        done = term | trunc
+        self.returns += reward
+        self.lengths += 1
+        if done.any():
+            for i in np.flatnonzero(done):
+                self.finished.append((int(i), float(self.returns[i]), int(self.lengths[i])))
+            self.returns[done] = 0.0
+            self.lengths[done] = 0
+        return obs, np.clip(reward, -1.0, 1.0).astype(np.float32), done
+
+    def pop_finished(self) -> list[tuple[int, float, int]]:
+        out, self.finished = self.finished, []
+        return out
+
+    def close(self) -> None:
+        self.env.close()

@@ -1,0 +1,112 @@
+"""The sacred experiment: one training run, tracked in a directory the caller names.
+
+    from mbpaac.experiment import run_training
+    run = run_training({"game": "Breakout", "total_steps": 200_000}, "results/adhoc/b1")
+
+The run directory holds sacred's config.json, run.json (status, result), metrics.json and
+info.json (env settings, versions, machine), plus checkpoint.pt (not for git). Starting the
+same config in the same directory again resumes from the checkpoint.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import warnings
+from importlib import metadata
+from pathlib import Path
+
+warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
+from sacred import Experiment, SETTINGS  # noqa: E402
+from sacred.observers import FileStorageObserver  # noqa: E402
+from sacred.utils import apply_backspaces_and_linefeeds  # noqa: E402
+
+from mbpaac import config as C  # noqa: E402
+
+SETTINGS.CAPTURE_MODE = "sys"
+SETTINGS.DISCOVER_SOURCES = "none"
+SETTINGS.DISCOVER_DEPENDENCIES = "none"
+SETTINGS.CONFIG.READ_ONLY_CONFIG = False
+
+ex = Experiment("mbpaac", save_git_info=False)
+ex.captured_out_filter = apply_backspaces_and_linefeeds
+ex.add_config(dict(C.DEFAULTS))
+
+
+class RunDirObserver(FileStorageObserver):
+    """FileStorageObserver writing into one fixed directory (so a rerun resumes there),
+    with atomic JSON writes (a crash never leaves a truncated run.json) and no source copies."""
+
+    def __init__(self, run_dir: str | os.PathLike):
+        run_dir = Path(run_dir).resolve()
+        super().__init__(str(run_dir.parent), copy_sources=False)
+        self.run_dir = run_dir
+
+    def _make_run_dir(self, _id):
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.dir = str(self.run_dir)
+
+    def save_json(self, obj, filename):
+        from sacred.serializer import flatten
+
+        path = os.path.join(self.dir, filename)
+        with open(path + ".tmp", "w") as f:
+            json.dump(flatten(obj), f, sort_keys=True, indent=2)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(path + ".tmp", path)
+
+
+def provenance() -> dict:
+    """Package versions, machine and code version, stored in each run's info.json."""
+    import torch
+
+    pkgs = {}
+    for name in ("mbpaac", "torch", "ale-py", "gymnasium", "numpy", "sacred"):
+        try:
+            pkgs[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pkgs[name] = None
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    return {"packages": pkgs, "machine": platform.node(), "cpu": platform.processor() or
+            platform.machine(), "cpu_count": os.cpu_count(), "gpu": gpu,
+            "python": platform.python_version(), "code_version": code_version()}
+
+
+def code_version() -> str | None:
+    """The git commit of the mbpaac checkout, if it is one."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+@ex.main
+def train(_config, _run):
+    """Train PAAC / MB-PAAC with the run's config; returns the result stored in run.json."""
+    from mbpaac.envs import env_settings
+    from mbpaac.train import train as train_loop
+
+    cfg = {k: _config[k] for k in C.SCHEMA}
+    C.validate(cfg)
+    _run.info["env"] = env_settings(cfg)
+    _run.info["provenance"] = provenance()
+    run_dir = Path(_run.observers[0].dir) if _run.observers else Path("results/adhoc/unobserved")
+    progress = os.environ.get("MBPAAC_PROGRESS", "1") != "0"
+    return train_loop(cfg, run_dir, _run.log_scalar, progress=progress)
+
+
+def run_training(updates: dict | None, run_dir: str | os.PathLike):
+    """Validate `updates`, then run (or resume) the experiment in `run_dir`.
+
+    Raises ConfigError before anything is written when a key or value is bad."""
+    cfg = C.resolve(updates)
+    ex.observers = [RunDirObserver(run_dir)]
+    try:
+        return ex.run(config_updates=cfg)
+    finally:
+        ex.observers = []

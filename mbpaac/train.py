@@ -1,0 +1,256 @@
+"""The training loop: env -> rollout -> learner, with checkpoints and bounded logging.
+
+`train(cfg, run_dir, log_scalar)` knows nothing of sacred; the experiment wraps it. One
+iteration collects t_max steps from n_envs games, computes n-step returns (plus the DDM's
+curiosity bonus when `bonus != none`) and makes one PAAC update.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections import deque
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import psutil
+import torch
+from tqdm import tqdm
+
+from mbpaac.envs import AtariVec
+from mbpaac.networks import NETWORKS
+from mbpaac.paac import PAAC, n_step_returns
+
+CHECKPOINT = "checkpoint.pt"
+LogFn = Callable[[str, float, int], None]
+
+
+class TrainingError(RuntimeError):
+    """The run cannot go on (e.g. a non-finite loss); the message names step and quantity."""
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise TrainingError(f"device={name!r} asked for, but torch sees no CUDA device")
+    return torch.device(name)
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Atomic: a crash mid-write leaves the previous checkpoint intact."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def truncate_metrics(run_dir: Path, step: int) -> None:
+    """Drop metric points logged after `step` (work lost since the last checkpoint)."""
+    path = run_dir / "metrics.json"
+    if not path.exists():
+        return
+    metrics = json.loads(path.read_text())
+    for series in metrics.values():
+        keep = [i for i, s in enumerate(series["steps"]) if s <= step]
+        for field in ("values", "steps", "timestamps"):
+            series[field] = [series[field][i] for i in keep]
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(metrics, sort_keys=True, indent=2))
+    os.replace(tmp, path)
+
+
+class Rollout:
+    """Preallocated storage for one rollout: obs (T+1, N, 4, 84, 84) uint8 and (T, N) rest."""
+
+    def __init__(self, t_max: int, n_envs: int, device: torch.device):
+        self.obs = torch.zeros((t_max + 1, n_envs, 4, 84, 84), dtype=torch.uint8, device=device)
+        self.actions = torch.zeros((t_max, n_envs), dtype=torch.long, device=device)
+        self.rewards = torch.zeros((t_max, n_envs), device=device)
+        self.dones = torch.zeros((t_max, n_envs), dtype=torch.bool, device=device)
+
+
+def _gpu_stats(device: torch.device) -> dict[str, float]:
+    if device.type != "cuda":
+        return {}
+    out = {"perf/gpu_mem_mb": torch.cuda.memory_allocated(device) / 2**20}
+    try:
+        out["perf/gpu_util"] = float(torch.cuda.utilization(device))
+    except Exception:  # needs pynvml; memory alone is still logged
+        pass
+    return out
+
+
+class EpisodeLog:
+    """Buffers finished episodes and logs at most `cap` of them per window (uniform subsample)."""
+
+    def __init__(self, cap: int, rng: np.random.Generator):
+        self.cap, self.rng = cap, rng
+        self.pending: list[tuple[int, float, int]] = []  # (step, return, length)
+        self.recent = deque(maxlen=100)
+        self.count = 0
+
+    def add(self, step: int, episodes: list[tuple[int, float, int]]) -> None:
+        for _, ret, length in episodes:
+            self.pending.append((step, ret, length))
+            self.recent.append(ret)
+            self.count += 1
+
+    def flush(self, log: LogFn, step: int) -> None:
+        chosen = self.pending
+        if len(chosen) > self.cap:
+            idx = np.sort(self.rng.choice(len(chosen), self.cap, replace=False))
+            chosen = [chosen[i] for i in idx]
+        for s, ret, length in chosen:
+            log("episode/return", ret, s)
+            log("episode/length", length, s)
+        log("episode/count", self.count, step)
+        self.pending = []
+
+    def state(self) -> dict:
+        return {"pending": self.pending, "recent": list(self.recent), "count": self.count}
+
+    def load(self, state: dict) -> None:
+        self.pending = [tuple(p) for p in state["pending"]]
+        self.recent.extend(state["recent"])
+        self.count = state["count"]
+
+
+@torch.no_grad()
+def evaluate(net: torch.nn.Module, cfg: dict, device: torch.device, seed: int) -> list[float]:
+    """Raw returns of cfg['eval_episodes'] episodes, one per env, stochastic policy."""
+    n = cfg["eval_episodes"]
+    if n == 0:
+        return []
+    env = AtariVec(cfg, n_envs=n, seed=seed, max_frames=cfg["eval_max_frames"])
+    obs = env.reset()
+    returns: dict[int, float] = {}
+    net.eval()
+    while len(returns) < n:
+        logits, _ = net(torch.from_numpy(obs).to(device))
+        actions = torch.multinomial(torch.softmax(logits, -1), 1).squeeze(1)
+        obs, _, _ = env.step(actions.cpu().numpy())
+        for i, ret, _ in env.pop_finished():
+            returns.setdefault(i, ret)
+    env.close()
+    net.train()
+    return [returns[i] for i in range(n)]
+
+
+def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
+    """Train one run to cfg['total_steps'], resuming from run_dir/checkpoint.pt if present."""
+    run_dir = Path(run_dir)
+    device = pick_device(cfg["device"])
+    if device.type == "cpu":
+        torch.set_num_threads(cfg["torch_threads"] or os.cpu_count() or 1)
+    rng = seed_everything(cfg["seed"])
+    envs = AtariVec(cfg)
+    net = NETWORKS[cfg["network"]](envs.n_actions).to(device)
+    learner = PAAC(net, cfg)
+    bonus_model = None
+    if cfg["bonus"] != "none":
+        from mbpaac.ddm.model import CuriosityModel  # only MB-PAAC pays for the import
+
+        bonus_model = CuriosityModel(cfg, envs.n_actions, device, rng)
+    episodes = EpisodeLog(cfg["max_episodes_per_log"], rng)
+
+    step, ckpt_path = 0, run_dir / CHECKPOINT
+    if ckpt_path.exists():
+        state = torch.load(ckpt_path, map_location=device, weights_only=False)
+        net.load_state_dict(state["net"])
+        learner.optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"])
+        rng.bit_generator.state = state["np_rng"]
+        episodes.load(state["episodes"])
+        if bonus_model is not None:
+            bonus_model.load_state_dict(state["ddm"])
+        step = state["step"]
+        truncate_metrics(run_dir, step)
+        print(f"resumed from {ckpt_path} at step {step:,}")
+
+    def checkpoint() -> None:
+        save_checkpoint(ckpt_path, {
+            "step": step, "net": net.state_dict(), "optimizer": learner.optimizer.state_dict(),
+            "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state,
+            "episodes": episodes.state(),
+            "ddm": bonus_model.state_dict() if bonus_model is not None else None,
+        })
+
+    T, N = cfg["t_max"], cfg["n_envs"]
+    roll = Rollout(T, N, device)
+    # a resumed run restarts its episodes from a seed derived from the step reached
+    roll.obs[0] = torch.from_numpy(envs.reset(seed=cfg["seed"] + step))
+    if bonus_model is not None:
+        bonus_model.begin(roll.obs[0])
+    proc = psutil.Process()
+    proc.cpu_percent()
+    next_log = (step // cfg["log_every"] + 1) * cfg["log_every"]
+    next_ckpt = (step // cfg["checkpoint_every"] + 1) * cfg["checkpoint_every"]
+    window_t, window_step = time.perf_counter(), step
+    bar = tqdm(total=cfg["total_steps"], initial=step, disable=not progress, unit="step",
+               unit_scale=True, dynamic_ncols=True, mininterval=2.0)
+    stats: dict[str, float] = {}
+    try:
+        while step < cfg["total_steps"]:
+            for t in range(T):
+                actions, _ = learner.act(roll.obs[t])
+                obs, reward, done = envs.step(actions.cpu().numpy())
+                roll.actions[t] = actions
+                roll.obs[t + 1] = torch.from_numpy(obs)
+                roll.rewards[t] = torch.from_numpy(reward)
+                roll.dones[t] = torch.from_numpy(done)
+                step += N
+                episodes.add(step, envs.pop_finished())
+            rewards = roll.rewards if cfg["extrinsic"] else torch.zeros_like(roll.rewards)
+            if bonus_model is not None:
+                rewards = rewards + bonus_model.intrinsic_reward(roll, step, log)
+            with torch.no_grad():
+                _, bootstrap = net(roll.obs[T])
+            returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
+            stats = learner.update(roll.obs[:T], roll.actions, returns, step)
+            if not math.isfinite(stats["loss"]):
+                raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {step}")
+            if bonus_model is not None:
+                bonus_model.observe(roll, step, log)
+            roll.obs[0] = roll.obs[T]
+            bar.update(T * N)
+
+            if step >= next_log:
+                now = time.perf_counter()
+                sps = (step - window_step) / (now - window_t)
+                window_t, window_step = now, step
+                for k in ("policy_loss", "value_loss", "entropy", "lr", "grad_norm"):
+                    log(f"losses/{k}" if "loss" in k else f"charts/{k}", stats[k], step)
+                log("perf/sps", sps, step)
+                log("perf/cpu_percent", proc.cpu_percent(), step)
+                for k, v in _gpu_stats(device).items():
+                    log(k, v, step)
+                episodes.flush(log, step)
+                recent = np.mean(episodes.recent) if episodes.recent else float("nan")
+                bar.set_postfix(sps=f"{sps:,.0f}", ret100=f"{recent:.1f}", refresh=False)
+                next_log += cfg["log_every"]
+            if step >= next_ckpt:
+                checkpoint()
+                next_ckpt += cfg["checkpoint_every"]
+        episodes.flush(log, step)
+        checkpoint()
+    finally:
+        bar.close()
+        envs.close()
+
+    eval_returns = evaluate(net, cfg, device, seed=cfg["seed"] + 1_000_000)
+    recent = list(episodes.recent)
+    return {
+        "steps": step,
+        "episodes": episodes.count,
+        "mean_return_last_100": float(np.mean(recent)) if recent else None,
+        "eval_returns": eval_returns,
+        "eval_mean": float(np.mean(eval_returns)) if eval_returns else None,
+        "device": str(device),
+    }
