@@ -1,0 +1,127 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from mbpaac import config as C
+from mbpaac.experiment import run_training
+from mbpaac.train import CHECKPOINT, PAAC
+
+
+def _metrics(run_dir: Path) -> dict:
+    m = json.loads((run_dir / "metrics.json").read_text())
+    return {k: (v["steps"], v["values"]) for k, v in m.items() if not k.startswith("perf/")}
+
+
+def test_same_seed_same_first_1000_steps(tmp_path, tiny):
+    cfg = {**tiny, "total_steps": 1000, "log_every": 20, "eval_episodes": 0}
+    a = run_training(cfg, tmp_path / "a")
+    b = run_training(cfg, tmp_path / "b")
+    c = run_training({**cfg, "seed": 1}, tmp_path / "c")
+    assert a.status == b.status == "COMPLETED"
+    ma, mb, mc = (_metrics(tmp_path / x) for x in "abc")
+    assert ma["losses/policy_loss"][0][-1] >= 1000
+    assert ma == mb
+    assert ma["losses/policy_loss"] != mc["losses/policy_loss"]
+
+
+def test_run_directory_is_a_sacred_run(tmp_path, tiny):
+    run = run_training(tiny, tmp_path / "r")
+    d = tmp_path / "r"
+    info = json.loads((d / "run.json").read_text())
+    assert info["status"] == "COMPLETED"
+    assert info["result"]["steps"] >= tiny["total_steps"]
+    assert len(info["result"]["eval_returns"]) == tiny["eval_episodes"]
+    cfg = json.loads((d / "config.json").read_text())
+    assert cfg["game"] == "Breakout" and cfg["n_envs"] == 4 and cfg["lr"] == 0.0224
+    extra = json.loads((d / "info.json").read_text())
+    assert extra["env"]["repeat_action_probability"] == 0.0
+    assert "torch" in extra["provenance"]["packages"]
+    assert (d / CHECKPOINT).exists()
+    assert run.result["device"] == "cpu"
+
+
+def test_checkpoint_then_resume_restores_state(tmp_path, tiny):
+    d = tmp_path / "r"
+    run_training(tiny, d)
+    state = torch.load(d / CHECKPOINT, weights_only=False)
+    assert state["step"] == 400
+    # resuming a finished run does no further training and restores the same weights
+    run2 = run_training(tiny, d)
+    state2 = torch.load(d / CHECKPOINT, weights_only=False)
+    for k, v in state["net"].items():
+        assert torch.equal(v, state2["net"][k])
+    assert torch.equal(state["torch_rng"], state2["torch_rng"])
+    assert state["np_rng"] == state2["np_rng"]
+    assert run2.result["steps"] == 400
+    # extending the budget continues from step 400, not from 0
+    run3 = run_training({**tiny, "total_steps": 600}, d)
+    assert run3.result["steps"] == 600
+
+
+def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):
+    d = tmp_path / "killed"
+    args = [sys.executable, "-m", "mbpaac.cli", "train", "--run-dir", str(d), "with",
+            "n_envs=4", "total_steps=4000", "checkpoint_every=400", "log_every=80",
+            "eval_episodes=1", "eval_max_frames=1000", "device='cpu'", "torch_threads=1"]
+    env = {**os.environ, "MBPAAC_PROGRESS": "0"}
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if (d / CHECKPOINT).exists() and torch.load(d / CHECKPOINT, weights_only=False)["step"] >= 800:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = torch.load(d / CHECKPOINT, weights_only=False)["step"]
+    assert 800 <= killed_at < 4000
+    out = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert f"resumed from" in out.stdout + out.stderr
+    run = json.loads((d / "run.json").read_text())
+    assert run["status"] == "COMPLETED" and run["result"]["steps"] == 4000
+    steps = json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]
+    assert steps == sorted(steps) and len(steps) == len(set(steps))  # no duplicated window
+
+
+def test_nan_loss_fails_the_run_naming_the_step(tmp_path, tiny, monkeypatch):
+    real_update = PAAC.update
+
+    def poisoned(self, obs, actions, returns, step):
+        out = real_update(self, obs, actions, returns, step)
+        if step >= 160:
+            out["loss"] = float("nan")
+        return out
+
+    monkeypatch.setattr(PAAC, "update", poisoned)
+    with pytest.raises(Exception, match="non-finite PAAC loss .* at step 160"):
+        run_training(tiny, tmp_path / "nan")
+    run = json.loads((tmp_path / "nan" / "run.json").read_text())
+    assert run["status"] == "FAILED"
+    assert "at step 160" in "".join(run["fail_trace"])
+
+
+@pytest.mark.parametrize("pair,key", [("game='Pongg'", "game"), ("network='resnet'", "network"),
+                                      ("total_steps=0", "total_steps"), ("n_envs=0", "n_envs"),
+                                      ("total_steps=-5", "total_steps"), ("lrr=0.1", "lrr")])
+def test_bad_input_is_one_clear_error_and_no_run_dir(tmp_path, pair, key):
+    d = tmp_path / "bad"
+    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "train", "--run-dir", str(d),
+                          "with", pair], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    lines = [l for l in out.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and f"'{key}'" in lines[0] and "Traceback" not in out.stderr
+    assert not d.exists()
+
+
+def test_config_errors_name_allowed_values():
+    with pytest.raises(C.ConfigError, match="allowed: nips, nature"):
+        C.resolve({"network": "resnet"})
+    with pytest.raises(C.ConfigError, match="expected int"):
+        C.resolve({"n_envs": "32"})
