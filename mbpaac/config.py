@@ -148,12 +148,13 @@ def _type_ok(value: Any, default: Any) -> bool:
     return isinstance(value, type(default))
 
 
-def check_keys(updates: dict) -> None:
+def check_keys(updates: dict, schema: dict[str, Key] | None = None) -> None:
     """Unknown keys and wrong types fail here, before any run starts."""
+    schema = SCHEMA if schema is None else schema
     for key, value in updates.items():
-        if key not in SCHEMA:
-            raise ConfigError(key, f"unknown key; allowed keys: {', '.join(SCHEMA)}")
-        default = SCHEMA[key].default
+        if key not in schema:
+            raise ConfigError(key, f"unknown key; allowed keys: {', '.join(schema)}")
+        default = schema[key].default
         if not _type_ok(value, default):
             raise ConfigError(key, f"expected {type(default).__name__}, got "
                               f"{type(value).__name__} {value!r}")

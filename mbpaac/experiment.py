@@ -18,10 +18,10 @@ from pathlib import Path
 
 warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
 from sacred import Experiment, SETTINGS  # noqa: E402
-from sacred.observers import FileStorageObserver  # noqa: E402
 from sacred.utils import apply_backspaces_and_linefeeds  # noqa: E402
 
 from mbpaac import config as C  # noqa: E402
+from mbpaac.tracking import RunDirObserver  # noqa: E402
 
 SETTINGS.CAPTURE_MODE = "sys"
 SETTINGS.DISCOVER_SOURCES = "none"
@@ -31,30 +31,6 @@ SETTINGS.CONFIG.READ_ONLY_CONFIG = False
 ex = Experiment("mbpaac", save_git_info=False)
 ex.captured_out_filter = apply_backspaces_and_linefeeds
 ex.add_config(dict(C.DEFAULTS))
-
-
-class RunDirObserver(FileStorageObserver):
-    """FileStorageObserver writing into one fixed directory (so a rerun resumes there),
-    with atomic JSON writes (a crash never leaves a truncated run.json) and no source copies."""
-
-    def __init__(self, run_dir: str | os.PathLike):
-        run_dir = Path(run_dir).resolve()
-        super().__init__(str(run_dir.parent), copy_sources=False)
-        self.run_dir = run_dir
-
-    def _make_run_dir(self, _id):
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.dir = str(self.run_dir)
-
-    def save_json(self, obj, filename):
-        from sacred.serializer import flatten
-
-        path = os.path.join(self.dir, filename)
-        with open(path + ".tmp", "w") as f:
-            json.dump(flatten(obj), f, sort_keys=True, indent=2)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(path + ".tmp", path)
 
 
 def provenance() -> dict:

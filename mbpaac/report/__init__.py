@@ -1,0 +1,18 @@
+"""The report layer: results/ -> reports/<study>/<scale>/ (README.md, PNG figures, CSV tables).
+
+Reads run directories only; imports the study layer for the list of expected runs."""
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def build_report(study, scale: str, results: Path = Path("results"),
+                 reports: Path = Path("reports")) -> Path:
+    from mbpaac.report import appendix_c, atari
+    from mbpaac.report.load import load_runs
+
+    runs, problems = load_runs(study, scale, results)
+    out = Path(reports) / study.name / scale
+    out.mkdir(parents=True, exist_ok=True)
+    builder = appendix_c if study.experiment == "regression" else atari
+    return builder.build(study, scale, runs, problems, out)

@@ -1,0 +1,58 @@
+"""Pieces every report shares: the header block, the scale warning, table writing."""
+from __future__ import annotations
+
+import json
+import platform
+from pathlib import Path
+
+import pandas as pd
+
+SCALE_NOTE = {
+    "smoke": "SMOKE SCALE: a plumbing check of a few minutes; these numbers reproduce nothing.",
+    "cpu": "CPU SCALE: budgets far below the thesis's; trends only, not a reproduction.",
+    "paper": None,
+}
+
+
+def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str) -> str:
+    done = int((runs["status"] == "COMPLETED").sum()) if len(runs) else 0
+    machines = set()
+    for info in runs.get("info", pd.Series(dtype=object)).dropna():
+        try:
+            prov = json.loads(Path(info).read_text()).get("provenance", {})
+            machines.add(f"{prov.get('cpu_count')} CPUs" + (f", {prov['gpu']}" if prov.get("gpu") else ""))
+        except (OSError, json.JSONDecodeError):
+            pass
+    devices = sorted(set(runs.get("res.device", pd.Series(dtype=object)).dropna()))
+    lines = [f"# {study.title}", "",
+             f"- study: `{study.name}` ({study.data.get('thesis_section', '')})",
+             f"- scale: **{scale}**",
+             f"- runs found / expected: {done} / {len(runs)}",
+             f"- steps per run: {steps_note}",
+             f"- machine: {', '.join(sorted(machines)) or platform.machine()}"
+             + (f"; device: {', '.join(devices)}" if devices else "")]
+    if SCALE_NOTE.get(scale):
+        lines += ["", f"> **Warning.** {SCALE_NOTE[scale]}"]
+    if problems:
+        lines += ["", "Runs not counted:", *[f"- {p}" for p in problems]]
+    return "\n".join(lines) + "\n"
+
+
+def write_table(df: pd.DataFrame, path: Path, float_format: str = "%.4g") -> None:
+    """CSV with fixed formatting, so the same results give byte-identical tables."""
+    df.to_csv(path, float_format=float_format, lineterminator="\n")
+
+
+def md_table(df: pd.DataFrame, float_format: str = "{:.3g}") -> str:
+    cols = [str(c) for c in df.columns]
+    out = ["| " + " | ".join([str(df.index.name or "")] + cols) + " |",
+           "|" + "---|" * (len(cols) + 1)]
+    for idx, row in df.iterrows():
+        cells = []
+        for v in row:
+            if isinstance(v, float):
+                cells.append("—" if pd.isna(v) else float_format.format(v))
+            else:
+                cells.append(str(v))
+        out.append("| " + " | ".join([str(idx)] + cells) + " |")
+    return "\n".join(out)

@@ -1,0 +1,1 @@
+"""The study layer: declarative study files (TOML) -> ordered runs -> launchers."""

@@ -1,0 +1,1 @@
+"""Appendix C: MC-dropout and bootstrap uncertainty on a 1-D regression toy."""

@@ -1,0 +1,87 @@
+"""The Appendix C regression as a sacred experiment: one (model, seed) per run.
+
+The run directory holds config.json, run.json (result: the uncertainty numbers),
+metrics.json (training loss) and samples.npz (data, grid, predictive mean and std).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from mbpaac import config as C
+from mbpaac.tracking import RunDirObserver
+from mbpaac.uncertainty.regression import ACTIVATIONS, RANGES, ModelSpec, OptionError, run_model
+
+SCHEMA: dict[str, C.Key] = {
+    "name": C.Key("relu_mc", "model label used in tables and figures"),
+    "activation": C.Key("relu", "hidden activation", tuple(ACTIVATIONS)),
+    "dropout": C.Key(0.03, "dropout rate on both hidden layers (text 0.03, code 0.05)"),
+    "heads": C.Key(1, "bootstrap heads (1 = none)"),
+    "passes": C.Key(100, "MC-dropout passes T (1 = dropout off at prediction)"),
+    "seed": C.Key(0, "seed of data, init and minibatches"),
+    "n_train": C.Key(100, "training points"),
+    "n_test": C.Key(500, "held-out points from the data intervals (NLL, RMSE)"),
+    "ranges": C.Key("text", "x range preset: text (0,0.6)u(0.8,1) or code (-2.5,-1)u(0.8,2)",
+                    tuple(RANGES)),
+    "steps": C.Key(6000, "Adam steps (one random head per step)"),
+    "lr": C.Key(3e-3, "Adam learning rate"),
+    "grid_points": C.Key(400, "points of the prediction grid"),
+    "grid_margin": C.Key(1.0, "grid extends this many data spans beyond the data"),
+}
+DEFAULTS = {k: v.default for k, v in SCHEMA.items()}
+
+
+def resolve(updates: dict | None) -> dict:
+    updates = dict(updates or {})
+    C.check_keys(updates, SCHEMA)
+    cfg = {**DEFAULTS, **updates}
+    for key, spec in SCHEMA.items():
+        if spec.allowed is not None and cfg[key] not in spec.allowed:
+            raise C.ConfigError(key, f"{cfg[key]!r}; allowed: {', '.join(spec.allowed)}")
+    for key in ("n_train", "n_test", "steps", "grid_points"):
+        if cfg[key] < 1:
+            raise C.ConfigError(key, f"must be a positive integer, got {cfg[key]}")
+    try:
+        _spec(cfg).check()
+    except OptionError as e:
+        raise C.ConfigError(e.option, str(e)) from None
+    return cfg
+
+
+def _spec(cfg: dict) -> ModelSpec:
+    return ModelSpec(cfg["name"], cfg["activation"], float(cfg["dropout"]), cfg["heads"],
+                     cfg["passes"])
+
+
+def _main(_config, _run):
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("MBPAAC_THREADS", "1")))
+    from mbpaac.experiment import provenance
+
+    cfg = {k: _config[k] for k in SCHEMA}
+    _run.info["provenance"] = provenance()
+    res = run_model(_spec(cfg), cfg["seed"], n_train=cfg["n_train"], n_test=cfg["n_test"],
+                    ranges=cfg["ranges"], steps=cfg["steps"], lr=cfg["lr"],
+                    grid_points=cfg["grid_points"], grid_margin=cfg["grid_margin"])
+    for i, loss in enumerate(res.losses[:: max(1, len(res.losses) // 200)]):
+        _run.log_scalar("losses/train_mse", loss, i * max(1, len(res.losses) // 200))
+    run_dir = Path(_run.observers[0].dir)
+    np.savez_compressed(run_dir / "samples.npz", x=res.x, y=res.y, grid=res.grid,
+                        mean=res.mean, std=res.std)
+    return res.metrics
+
+
+def run_regression(updates: dict | None, run_dir: str | os.PathLike):
+    """Validate, then run one regression model in `run_dir` (sacred FileStorage layout)."""
+    from mbpaac.experiment import SETTINGS  # noqa: F401  (shared sacred settings)
+    from sacred import Experiment
+
+    cfg = resolve(updates)
+    ex = Experiment("appendix_c", save_git_info=False)
+    ex.add_config(dict(DEFAULTS))
+    ex.main(_main)
+    ex.observers = [RunDirObserver(run_dir)]
+    return ex.run(config_updates=cfg)
