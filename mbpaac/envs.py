@@ -58,6 +58,7 @@ class AtariVec:
         self.returns = np.zeros(self.n_envs, np.float64)
         self.lengths = np.zeros(self.n_envs, np.int64)
         self.finished: list[tuple[int, float, int]] = []
+        self._ids = np.arange(self.n_envs)
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         obs, _ = self.env.reset(seed=self.seed if seed is None else seed)
@@ -66,7 +67,10 @@ class AtariVec:
         return obs
 
     def step(self, actions: np.ndarray):
-        obs, reward, term, trunc, _ = self.env.step(actions.astype(np.int32, copy=False))
+        obs, reward, term, trunc, info = self.env.step(actions.astype(np.int32, copy=False))
+        if not np.array_equal(info["env_id"], self._ids):  # rows must be env 0..N-1 in order
+            order = np.argsort(info["env_id"])
+            obs, reward, term, trunc = obs[order], reward[order], term[order], trunc[order]
         done = term | trunc
         self.returns += reward
         self.lengths += 1

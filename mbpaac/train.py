@@ -151,13 +151,13 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
         torch.set_num_threads(cfg["torch_threads"] or os.cpu_count() or 1)
     rng = seed_everything(cfg["seed"])
     envs = AtariVec(cfg)
-    net = NETWORKS[cfg["network"]](envs.n_actions).to(device)
+    net = NETWORKS[cfg["network"]](envs.n_actions, cfg["init"]).to(device)
     learner = PAAC(net, cfg)
     bonus_model = None
     if cfg["bonus"] != "none":
         from mbpaac.ddm.model import CuriosityModel  # only MB-PAAC pays for the import
 
-        bonus_model = CuriosityModel(cfg, envs.n_actions, device, rng)
+        bonus_model = CuriosityModel(cfg, envs.n_actions, device, rng, run_dir)
     episodes = EpisodeLog(cfg["max_episodes_per_log"], rng)
 
     step, ckpt_path = 0, run_dir / CHECKPOINT
@@ -214,7 +214,7 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
                 _, bootstrap = net(roll.obs[T])
             returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
             stats = learner.update(roll.obs[:T], roll.actions, returns, step)
-            if not math.isfinite(stats["loss"]):
+            if not math.isfinite(stats["loss"]):  # noqa: SIM102
                 raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {step}")
             if bonus_model is not None:
                 bonus_model.observe(roll, step, log)

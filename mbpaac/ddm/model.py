@@ -1,0 +1,251 @@
+"""The DDM trained beside PAAC, and the per-rollout intrinsic reward (thesis 4.1-4.2, Alg. 1).
+
+`CuriosityModel` is what the training loop sees:
+    begin(obs0)                         once, with the first observations
+    intrinsic_reward(roll, step, log)   (T, N) i_t for the rollout just collected
+    observe(roll, step, log)            store the rollout in replay; train the DDM on schedule
+Each frame is encoded once: a rollout encodes obs[1..T] (obs[0] was the last rollout's obs[T])
+and its latents z_{T-1}, z_T are carried over as z_{-1}, z_0 of the next rollout.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from mbpaac.ddm import bonuses as B
+from mbpaac.ddm.autoencoders import AUTOENCODERS
+from mbpaac.ddm.replay import FrameReplay
+from mbpaac.ddm.tpm import TPM
+
+
+class DDMError(RuntimeError):
+    """A non-finite DDM loss or bonus; the message names the quantity and the step."""
+
+
+def bf16_supported(device: torch.device) -> bool:
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return bool(getattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)()
+                or getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
+
+
+def resolve_precision(name: str, device: torch.device) -> torch.dtype:
+    if name == "fp32":
+        return torch.float32
+    if name == "bf16" or (name == "auto" and bf16_supported(device)):
+        return torch.bfloat16
+    return torch.float32
+
+
+def _finite(name: str, value: torch.Tensor, step: int) -> None:
+    if not torch.isfinite(value).all():
+        raise DDMError(f"non-finite {name} at step {step}")
+
+
+class CuriosityModel:
+    def __init__(self, cfg: dict, n_actions: int, device: torch.device,
+                 rng: np.random.Generator, run_dir: Path | None = None):
+        self.cfg, self.device, self.n_actions = cfg, device, n_actions
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.ae = AUTOENCODERS[cfg["ae_arch"]](cfg["latent_dim"]).to(device)
+        self.tpm = TPM(cfg["latent_dim"], n_actions, cfg["tpm_width"], cfg["tpm_dropout"],
+                       cfg["heads"], cfg["tpm_head_tanh"]).to(device)
+        if device.type == "cpu":
+            self.ae = self.ae.to(memory_format=torch.channels_last)
+        self.opt_ae = torch.optim.Adam(self.ae.parameters(), lr=cfg["ddm_lr"])
+        self.opt_tpm = torch.optim.Adam(self.tpm.parameters(), lr=cfg["ddm_lr"])
+        self.replay = FrameReplay(cfg["replay_capacity"], cfg["n_envs"], device)
+        self.dtype = resolve_precision(cfg["ddm_precision"], device)
+        self.gen = torch.Generator(device="cpu").manual_seed(int(rng.integers(2**62)))
+        # loss normalisers: max / mean of the last round's minibatch losses, 1.0 before it
+        self.norm = {"max_ae": 1.0, "mean_ae": 1.0, "max_tpm": 1.0}
+        self.next_train = cfg["ddm_warmup"]
+        self.next_sample = 0
+        self.next_log = 0
+        self.cache: dict[str, torch.Tensor] = {}
+        # done flags of the previous rollout's last step: obs[0] of this one starts an episode
+        self.prev_done = torch.ones(cfg["n_envs"], dtype=torch.bool, device=device)
+        self.last: dict[str, float] = {}
+        self.need_ae_loss = cfg["bonus"] == "al" or cfg["stochastic_adjust"]
+
+    # --- helpers --------------------------------------------------------------------------
+    def autocast(self):
+        if self.dtype == torch.float32:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=self.dtype)
+
+    @staticmethod
+    def _frames(x: torch.Tensor) -> torch.Tensor:
+        """uint8 (..., 84, 84) -> float (B, 1, 84, 84) in [0, 1]."""
+        return x.reshape(-1, 1, 84, 84).float().div_(255.0)
+
+    def _encode(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """obs (B, 4, 84, 84) uint8 -> z (B, |z|) fp32 and, if a bonus needs it, L_AE (B,)
+        of the newest frame with the attention weights against the frame before it."""
+        x = self._frames(obs[:, -1])
+        with torch.no_grad(), self.autocast():
+            if self.need_ae_loss:
+                x_prev = self._frames(obs[:, -2]) if self.cfg["attention_loss"] else None
+                loss, z = self.ae.per_sample_loss(x, x_prev, self.cfg["attention_mu"],
+                                                  self.cfg["attention_signed"])
+                return z.float(), loss.float()
+            return self.ae.encode(x).float(), None
+
+    # --- the loop's interface -------------------------------------------------------------
+    def begin(self, obs0: torch.Tensor) -> None:
+        z0, l0 = self._encode(obs0)
+        self.cache = {"z_prev": z0, "z": z0}
+        if l0 is not None:
+            self.cache["ae_loss"] = l0
+
+    def first_flags(self, roll) -> torch.Tensor:
+        """(T, N): obs[t] is the first observation of an episode (done at t-1)."""
+        return torch.cat([self.prev_done[None], roll.dones[:-1]])
+
+    def beta(self, step: int) -> float:
+        horizon = self.cfg["beta_horizon"] or self.cfg["total_steps"]
+        return B.beta_schedule(step, self.cfg["beta_start"], self.cfg["beta_end"], horizon)
+
+    def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
+        """(T, N) i_t = clip(beta * bonus_t) for the rollout, one batched pass for all T*N."""
+        cfg, T, N = self.cfg, roll.actions.shape[0], roll.actions.shape[1]
+        z_new, l_new = self._encode(roll.obs[1:].reshape(T * N, 4, 84, 84))
+        z = torch.cat([self.cache["z_prev"][None], self.cache["z"][None],
+                       z_new.view(T, N, -1)])                     # z[t+1] = z_t, t = -1..T
+        z_prev, z_t, z_next = z[:T], z[1:T + 1], z[2:]            # (T, N, |z|)
+        a = roll.actions
+        first = self.first_flags(roll)
+        valid = (~first & ~roll.dones).float()                    # x_{t-1}, x_{t+1} same episode
+        if self.need_ae_loss:
+            ae_loss = torch.cat([self.cache["ae_loss"][None], l_new.view(T, N)])[:T]  # L_AE(x_t)
+        bonus_name = cfg["bonus"]
+        flat = lambda t: t.reshape(T * N, *t.shape[2:])  # noqa: E731
+        with torch.no_grad(), self.autocast():
+            if bonus_name == "al":
+                bonus = B.al_bonus(ae_loss, self.norm["max_ae"])
+            elif bonus_name == "dl":
+                self.tpm.eval()
+                dz = self.tpm.predict_one(flat(z_prev), flat(z_t), flat(a), 0).float()
+                self.tpm.train()
+                tpm_loss = (dz - flat(z_next - z_t)).pow(2).mean(1).view(T, N)
+                bonus = B.dl_bonus(tpm_loss, self.norm["max_tpm"])
+            else:  # du, bdu: T MC passes x h heads in one forward
+                mc = self.tpm.mc_predict(flat(z_prev), flat(z_t), flat(a), cfg["mc_passes"])
+                bonus = B.uncertainty_bonus(mc, cfg["du_scale"]).view(T, N)
+        bonus = bonus.float()
+        if cfg["stochastic_adjust"] and bonus_name != "al":
+            bonus = bonus * B.stochastic_adjustment(ae_loss, self.norm["mean_ae"])
+        bonus = bonus * valid
+        _finite(f"{bonus_name.upper()} bonus", bonus, step)
+        beta = self.beta(step)
+        intrinsic = B.scaled_bonus(bonus, beta, cfg["bonus_clip"])
+        self.cache = {"z_prev": z[T], "z": z[T + 1]}
+        if self.need_ae_loss:
+            self.cache["ae_loss"] = l_new.view(T, N)[-1]
+        self.last.update(bonus_mean=float(bonus.mean()), bonus_max=float(bonus.max()),
+                         intrinsic_mean=float(intrinsic.mean()), beta=beta)
+        return intrinsic
+
+    def observe(self, roll, step: int, log) -> None:
+        """Store the rollout's frames (each once), train on schedule, log and sample."""
+        T = roll.actions.shape[0]
+        first = self.first_flags(roll)
+        for t in range(T):  # T = t_max rows of N frames: a copy per step, not per env
+            row = self.replay.add(roll.obs[t, :, -1], first[t])
+            self.replay.set_action(row, roll.actions[t])
+        self.prev_done = roll.dones[-1].clone()
+        if step >= self.next_train:
+            self.train_round(step, log)
+            self.next_train = max(self.next_train + self.cfg["ddm_every"], step)
+        if step >= self.next_log:
+            for k, v in self.last.items():
+                log(f"ddm/{k}", v, step)
+            self.next_log += self.cfg["log_every"]
+        if self.run_dir is not None and step >= self.next_sample:
+            self.save_sample(roll, step)
+            self.next_sample += self.cfg["sample_every"]
+
+    # --- DDM training (Algorithm 1, lines 20-25) ------------------------------------------
+    def train_round(self, step: int, log) -> None:
+        cfg = self.cfg
+        ae_losses, tpm_losses, heads = [], [], []
+        for _ in range(cfg["ddm_batches"]):
+            xp, x, a, xn = self.replay.sample(cfg["ddm_batch_size"], self.gen)
+            xp, x, xn = self._frames(xp), self._frames(x), self._frames(xn)
+            with self.autocast():  # AE first ...
+                loss, _ = self.ae.per_sample_loss(
+                    x, xp if cfg["attention_loss"] else None, cfg["attention_mu"],
+                    cfg["attention_signed"])
+                ae_loss = loss.float().mean()
+            _finite("AE loss", ae_loss, step)
+            self.opt_ae.zero_grad(set_to_none=True)
+            ae_loss.backward()
+            self.opt_ae.step()
+            with torch.no_grad(), self.autocast():  # ... then the TPM on re-encoded latents
+                zs = self.ae.encode(torch.cat([xp, x, xn])).float().chunk(3)
+            head = int(torch.randint(self.tpm.heads.heads, (1,), generator=self.gen))
+            with self.autocast():
+                dz = self.tpm.predict_one(zs[0], zs[1], a, head)
+                tpm_loss = F.mse_loss(dz.float(), zs[2] - zs[1])
+            _finite("TPM loss", tpm_loss, step)
+            self.opt_tpm.zero_grad(set_to_none=True)
+            tpm_loss.backward()
+            self.opt_tpm.step()
+            ae_losses.append(ae_loss.detach())
+            tpm_losses.append(tpm_loss.detach())
+            heads.append(head)
+        ae_l = torch.stack(ae_losses).cpu().numpy()
+        tpm_l = torch.stack(tpm_losses).cpu().numpy()
+        self.norm = {"max_ae": float(ae_l.max()), "mean_ae": float(ae_l.mean()),
+                     "max_tpm": float(tpm_l.max())}
+        log("ddm/ae_loss", float(ae_l.mean()), step)
+        log("ddm/tpm_loss", float(tpm_l.mean()), step)
+        if self.tpm.heads.heads > 1:
+            heads = np.array(heads)
+            for k in np.unique(heads):
+                log(f"ddm/tpm_loss_head{k}", float(tpm_l[heads == k].mean()), step)
+
+    # --- samples for the report's Figs. 6.1-6.5 -------------------------------------------
+    @torch.no_grad()
+    def save_sample(self, roll, step: int, n: int = 8) -> None:
+        obs = roll.obs[-1][:n]                          # (n, 4, 84, 84) newest observations
+        x = self._frames(obs[:, -1])
+        with self.autocast():
+            recon = self.ae.reconstruct(x).float()
+            z_prev = self.ae.encode(self._frames(obs[:1, -2])).float()
+            z = self.ae.encode(x[:1]).float()
+            acts = torch.arange(self.n_actions, device=self.device)
+            self.tpm.eval()
+            dz = self.tpm.predict_all(z_prev.expand(self.n_actions, -1),
+                                      z.expand(self.n_actions, -1), acts).float().mean(0)
+            self.tpm.train()
+            pred = self.ae.decode(z + dz).float()
+        to8 = lambda t: (t.clamp(0, 1) * 255).round().to(torch.uint8).squeeze(1).cpu().numpy()  # noqa: E731
+        out = self.run_dir / "samples"
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out / f"step_{step:010d}.npz", step=step, frames=to8(x),
+                            recon=to8(recon), pred_frame=to8(x[:1]), pred_prev=obs[:1, -2].cpu().numpy(),
+                            pred_next=to8(pred), actions=acts.cpu().numpy())
+
+    # --- checkpoints ------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"ae": self.ae.state_dict(), "tpm": self.tpm.state_dict(),
+                "opt_ae": self.opt_ae.state_dict(), "opt_tpm": self.opt_tpm.state_dict(),
+                "replay": self.replay.state_dict(), "norm": self.norm, "prev_done": self.prev_done, "gen": self.gen.get_state(),
+                "next": (self.next_train, self.next_sample, self.next_log)}
+
+    def load_state_dict(self, s: dict) -> None:
+        self.ae.load_state_dict(s["ae"])
+        self.tpm.load_state_dict(s["tpm"])
+        self.opt_ae.load_state_dict(s["opt_ae"])
+        self.opt_tpm.load_state_dict(s["opt_tpm"])
+        self.replay.load_state_dict(s["replay"])
+        self.norm = s["norm"]
+        self.prev_done = s["prev_done"].to(self.device)
+        self.gen.set_state(s["gen"])
+        self.next_train, self.next_sample, self.next_log = s["next"]
