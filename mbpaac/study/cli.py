@@ -14,7 +14,7 @@ CPU_SPS = {"none": 1150, "al": 450, "dl": 420, "du": 400, "bdu": 350}
 def estimate_seconds(experiment: str, cfg: dict) -> float:
     if experiment == "regression":
         return 2e-3 * cfg["steps"] * (1 + 0.2 * cfg["heads"]) + 2
-    return cfg["total_steps"] / CPU_SPS.get(cfg["bonus"], 400)
+    return 10 + cfg["total_steps"] / CPU_SPS.get(cfg["bonus"], 400)  # + start-up and eval
 
 
 def _fmt(seconds: float) -> str:

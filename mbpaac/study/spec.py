@@ -6,7 +6,8 @@ A study file (TOML) holds:
     [grid]            axes, expanded in file order as a cartesian product; an axis value that
                       is a table sets several keys together (its `label`, if any, names it)
     [[cells]]         per-cell overrides: match = {key = value, ...}, set = {...}
-    [scales.<name>]   overrides per scale (smoke, cpu, paper); `seeds` replaces the seed axis
+    [scales.<name>]   per scale (smoke, cpu, paper): `overrides` of the config, `seeds`
+                      (replaces the seed axis), `grid` (narrows other axes)
     [report], [thesis]  read by the report layer only
 """
 from __future__ import annotations
@@ -21,7 +22,7 @@ from mbpaac import config as C
 STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
 TOP_KEYS = {"title", "thesis_section", "experiment", "description", "base", "grid", "cells",
             "scales", "report", "thesis"}
-SCALE_KEYS = {"seeds", "description", "overrides"}
+SCALE_KEYS = {"seeds", "description", "overrides", "grid"}
 
 
 class StudyError(ValueError):
@@ -143,6 +144,11 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
                              f"{', '.join(sorted(SCALE_KEYS))} (config overrides go in "
                              f"[scales.{scale}.overrides])")
     grid = dict(data.get("grid", {}))
+    for axis, values in sc.get("grid", {}).items():  # a scale may narrow an axis
+        if axis not in grid:
+            raise StudyError(path, f"scales.{scale}.grid.{axis}", f"no such axis; axes: "
+                             f"{', '.join(grid) or 'none'}")
+        grid[axis] = values
     if "seeds" in sc:
         grid["seed"] = sc["seeds"]
     if not grid:

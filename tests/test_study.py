@@ -1,0 +1,153 @@
+"""The study layer: parsing, grid expansion, per-cell overrides, run keys, bad study files."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from mbpaac.study.launch import launch_local, pending, run_dir_of
+from mbpaac.study.spec import StudyError, expand, list_studies, load_study
+from mbpaac.study.status import run_status
+
+TOY = """
+title = "toy"
+thesis_section = "none"
+experiment = "atari"
+[base]
+game = "Breakout"
+[grid]
+game = ["Breakout", "Pong"]
+bonus = [ { label = "PAAC", bonus = "none" }, { label = "BDU", bonus = "bdu", heads = 4 } ]
+seed = [0, 1]
+[[cells]]
+match = { game = "Pong" }
+set = { gamma = 0.9 }
+scales.paper = { total_steps = 40 }
+[scales.smoke]
+seeds = [3]
+overrides = { total_steps = 10 }
+[scales.paper]
+overrides = { total_steps = 80 }
+"""
+
+
+def write(tmp_path, text, name="toy.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_grid_expansion_order_and_cells(tmp_path):
+    st = load_study(str(write(tmp_path, TOY)))
+    runs = expand(st, "paper")
+    assert [r.name for r in runs] == [
+        "Breakout-PAAC-s0", "Breakout-PAAC-s1", "Breakout-BDU-s0", "Breakout-BDU-s1",
+        "Pong-PAAC-s0", "Pong-PAAC-s1", "Pong-BDU-s0", "Pong-BDU-s1"]
+    by = {r.name: r.config for r in runs}
+    assert by["Breakout-PAAC-s0"]["total_steps"] == 80 and by["Breakout-PAAC-s0"]["gamma"] == 0.99
+    assert by["Pong-BDU-s1"]["total_steps"] == 40 and by["Pong-BDU-s1"]["gamma"] == 0.9
+    assert by["Pong-BDU-s1"]["heads"] == 4 and by["Pong-PAAC-s0"]["heads"] == 1
+    smoke = expand(st, "smoke")
+    assert len(smoke) == 4 and all(r.config["seed"] == 3 and r.config["total_steps"] == 10
+                                   for r in smoke)
+
+
+def test_run_keys_stable_across_processes_and_distinct(tmp_path):
+    p = write(tmp_path, TOY)
+    keys = [r.key for r in expand(load_study(str(p)), "paper")]
+    assert len(set(keys)) == len(keys)
+    code = ("from mbpaac.study.spec import load_study, expand;"
+            f"print(','.join(r.key for r in expand(load_study({str(p)!r}), 'paper')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONHASHSEED": "123"}, check=True)
+    assert out.stdout.strip().split(",") == keys
+
+
+@pytest.mark.parametrize("name", list_studies())
+def test_every_shipped_study_parses_and_expands_at_every_scale(name):
+    st = load_study(name)
+    assert st.data.get("thesis_section"), "every study cites its thesis section"
+    for scale in ("smoke", "cpu", "paper"):
+        runs = expand(st, scale)
+        assert runs and len({r.key for r in runs}) == len(runs)
+
+
+@pytest.mark.parametrize("patch,key", [
+    ('bonus = [ { label = "PAAC", bonus = "none" }, { label = "X", bonus = "xyz" } ]', "bonus"),
+    ('game = ["Breakout", "Pongg"]', "game"),
+    ('seed = ["zero"]', "seed"),
+    ('seed = []', "grid.seed"),
+])
+def test_bad_grid_values_name_file_and_key(tmp_path, patch, key):
+    text = TOY
+    axis = patch.split(" =")[0]
+    lines = [patch if l.startswith(f"{axis} =") else l for l in text.splitlines()]
+    p = write(tmp_path, "\n".join(lines))
+    with pytest.raises(StudyError, match=f"toy.toml: key '{key}'"):
+        expand(load_study(str(p)), "paper")
+
+
+def test_unknown_keys_and_scales(tmp_path):
+    p = write(tmp_path, "foo = 1\n" + TOY)
+    with pytest.raises(StudyError, match="key 'foo'"):
+        load_study(str(p))
+    p = write(tmp_path, TOY.replace("gamma = 0.9", "gama = 0.9"))
+    with pytest.raises(StudyError, match="key 'gama'"):
+        expand(load_study(str(p)), "paper")
+    st = load_study(str(write(tmp_path, TOY)))
+    with pytest.raises(StudyError, match="unknown scale 'huge'; allowed: smoke, paper"):
+        expand(st, "huge")
+
+
+def test_cli_bad_study_exits_2_and_writes_nothing(tmp_path):
+    p = write(tmp_path, TOY.replace("gamma = 0.9", "gamma = 'high'"))
+    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "run", str(p), "--scale",
+                          "paper", "--results", str(tmp_path / "res")], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2
+    assert "toy.toml: key 'gamma'" in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "res").exists()
+
+
+REGRESSION = """
+title = "tiny regression"
+thesis_section = "Appendix C"
+experiment = "regression"
+[grid]
+model = [ { label = "relu", name = "relu_mc", passes = 4 }, { label = "boot", name = "boot2", heads = 2, passes = 1, dropout = 0.0 } ]
+seed = [0]
+[scales.smoke]
+overrides = { steps = 30, n_train = 20, n_test = 20, grid_points = 20 }
+"""
+
+
+def test_study_run_twice_does_no_work_the_second_time(tmp_path):
+    st = load_study(str(write(tmp_path, REGRESSION, "reg.toml")))
+    runs = expand(st, "smoke")
+    res = tmp_path / "results"
+    first = launch_local(st.experiment, runs, res, workers=1)
+    assert all(s == "COMPLETED" for s in first.values())
+    stamps = {r.name: (run_dir_of(r, res) / "run.json").stat().st_mtime_ns for r in runs}
+    second = launch_local(st.experiment, runs, res, workers=1)
+    assert all(s == "COMPLETED (skipped)" for s in second.values())
+    assert stamps == {r.name: (run_dir_of(r, res) / "run.json").stat().st_mtime_ns for r in runs}
+
+
+def test_corrupt_run_dir_is_reported_and_redone_not_deleted(tmp_path):
+    st = load_study(str(write(tmp_path, REGRESSION, "reg.toml")))
+    runs = expand(st, "smoke")
+    res = tmp_path / "results"
+    launch_local(st.experiment, runs, res, workers=1)
+    d = run_dir_of(runs[0], res)
+    (d / "run.json").write_text('{"status": "COMPL')  # truncated mid-write
+    status, problem = run_status(d)
+    assert status == "CORRUPT" and str(d) in problem
+    todo, problems = pending(runs, res)
+    assert [r.name for r in todo] == [runs[0].name] and len(problems) == 1
+    assert (d / "config.json").exists()  # kept, never silently deleted
+    out = launch_local(st.experiment, runs, res, workers=1)
+    assert out[runs[0].name] == "COMPLETED"
+    assert run_status(d)[0] == "COMPLETED"
