@@ -1,10 +1,349 @@
-"""Atari study reports (filled in by the report issue)."""
+"""Atari study reports: the thesis's tables and figures from the runs under results/.
+
+Sections appear where the study's runs carry the data: learning curves (Figs. 6.6, 6.9),
+AUC ratios against PAAC (Table 6.1, Fig. 6.7), final scores (Table 6.2) with an IQM
+aggregate, DDM losses (Fig. 6.8), reconstructions (Figs. 6.1, 6.2), predictions
+(Figs. 6.3-6.5) and timing (Figs. 6.10, 6.11).
+"""
 from __future__ import annotations
 
+import json
+from pathlib import Path
 
-def build(study, scale, runs, problems, out):
-    from mbpaac.report.common import header
+import matplotlib
 
-    path = out / "README.md"
-    path.write_text(header(study, scale, runs, problems, "see runs") + "\n")
-    return path
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from mbpaac.config import RANDOM_SCORES  # noqa: E402
+from mbpaac.report import metrics as M  # noqa: E402
+from mbpaac.report.common import header, md_table, write_table  # noqa: E402
+from mbpaac.report.load import load_metric  # noqa: E402
+
+BASELINE = "PAAC"
+
+
+def _variant(row: pd.Series, axes: list[str]) -> str:
+    parts = [str(row[f"axis.{a}"]) for a in axes if a not in ("game", "seed")]
+    return "-".join(parts) or "run"
+
+
+def _curve(run_dir: str, window: int):
+    r = load_metric(run_dir, "episode/return")
+    if r.empty:
+        return None
+    return M.moving_average(r.index.to_numpy(), r.to_numpy(), window)
+
+
+def _fmt_ci(m, lo, hi) -> str:
+    if np.isnan(m):
+        return "missing"
+    return f"{m:.1f}" if np.isnan(lo) else f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def _learning_curves(done, games, variants, window, out, title) -> str | None:
+    if done.empty:
+        return None
+    fig, axes = plt.subplots(1, len(games), figsize=(4.2 * len(games), 3.4), squeeze=False)
+    for ax, game in zip(axes[0], games):
+        for v in variants:
+            rows = done[(done["game"] == game) & (done["variant"] == v)]
+            curves = [c for c in (_curve(d, window) for d in rows["dir"]) if c is not None]
+            if not curves:
+                continue
+            hi = min(c[0].max() for c in curves)
+            grid = np.linspace(0, hi, 200)
+            ys = np.stack([M.on_grid(s, y, grid) for s, y in curves])
+            line, = ax.plot(grid, ys.mean(0), label=f"{v} (n={len(ys)})", lw=1.3)
+            if len(ys) > 1:
+                ax.fill_between(grid, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.2)
+        if game in RANDOM_SCORES:
+            ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1, label="random (thesis)")
+        ax.set_title(game)
+        ax.set_xlabel("agent steps")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+    axes[0][0].set_ylabel(f"raw return (moving avg, {window} ep.)")
+    axes[0][-1].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out / "fig_learning_curves.png", dpi=100)
+    plt.close(fig)
+    return "fig_learning_curves.png"
+
+
+def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, pd.DataFrame] | None:
+    """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed)."""
+    if BASELINE not in variants:
+        return None
+    rows = []
+    for game in games:
+        base = done[(done["game"] == game) & (done["variant"] == BASELINE)].set_index("seed")
+        for v in variants:
+            if v == BASELINE:
+                continue
+            for _, r in done[(done["game"] == game) & (done["variant"] == v)].iterrows():
+                if r["seed"] not in base.index:
+                    continue
+                c, b = _curve(r["dir"], window), _curve(base.loc[r["seed"], "dir"], window)
+                if c is None or b is None:
+                    continue
+                rows.append({"game": game, "variant": v, "seed": r["seed"],
+                             "auc_ratio": M.normalised_auc(*c, *b),
+                             "auc_ratio_random_shifted": M.normalised_auc(
+                                 *c, *b, shift=RANDOM_SCORES.get(game, 0.0))})
+    cols = [v for v in variants if v != BASELINE]
+    if not rows:
+        return None
+    per = pd.DataFrame(rows)
+    table = per.pivot_table(index="game", columns="variant", values="auc_ratio_random_shifted",
+                            aggfunc="mean").reindex(index=games, columns=cols)
+    table.index.name = "game"
+    summary = pd.DataFrame(index=["all games", "without MontezumaRevenge"], columns=[])
+    for v in cols:
+        summary[f"{v} (ours)"] = [table[v].mean(), table[v].drop("MontezumaRevenge",
+                                                                errors="ignore").mean()]
+        ref = thesis.get("auc_ratio", {})
+        summary[f"{v} (thesis)"] = [ref.get("all_games", {}).get(v, np.nan),
+                                    ref.get("without_montezuma", {}).get(v, np.nan)]
+    summary.index.name = "games"
+    return table, summary
+
+
+def _scores(done, runs, games, variants, thesis) -> pd.DataFrame:
+    ref = thesis.get("final_score", {})
+    out = pd.DataFrame(index=pd.Index(games, name="game"))
+    if ref:
+        out["Random (thesis)"] = [ref.get(g, {}).get("Random", np.nan) for g in games]
+    for v in variants:
+        best, ci = [], []
+        for g in games:
+            x = done[(done["game"] == g) & (done["variant"] == v)]["res.eval_mean"].dropna()
+            expected = ((runs["game"] == g) & (runs["variant"] == v)).sum()
+            best.append(x.max() if len(x) else np.nan)
+            ci.append(_fmt_ci(*M.mean_with_ci(x.to_numpy())) + (
+                f" ({len(x)}/{expected} runs)" if len(x) < expected else ""))
+        out[f"{v} best"] = best
+        out[f"{v} mean [95% CI]"] = ci
+        if ref:
+            out[f"{v} (thesis)"] = [ref.get(g, {}).get(v, np.nan) for g in games]
+    return out
+
+
+def _iqm(done, games, variants, seed=0) -> pd.DataFrame | None:
+    """IQM of PAAC-normalised final scores ((score - random) / (PAAC - random)) across games."""
+    if BASELINE not in variants:
+        return None
+    rows = []
+    for v in variants:
+        scores = {}
+        for g in games:
+            paac = done[(done["game"] == g) & (done["variant"] == BASELINE)]["res.eval_mean"].mean()
+            x = done[(done["game"] == g) & (done["variant"] == v)]["res.eval_mean"].dropna()
+            vals = [M.normalised_score(s, RANDOM_SCORES.get(g, 0.0), paac) for s in x]
+            vals = [s for s in vals if np.isfinite(s)]
+            if vals:
+                scores[g] = np.array(vals)
+        if scores:
+            m, lo, hi = M.iqm_with_ci(scores, seed=seed)
+            rows.append({"variant": v, "iqm": m, "ci_low": lo, "ci_high": hi,
+                         "games": len(scores), "runs": sum(len(s) for s in scores.values())})
+    return pd.DataFrame(rows).set_index("variant") if rows else None
+
+
+def _ddm_losses(done, out) -> str | None:
+    series = []
+    for _, r in done.iterrows():
+        ae = load_metric(r["dir"], "ddm/ae_loss")
+        if not ae.empty:
+            heads = {}
+            m = json.loads((Path(r["dir"]) / "metrics.json").read_text())
+            for k in sorted(m):
+                if k.startswith("ddm/tpm_loss_head"):
+                    heads[k[len("ddm/tpm_loss_"):]] = load_metric(r["dir"], k)
+            series.append((r["name"], ae, load_metric(r["dir"], "ddm/tpm_loss"), heads))
+    if not series:
+        return None
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, ae, tpm, heads in series:
+        a1.plot(ae.index, ae.values, lw=1, label=name)
+        line, = a2.plot(tpm.index, tpm.values, lw=1.2, label=name)
+        for h in heads.values():
+            a2.plot(h.index, h.values, lw=0.5, alpha=0.4, color=line.get_color())
+    a1.set_title("AE loss (eq. 4.1), mean of each DDM round")
+    a2.set_title("TPM loss (thin: per bootstrap head; Fig. 6.8)")
+    for a in (a1, a2):
+        a.set_xlabel("agent steps")
+        a.set_yscale("log")
+    a2.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(out / "fig_ddm_losses.png", dpi=100)
+    plt.close(fig)
+    return "fig_ddm_losses.png"
+
+
+def _samples(done, out, max_runs=6, max_steps=4) -> tuple[str | None, str | None]:
+    runs = []
+    for _, r in done.iterrows():
+        files = sorted((Path(r["dir"]) / "samples").glob("step_*.npz"))
+        if files:
+            idx = np.unique(np.linspace(0, len(files) - 1, min(max_steps, len(files))).astype(int))
+            runs.append((r["name"], [files[i] for i in idx]))
+    runs = runs[:max_runs]
+    if not runs:
+        return None, None
+    n_img = 4
+    fig, axes = plt.subplots(2 * len(runs), max_steps * n_img // 2, squeeze=False,
+                             figsize=(1.3 * max_steps * n_img // 2, 1.45 * 2 * len(runs)))
+    for a in axes.ravel():
+        a.axis("off")
+    for i, (name, files) in enumerate(runs):
+        for j, f in enumerate(files):
+            s = np.load(f)
+            for k in range(min(n_img // 2, len(s["frames"]))):
+                col = j * (n_img // 2) + k
+                axes[2 * i, col].imshow(s["frames"][k], cmap="gray", vmin=0, vmax=255)
+                axes[2 * i + 1, col].imshow(s["recon"][k], cmap="gray", vmin=0, vmax=255)
+                if k == 0:
+                    axes[2 * i, col].set_title(f"{int(s['step']):,} steps", fontsize=7)
+        axes[2 * i, 0].text(-5, 42, f"{name}\nframe", fontsize=6, ha="right", va="center")
+        axes[2 * i + 1, 0].text(-5, 42, "recon", fontsize=6, ha="right", va="center")
+    fig.suptitle("Frames (upper row) and AE reconstructions (lower row) — Figs. 6.1/6.2", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "fig_reconstructions.png", dpi=100)
+    plt.close(fig)
+    # predictions: the newest sample of each run, frame + predicted next frame per action
+    fig, axes = plt.subplots(len(runs), 1 + max(len(np.load(f[-1])["pred_next"]) for _, f in runs),
+                             squeeze=False, figsize=(12, 1.6 * len(runs)))
+    for a in axes.ravel():
+        a.axis("off")
+    for i, (name, files) in enumerate(runs):
+        s = np.load(files[-1])
+        axes[i, 0].imshow(s["pred_frame"][0], cmap="gray", vmin=0, vmax=255)
+        axes[i, 0].set_title(f"{name}\nx_t @ {int(s['step']):,}", fontsize=6)
+        for a_idx, img in enumerate(s["pred_next"]):
+            axes[i, 1 + a_idx].imshow(img, cmap="gray", vmin=0, vmax=255)
+            axes[i, 1 + a_idx].set_title(f"a={a_idx}", fontsize=6)
+    fig.suptitle("DDM: predicted next frame for every action (decoded z_t + dz) — Figs. 6.3-6.5",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "fig_predictions.png", dpi=100)
+    plt.close(fig)
+    return "fig_reconstructions.png", "fig_predictions.png"
+
+
+def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
+    rows = []
+    for v in variants:
+        sps, cpu = [], []
+        for d in done[done["variant"] == v]["dir"]:
+            s = load_metric(d, "perf/sps")
+            if len(s) > 1:
+                sps.append(s.iloc[1:].mean())  # the first window holds start-up
+            c = load_metric(d, "perf/cpu_percent")
+            if len(c):
+                cpu.append(c.mean())
+        if sps:
+            rows.append({"variant": v, "steps_per_s": np.mean(sps), "cpu_percent": np.mean(cpu)})
+    if not rows:
+        return None, None
+    t = pd.DataFrame(rows).set_index("variant")
+    if BASELINE in t.index:
+        t["slowdown_vs_PAAC"] = t.loc[BASELINE, "steps_per_s"] / t["steps_per_s"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.4))
+    a1.bar(t.index, t["steps_per_s"], color="tab:blue")
+    a1.set_ylabel("agent steps / s")
+    a1.set_title("Throughput per setting (Fig. 6.10)")
+    for v in variants:
+        for d in done[done["variant"] == v]["dir"][:1]:
+            c = load_metric(d, "perf/cpu_percent")
+            a2.plot(c.index, c.values, lw=1, label=v)
+    a2.set_title("Process CPU utilisation [%] (Fig. 6.11)")
+    a2.set_xlabel("agent steps")
+    a2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "fig_timing.png", dpi=100)
+    plt.close(fig)
+    return t, "fig_timing.png"
+
+
+def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> Path:
+    cfg = study.data.get("report", {})
+    window = int(cfg.get("smoothing_episodes", 50))
+    thesis = study.data.get("thesis", {})
+    axes = [c[len("axis."):] for c in runs.columns if c.startswith("axis.")]
+    runs = runs.assign(game=runs["cfg.game"], seed=runs["cfg.seed"], name=runs["run"],
+                       variant=[_variant(r, axes) for _, r in runs.iterrows()])
+    if "res.eval_mean" not in runs:
+        runs["res.eval_mean"] = np.nan
+    done = runs[runs["status"] == "COMPLETED"]
+    games = list(dict.fromkeys(runs["game"]))
+    variants = list(dict.fromkeys(runs["variant"]))
+    steps = sorted(set(runs["cfg.total_steps"]))
+    text = [header(study, scale, runs, problems, ", ".join(f"{s:,}" for s in steps) + " agent steps")]
+
+    listing = runs.set_index("run")[["status", "game", "variant", "seed", "cfg.total_steps",
+                                     "res.eval_mean"] + (["res.mean_return_last_100"]
+                                                         if "res.mean_return_last_100" in runs else [])]
+    write_table(listing, out / "runs.csv")
+    text += ["## Runs", "", md_table(listing), ""]
+
+    fig = _learning_curves(done, games, variants, window, out, study.title)
+    if fig:
+        text += ["## Learning curves (Figs. 6.6, 6.9)", "",
+                 f"Moving average of the raw episode return over {window} episodes; mean over "
+                 "seeds, band = min..max of seeds; dotted = the thesis's random score.", "",
+                 f"![learning curves]({fig})", ""]
+    aucs = _auc_tables(done, games, variants, window, thesis)
+    if aucs:
+        table, summary = aucs
+        write_table(table, out / "auc_ratio_per_game.csv")
+        write_table(summary, out / "table_6_1_auc.csv")
+        text += ["## Table 6.1: AUC / PAAC AUC", "",
+                 "AUC of each bonus's reward curve over steps (trapezoid), divided by the PAAC run "
+                 "of the same game and seed, averaged over seeds. This table uses the "
+                 "random-score-shifted curves (return - random score), which keep the ratio "
+                 "meaningful for negative returns (Pong); the unshifted ratio is in the per-run "
+                 "data. The thesis's values sit beside ours.", "",
+                 md_table(summary), "", "Per game:", "", md_table(table), ""]
+        fig, ax = plt.subplots(figsize=(6.5, 3.2))
+        table.plot.bar(ax=ax)
+        ax.axhline(1.0, color="black", lw=0.8)
+        ax.set_ylabel("AUC / PAAC AUC")
+        ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
+        fig.tight_layout()
+        fig.savefig(out / "fig_6_7_auc.png", dpi=100)
+        plt.close(fig)
+        text += ["![AUC bars](fig_6_7_auc.png)", ""]
+    scores = _scores(done, runs, games, variants, thesis)
+    write_table(scores, out / "table_6_2_scores.csv")
+    text += ["## Table 6.2: final scores", "",
+             "Mean raw return of each run's final evaluation (stochastic policy, no-op starts); "
+             "'best' is the best seed, as the thesis reports, beside the mean over seeds with a "
+             "95% t-interval.", "", md_table(scores), ""]
+    agg = _iqm(done, games, variants)
+    if agg is not None:
+        write_table(agg, out / "aggregate_iqm.csv")
+        text += ["## Aggregate across games (IQM)", "",
+                 "Interquartile mean of PAAC-normalised final scores, (score - random) / "
+                 "(PAAC - random), with a 95% stratified bootstrap interval (scipy, seed 0; "
+                 "Agarwal et al. 2021). The thesis has no such aggregate.", "", md_table(agg), ""]
+    fig = _ddm_losses(done, out)
+    if fig:
+        text += ["## DDM training losses (Fig. 6.8)", "", f"![DDM losses]({fig})", ""]
+    rec, pred = _samples(done, out)
+    if rec:
+        text += ["## Reconstructions (Figs. 6.1, 6.2)", "", f"![reconstructions]({rec})", "",
+                 "## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
+    timing, fig = _timing(done, variants, thesis, out)
+    if timing is not None:
+        write_table(timing, out / "timing.csv")
+        text += ["## Timing (Figs. 6.10, 6.11)", ""]
+        if "slowdown_vs_PAAC" in timing:
+            others = timing.drop(BASELINE, errors="ignore")["slowdown_vs_PAAC"]
+            text += [f"Mean slowdown of MB-PAAC vs PAAC here: {others.mean():.2f}x "
+                     f"(thesis, GTX 980: {thesis.get('slowdown_mean', 4.16)}x).", ""]
+        text += [md_table(timing), "", f"![timing]({fig})", ""]
+    (out / "README.md").write_text("\n".join(text))
+    return out / "README.md"

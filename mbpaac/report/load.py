@@ -20,7 +20,8 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
         run_dir = Path(results) / study.name / scale / spec.dirname
         status, problem = run_status(run_dir)
         row = {"run": spec.name, "key": spec.key, "dir": str(run_dir), "status": status,
-               **{f"cfg.{k}": v for k, v in spec.config.items()}}
+               **{f"cfg.{k}": v for k, v in spec.config.items()},
+               **{f"axis.{k}": v for k, v in spec.labels.items()}}
         if problem:
             problems.append(problem)
         elif status == "MISSING":
@@ -35,6 +36,12 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
                                 f"{', '.join(diff)}; not counted")
                 row["status"] = "MISMATCH"
             else:
+                metrics = run_dir / "metrics.json"
+                try:
+                    if not json.loads(metrics.read_text() or "{}"):
+                        problems.append(f"{metrics}: empty metrics file (no curves from this run)")
+                except (OSError, json.JSONDecodeError):
+                    problems.append(f"{metrics}: missing or unreadable (no curves from this run)")
                 result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
                 row.update({f"res.{k}": v for k, v in result.items()
                             if not isinstance(v, (list, dict))})

@@ -55,6 +55,7 @@ class RunSpec:
     key: str
     updates: dict = field(hash=False)
     config: dict = field(hash=False, repr=False)
+    labels: dict = field(hash=False, default_factory=dict)  # grid axis -> this run's label
 
     @property
     def dirname(self) -> str:
@@ -175,7 +176,8 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
         except C.ConfigError as e:
             raise StudyError(path, e.key, str(e)) from None
         name = "-".join(label for label, _ in combo)
-        runs.append(RunSpec(study.name, scale, name, C.run_key(cfg), updates, cfg))
+        labels = {axis: label for axis, (label, _) in zip(grid, combo)}
+        runs.append(RunSpec(study.name, scale, name, C.run_key(cfg), updates, cfg, labels))
     keys = [r.key for r in runs]
     if len(set(keys)) != len(keys):
         dup = sorted({r.name for r in runs if keys.count(r.key) > 1})

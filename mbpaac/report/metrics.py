@@ -1,0 +1,83 @@
+"""Report metrics as plain functions on arrays (no plotting). Randomness is passed in.
+
+Shapes: a curve is (steps (K,), values (K,)); scores for the aggregate are a dict
+task -> (num_runs,) array.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy import integrate, stats
+
+
+def moving_average(steps: np.ndarray, returns: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Episode returns in step order -> (steps, trailing mean over `window` episodes)."""
+    order = np.argsort(steps, kind="stable")
+    s, r = np.asarray(steps, float)[order], np.asarray(returns, float)[order]
+    smooth = pd.Series(r).rolling(window, min_periods=1).mean().to_numpy()
+    return s, smooth
+
+
+def on_grid(steps: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """A curve resampled at `grid` (held flat before its first and after its last point)."""
+    return np.interp(grid, steps, values)
+
+
+def auc(steps: np.ndarray, values: np.ndarray, shift: float = 0.0) -> float:
+    """Area under the reward curve over steps (trapezoid), of values - shift."""
+    if len(steps) < 2:
+        return float("nan")
+    return float(integrate.trapezoid(np.asarray(values) - shift, np.asarray(steps)))
+
+
+def normalised_auc(steps, values, base_steps, base_values, shift: float = 0.0,
+                   points: int = 200) -> float:
+    """AUC of a curve divided by the AUC of a baseline curve (thesis Table 6.1), both taken
+    on a common grid spanning the steps both cover. shift = random score gives the
+    random-shifted ratio, which stays meaningful for negative returns (Pong)."""
+    lo = max(np.min(steps), np.min(base_steps))
+    hi = min(np.max(steps), np.max(base_steps))
+    if not hi > lo:
+        return float("nan")
+    grid = np.linspace(lo, hi, points)
+    denom = auc(grid, on_grid(base_steps, base_values, grid), shift)
+    if denom == 0:
+        return float("nan")
+    return auc(grid, on_grid(steps, values, grid), shift) / denom
+
+
+def iqm(x: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50% (scipy's 25%-trimmed mean)."""
+    return float(stats.trim_mean(np.asarray(x, float).ravel(), 0.25))
+
+
+def iqm_with_ci(scores: dict[str, np.ndarray], seed: int = 0, n_resamples: int = 2000,
+                confidence: float = 0.95) -> tuple[float, float, float]:
+    """IQM over all runs of all tasks, with a stratified bootstrap CI (Agarwal et al. 2021):
+    scipy resamples each task's runs separately (one sample per task)."""
+    samples = [np.asarray(v, float) for v in scores.values() if len(v)]
+    point = iqm(np.concatenate(samples))
+    if sum(len(s) for s in samples) < 2 or all(len(s) < 2 for s in samples):
+        return point, float("nan"), float("nan")
+    samples = [s if len(s) > 1 else np.repeat(s, 2) for s in samples]  # a 1-run task is fixed
+    res = stats.bootstrap(samples, lambda *xs: iqm(np.concatenate(xs)), n_resamples=n_resamples,
+                          confidence_level=confidence, method="percentile", vectorized=False,
+                          random_state=np.random.default_rng(seed))
+    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+    """Mean and Student-t interval (nan bounds with fewer than two values)."""
+    x = np.asarray(x, float)
+    m = float(np.mean(x)) if len(x) else float("nan")
+    if len(x) < 2:
+        return m, float("nan"), float("nan")
+    lo, hi = stats.t.interval(confidence, len(x) - 1, loc=m, scale=stats.sem(x))
+    return m, float(lo), float(hi)
+
+
+def normalised_score(score: float, random: float, reference: float) -> float:
+    """(score - random) / (reference - random): 0 = random play, 1 = the reference (PAAC)."""
+    if reference == random:
+        return float("nan")
+    return (score - random) / (reference - random)

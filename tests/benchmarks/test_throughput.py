@@ -1,0 +1,145 @@
+"""Throughput benchmarks (pytest-benchmark), in agent steps per second.
+
+    make bench        # or: pytest tests/benchmarks --benchmark-only
+
+E: AtariVectorEnv alone, random actions. L: the learner alone (t_max forwards of n_envs
+observations + one update of t_max*n_envs, synthetic data). P: end-to-end PAAC. On one machine
+env and learner share the cores, so 1/(1/E + 1/L) is P's ceiling. MB-PAAC: P with each bonus.
+DDM: achieved FLOP/s of the DDM's forward and training work against a bf16 matmul measured in
+the same process. Rates land in each benchmark's extra_info (and the printed table's names).
+"""
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from mbpaac import config as C
+from mbpaac.envs import AtariVec
+from mbpaac.networks import NETWORKS
+from mbpaac.paac import PAAC, n_step_returns
+from mbpaac.train import train
+
+N, T = 32, 5
+RATES: dict[str, float] = {}
+
+
+def _cfg(**kw):
+    return C.resolve({"total_steps": 10**9, "device": "cpu", **kw})
+
+
+def test_E_env_alone(benchmark):
+    env = AtariVec(_cfg(game="Breakout"))
+    env.reset()
+    rng = np.random.default_rng(0)
+    acts = rng.integers(0, env.n_actions, (64, N))
+
+    def steps():
+        for a in acts:
+            env.step(a)
+
+    benchmark.pedantic(steps, rounds=5, warmup_rounds=1)
+    RATES["E"] = 64 * N / benchmark.stats["mean"]
+    benchmark.extra_info["steps_per_s"] = RATES["E"]
+    env.close()
+
+
+def test_L_learner_alone(benchmark):
+    torch.set_num_threads(os.cpu_count())
+    torch.manual_seed(0)
+    net = NETWORKS["nips"](4)
+    learner = PAAC(net, _cfg())
+    obs = torch.randint(0, 255, (T + 1, N, 4, 84, 84), dtype=torch.uint8)
+    rewards = torch.zeros(T, N)
+    dones = torch.zeros(T, N, dtype=torch.bool)
+
+    def rollout_and_update():
+        acts = torch.stack([learner.act(obs[t])[0] for t in range(T)])
+        with torch.no_grad():
+            _, boot = net(obs[T])
+        learner.update(obs[:T], acts, n_step_returns(rewards, dones, boot, 0.99), 0)
+
+    benchmark.pedantic(rollout_and_update, rounds=20, warmup_rounds=2)
+    RATES["L"] = T * N / benchmark.stats["mean"]
+    benchmark.extra_info["steps_per_s"] = RATES["L"]
+
+
+def _run_sps(tmp_path, name, **kw):
+    """Steady-state agent steps/s of a real run (first log window, with start-up, dropped)."""
+    logged = []
+    cfg = _cfg(game="Breakout", total_steps=kw.pop("total_steps", 24_000), log_every=4_000,
+               eval_episodes=0, checkpoint_every=10**8, **kw)
+    train(cfg, tmp_path / name, lambda k, v, s: logged.append((k, v, s)), progress=False)
+    sps = [v for k, v, s in logged if k == "perf/sps"][1:]
+    return float(np.mean(sps))
+
+
+def test_P_end_to_end_paac(benchmark, tmp_path):
+    sps = benchmark.pedantic(lambda: _run_sps(tmp_path, "paac"), rounds=1)
+    RATES["P"] = sps
+    benchmark.extra_info["steps_per_s"] = sps
+    if "E" in RATES and "L" in RATES:
+        ceiling = 1 / (1 / RATES["E"] + 1 / RATES["L"])
+        benchmark.extra_info.update(ceiling=ceiling, ratio=sps / ceiling)
+    print(f"\nE={RATES.get('E', float('nan')):.0f} L={RATES.get('L', float('nan')):.0f} "
+          f"P={sps:.0f} steps/s; P/ceiling="
+          f"{benchmark.extra_info.get('ratio', float('nan')):.2f}")
+
+
+@pytest.mark.parametrize("bonus", ["al", "dl", "du", "bdu"])
+def test_mbpaac_per_bonus(benchmark, tmp_path, bonus):
+    kw = {"heads": 10} if bonus == "bdu" else {}
+    # DDM rounds from the start, so the measured windows hold the steady 1-round-per-5120 mix
+    sps = benchmark.pedantic(lambda: _run_sps(tmp_path, bonus, bonus=bonus, ddm_warmup=0,
+                                              total_steps=20_480, **kw), rounds=1)
+    benchmark.extra_info["steps_per_s"] = sps
+    if "P" in RATES:
+        benchmark.extra_info["slowdown_vs_paac"] = RATES["P"] / sps
+    RATES[bonus] = sps
+    print(f"\n{bonus}: {sps:.0f} steps/s, {RATES.get('P', float('nan')) / sps:.2f}x slower than PAAC")
+
+
+def _flops_and_time(fn, rounds=5):
+    with FlopCounterMode(display=False) as fc:
+        fn()
+    flops = fc.get_total_flops()
+    import time
+    fn()
+    t0 = time.perf_counter()
+    for _ in range(rounds):
+        fn()
+    return flops, (time.perf_counter() - t0) / rounds
+
+
+def test_ddm_achieved_flops_vs_bf16_matmul(benchmark):
+    from mbpaac.ddm.model import CuriosityModel
+    from mbpaac.train import Rollout
+
+    torch.set_num_threads(os.cpu_count())
+    a = torch.randn(2048, 2048, dtype=torch.bfloat16)
+    mm_flops, mm_t = _flops_and_time(lambda: a @ a, rounds=10)
+    peak = mm_flops / mm_t
+    cfg = _cfg(bonus="du")
+    model = CuriosityModel(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
+    roll = Rollout(T, N, torch.device("cpu"))
+    roll.obs.random_(0, 255)
+    model.begin(roll.obs[0])
+    for _ in range(8):
+        model.observe(roll, 0, lambda *x: None)
+    fwd_flops, fwd_t = _flops_and_time(lambda: model.intrinsic_reward(roll, 0, None))
+    cfg_round = {**cfg, "ddm_batches": 5}
+    model.cfg = cfg_round
+    train_flops, train_t = _flops_and_time(lambda: model.train_round(0, lambda *x: None), rounds=2)
+    model.cfg = cfg
+    res = {"bf16_matmul_gflops": peak / 1e9,
+           "bonus_forward_gflops": fwd_flops / fwd_t / 1e9,
+           "ddm_train_gflops": train_flops / train_t / 1e9,
+           "bonus_forward_ms_per_rollout": fwd_t * 1e3,
+           "ddm_train_ms_per_minibatch": train_t / 5 * 1e3}
+    res["forward_frac_of_peak"] = res["bonus_forward_gflops"] / res["bf16_matmul_gflops"]
+    res["train_frac_of_peak"] = res["ddm_train_gflops"] / res["bf16_matmul_gflops"]
+    benchmark.extra_info.update(res)
+    benchmark.pedantic(lambda: model.intrinsic_reward(roll, 0, None), rounds=3)
+    print("\n" + json.dumps({k: round(v, 3) for k, v in res.items()}))

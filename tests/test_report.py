@@ -1,0 +1,132 @@
+"""Report metrics against hand-worked values, and reports built from fabricated results."""
+import json
+import textwrap
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from mbpaac.report import build_report
+from mbpaac.report import metrics as M
+from mbpaac.study.spec import expand, load_study
+
+
+def test_auc_and_normalised_auc_by_hand():
+    s = np.array([0.0, 1.0, 2.0])
+    assert M.auc(s, np.array([0.0, 2.0, 2.0])) == pytest.approx(3.0)  # 1 + 2
+    assert M.auc(s, np.array([1.0, 1.0, 1.0]), shift=1.0) == 0.0
+    # a curve twice the baseline has ratio 2; shifting by the random score changes it
+    base = np.array([1.0, 1.0, 1.0])
+    assert M.normalised_auc(s, 2 * base, s, base) == pytest.approx(2.0)
+    # Pong-like: baseline -20 flat, ours -10 flat, random -21: (11*2)/(1*2) = 11
+    assert M.normalised_auc(s, np.full(3, -10.0), s, np.full(3, -20.0), shift=-21.0) == pytest.approx(11.0)
+    # only the common span counts: ours covers [0, 1] -> both integrated over [0, 1]
+    assert M.normalised_auc(s[:2], np.array([2.0, 2.0]), s, base) == pytest.approx(2.0)
+
+
+def test_moving_average_by_hand():
+    steps, ys = M.moving_average(np.array([3, 1, 2]), np.array([30.0, 10.0, 20.0]), window=2)
+    assert steps.tolist() == [1, 2, 3] and ys.tolist() == [10.0, 15.0, 25.0]
+
+
+def test_iqm_and_interval_against_scipy():
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 100.0])
+    assert M.iqm(x) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert M.iqm(x) == pytest.approx(stats.trim_mean(x, 0.25))
+    scores = {"a": np.array([1.0, 2.0, 3.0, 4.0]), "b": np.array([5.0, 6.0, 7.0, 8.0])}
+    m, lo, hi = M.iqm_with_ci(scores, seed=0)
+    m2, lo2, hi2 = M.iqm_with_ci(scores, seed=0)
+    assert (m, lo, hi) == (m2, lo2, hi2)  # seeded: reproducible
+    assert m == pytest.approx(4.5) and lo < m < hi
+    # stratified: every resample keeps 4 runs of each task, so the IQM never leaves [2.5, 6.5]
+    assert lo >= 2.5 and hi <= 6.5
+
+
+def test_normalised_score():
+    assert M.normalised_score(11.0, 1.0, 21.0) == 0.5
+    assert np.isnan(M.normalised_score(1.0, 0.0, 0.0))
+
+
+STUDY = """
+title = "fabricated"
+thesis_section = "6.4"
+experiment = "atari"
+[grid]
+game = ["Breakout", "Pong"]
+bonus = [ { label = "PAAC", bonus = "none" }, { label = "DU", bonus = "du" } ]
+seed = [0, 1]
+[scales.cpu]
+overrides = { total_steps = 1000 }
+[thesis.final_score]
+Breakout = { Random = 1.7, PAAC = 464.4, DU = 473.4 }
+Pong = { Random = -20.7, PAAC = 20.4, DU = 20.6 }
+"""
+
+
+def fabricate(tmp_path, skip=()):
+    p = tmp_path / "fab.toml"
+    p.write_text(textwrap.dedent(STUDY))
+    st = load_study(str(p))
+    res = tmp_path / "results"
+    for spec in expand(st, "cpu"):
+        if spec.name in skip:
+            continue
+        d = res / st.name / "cpu" / spec.dirname
+        d.mkdir(parents=True)
+        level = (2.0 if spec.labels["bonus"] == "DU" else 1.0) * (1 + spec.config["seed"])
+        steps = list(range(100, 1001, 100))
+        (d / "config.json").write_text(json.dumps(spec.config))
+        (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
+            "eval_mean": 10 * level, "steps": 1000, "device": "cpu"}}))
+        (d / "metrics.json").write_text(json.dumps({"episode/return": {
+            "values": [level] * len(steps), "steps": steps, "timestamps": [""] * len(steps)}}))
+    return st, res
+
+
+def test_report_from_a_fabricated_tree_has_the_expected_cells(tmp_path):
+    st, res = fabricate(tmp_path)
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    text = out.read_text()
+    assert "runs found / expected: 8 / 8" in text and "Warning" in text  # cpu scale warned
+    import pandas as pd
+    scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col=0)
+    # DU runs score 20 (seed 0) and 40 (seed 1): best 40; PAAC best 20
+    assert scores.loc["Breakout", "DU best"] == 40 and scores.loc["Pong", "PAAC best"] == 20
+    assert scores.loc["Breakout", "DU (thesis)"] == 473.4
+    auc = pd.read_csv(out.parent / "auc_ratio_per_game.csv", index_col=0)
+    # Breakout, random 1.7: seed 0 (2-1.7)/(1-1.7) < 0 ... worked per seed then averaged
+    b0 = (2 - 1.7) / (1 - 1.7)
+    b1 = (4 - 1.7) / (2 - 1.7)
+    assert auc.loc["Breakout", "DU"] == pytest.approx((b0 + b1) / 2, rel=1e-3)
+    p0, p1 = (2 + 20.7) / (1 + 20.7), (4 + 20.7) / (2 + 20.7)
+    assert auc.loc["Pong", "DU"] == pytest.approx((p0 + p1) / 2, rel=1e-3)
+    # idempotent: byte-identical tables on a rebuild
+    before = {f.name: f.read_bytes() for f in out.parent.glob("*.csv")}
+    build_report(st, "cpu", res, tmp_path / "reports")
+    assert before == {f.name: f.read_bytes() for f in out.parent.glob("*.csv")}
+
+
+def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
+    st, res = fabricate(tmp_path, skip={"Pong-DU-s0", "Pong-DU-s1"})
+    bad = next((res / st.name / "cpu").glob("Breakout-PAAC-s1-*"))
+    (bad / "metrics.json").write_text("")  # empty metrics file
+    other = next((res / st.name / "cpu").glob("Breakout-DU-s1-*"))
+    cfg = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(json.dumps({**cfg, "lr": 0.5}))  # another config
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    text = out.read_text()
+    assert "runs found / expected: 7 / 8" not in text  # the mismatched one is not counted
+    assert "Pong-DU-s0" in text and "missing" in text
+    assert "stored config differs" in text and str(other) in text
+    assert f"{bad / 'metrics.json'}: empty metrics file" in text
+    import pandas as pd
+    scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col=0)
+    assert pd.isna(scores.loc["Pong", "DU best"])           # a gap, not a zero
+    assert scores.loc["Pong", "DU mean [95% CI]"].startswith("missing")
+
+
+def test_report_of_a_study_with_no_results(tmp_path):
+    p = tmp_path / "fab.toml"
+    p.write_text(textwrap.dedent(STUDY))
+    out = build_report(load_study(str(p)), "cpu", tmp_path / "nothing", tmp_path / "reports")
+    assert "runs found / expected: 0 / 8" in out.read_text()
