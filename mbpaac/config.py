@@ -57,8 +57,9 @@ SCHEMA: dict[str, Key] = {
     "max_episode_frames": Key(108_000, "episode truncation [emulator frames] (30 min)"),
     # --- PAAC (thesis 2.4.3, Appendix B; SPEC "PAAC") ---
     "network": Key("nips", "policy/value network", NETWORKS),
-    "init": Key("torch", "network init: torch = U(+-1/sqrt(fan_in)) as the PAAC/thesis code; "
-                "orthogonal = gain sqrt(2) torso, 0.01 policy, 1 value, zero biases",
+    "init": Key("orthogonal", "policy-net init: orthogonal (gain sqrt 2 torso, 0.01 policy, 1 value, "
+                "zero biases; a departure, see README) or torch = U(+-1/sqrt(fan_in)) as the "
+                "PAAC/thesis code, which stalled at the uniform policy on Breakout",
                 ("torch", "orthogonal")),
     "t_max": Key(5, "rollout length per update [steps per env]"),
     "gamma": Key(0.99, "discount factor"),

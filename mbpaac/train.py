@@ -25,6 +25,8 @@ from mbpaac.paac import PAAC, n_step_returns
 
 CHECKPOINT = "checkpoint.pt"
 LogFn = Callable[[str, float, int], None]
+# Called with the run directory after every checkpoint (the Ray launcher ships it home).
+CHECKPOINT_HOOKS: list[Callable[[Path], None]] = []
 
 
 class TrainingError(RuntimeError):
@@ -181,6 +183,8 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
             "episodes": episodes.state(),
             "ddm": bonus_model.state_dict() if bonus_model is not None else None,
         })
+        for hook in CHECKPOINT_HOOKS:
+            hook(run_dir)
 
     T, N = cfg["t_max"], cfg["n_envs"]
     roll = Rollout(T, N, device)

@@ -151,3 +151,57 @@ def test_corrupt_run_dir_is_reported_and_redone_not_deleted(tmp_path):
     out = launch_local(st.experiment, runs, res, workers=1)
     assert out[runs[0].name] == "COMPLETED"
     assert run_status(d)[0] == "COMPLETED"
+
+
+KILLABLE = """
+title = "killable"
+thesis_section = "none"
+experiment = "atari"
+[base]
+game = "Breakout"
+n_envs = 4
+checkpoint_every = 400
+log_every = 80
+eval_episodes = 1
+eval_max_frames = 500
+[grid]
+seed = [0, 1]
+[scales.smoke]
+overrides = { total_steps = 1600 }
+"""
+
+
+def test_sigkill_mid_study_then_rerun_completes_every_run_once(tmp_path):
+    import signal
+    import time
+
+    import torch
+
+    toml = write(tmp_path, KILLABLE, "killable.toml")
+    res = tmp_path / "results"
+    args = [sys.executable, "-m", "mbpaac.cli", "study", "run", str(toml), "--scale", "smoke",
+            "--workers", "1", "--no-report", "--results", str(res)]
+    env = {**os.environ, "MBPAAC_PROGRESS": "0"}
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    runs = expand(load_study(str(toml)), "smoke")
+    first = run_dir_of(runs[0], res) / "checkpoint.pt"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if first.exists() and torch.load(first, weights_only=False)["step"] >= 400:
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert run_status(run_dir_of(runs[0], res))[0] == "RUNNING"  # died mid-run
+    out = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "2/2 runs COMPLETED" in out.stdout
+    dirs = sorted(p.name for p in (res / "killable" / "smoke").iterdir())
+    assert dirs == sorted(r.dirname for r in runs)  # one directory per run, no duplicates
+    for r in runs:
+        d = run_dir_of(r, res)
+        info = json.loads((d / "run.json").read_text())
+        assert info["status"] == "COMPLETED" and info["result"]["steps"] == 1600
+        steps = json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]
+        assert steps == sorted(set(steps))  # the resumed run logged no window twice

@@ -1,0 +1,116 @@
+"""The `ray` launcher: each run is a Ray task with its CPU/GPU resources.
+
+No shared file system is assumed. The driver alone writes results/: it ships a run's
+directory (if an earlier attempt left one) to the task, the task trains in a scratch
+directory on its node, sends every checkpoint home to a driver-side actor as it is written,
+and returns the finished run directory as a tar archive. A task lost with its node is retried
+(max_retries) and resumes from the last checkpoint that reached the driver.
+"""
+from __future__ import annotations
+
+import io
+import os
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
+from tqdm import tqdm
+
+from mbpaac.study.launch import pending, run_dir_of
+from mbpaac.study.spec import RunSpec
+
+SKIP = ("cout.txt",)
+
+
+def pack(run_dir: Path) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        for f in sorted(Path(run_dir).rglob("*")):
+            if f.is_file() and f.name not in SKIP and not f.name.endswith(".tmp"):
+                tar.add(f, arcname=str(f.relative_to(run_dir)))
+    return buf.getvalue()
+
+
+def unpack(blob: bytes, run_dir: Path) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
+        tar.extractall(run_dir, filter="data")
+
+
+def _remote_run(experiment: str, spec: RunSpec, sink, threads: int) -> tuple[str, bytes]:
+    """Body of the Ray task: train in scratch space, ship checkpoints and the result home."""
+    import ray
+
+    from mbpaac import train as T
+    from mbpaac.study.launch import execute
+
+    blob = ray.get(sink.latest.remote(spec.key))
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = Path(tmp) / spec.dirname
+        if blob:
+            unpack(blob, run_dir)
+        hook = lambda d: ray.get(sink.store.remote(spec.key, pack(d)))  # noqa: E731
+        T.CHECKPOINT_HOOKS.append(hook)
+        try:
+            _, status, _ = execute(experiment, spec, str(run_dir), threads)
+        finally:
+            T.CHECKPOINT_HOOKS.remove(hook)
+        return status, pack(run_dir)
+
+
+def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run: int = 1,
+               gpus_per_run: float = 0, max_retries: int = 3) -> dict[str, str]:
+    import ray
+
+    @ray.remote
+    class CheckpointSink:
+        """Driver-side store of each run's newest checkpointed run directory."""
+
+        def __init__(self, initial: dict[str, bytes]):
+            self.blobs = dict(initial)
+
+        def store(self, key: str, blob: bytes) -> None:
+            self.blobs[key] = blob
+
+        def latest(self, key: str) -> bytes | None:
+            return self.blobs.get(key)
+
+    todo, problems = pending(runs, results)
+    for p in problems:
+        print(f"warning: {p}; treated as not done (left in place)", file=sys.stderr)
+    out = {r.name: "COMPLETED (skipped)" for r in runs if r not in todo}
+    if not todo:
+        return out
+    started_here = not ray.is_initialized()
+    if started_here:
+        address = os.environ.get("RAY_ADDRESS")
+        ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                 **({} if address else {"num_cpus": os.cpu_count()}))
+    try:
+        initial = {s.key: pack(run_dir_of(s, results)) for s in todo
+                   if run_dir_of(s, results).exists()}
+        sink = CheckpointSink.options(num_cpus=0).remote(initial)
+        task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run,
+                          max_retries=max_retries, retry_exceptions=False)(_remote_run)
+        refs = {task.remote(experiment, s, sink, cpus_per_run): s for s in todo}
+        bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study (ray)")
+        remaining = list(refs)
+        while remaining:
+            ready, remaining = ray.wait(remaining, num_returns=1)
+            spec = refs[ready[0]]
+            try:
+                status, blob = ray.get(ready[0])
+                unpack(blob, run_dir_of(spec, results))
+            except Exception as e:  # the task failed for good after its retries
+                status = f"FAILED (ray: {e.__class__.__name__}: {e})"
+                blob = ray.get(sink.latest.remote(spec.key))
+                if blob:  # keep the last checkpoint that reached us, for a later resume
+                    unpack(blob, run_dir_of(spec, results))
+            out[spec.name] = status
+            bar.update(1)
+        bar.close()
+    finally:
+        if started_here:
+            ray.shutdown()
+    return out

@@ -1,0 +1,64 @@
+"""The Ray launcher on a real local Ray cluster, inside a network namespace holding only
+loopback (the cluster must never bind the machine's own address)."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from mbpaac.study.launch import launch_local, run_dir_of
+from mbpaac.study.spec import expand, load_study
+
+STUDY = """
+title = "ray toy"
+thesis_section = "Appendix C"
+experiment = "regression"
+[grid]
+model = [ { label = "relu", name = "relu_mc", passes = 4 }, { label = "boot", name = "boot2", heads = 2, passes = 1, dropout = 0.0 } ]
+seed = [0]
+[scales.smoke]
+overrides = { steps = 40, n_train = 20, n_test = 20, grid_points = 20 }
+"""
+
+
+def _netns_ok() -> bool:
+    if os.geteuid() != 0 or not shutil.which("unshare") or not shutil.which("ip"):
+        return False
+    probe = subprocess.run(["unshare", "--net", "true"], capture_output=True)
+    return probe.returncode == 0
+
+
+def _ray_leftovers() -> str:
+    out = subprocess.run(["pgrep", "-af", "raylet|gcs_server|ray::"], capture_output=True, text=True)
+    return "\n".join(l for l in out.stdout.splitlines() if "pgrep" not in l)
+
+
+@pytest.mark.skipif(not _netns_ok(), reason="needs root and `unshare --net` for a loopback-only "
+                    "network namespace; Ray is never started against the machine's address")
+def test_ray_launcher_runs_a_study_and_matches_the_local_launcher(tmp_path):
+    pytest.importorskip("ray")
+    toml = tmp_path / "raytoy.toml"
+    toml.write_text(textwrap.dedent(STUDY))
+    st = load_study(str(toml))
+    runs = expand(st, "smoke")
+    local = tmp_path / "local"
+    assert all(s == "COMPLETED" for s in launch_local(st.experiment, runs, local, workers=1).values())
+
+    remote = tmp_path / "ray"
+    cmd = (f"ip link set lo up && {sys.executable} -m mbpaac.cli study run {toml} --scale smoke "
+           f"--launcher ray --no-report --results {remote}")
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    out = subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True, text=True,
+                         timeout=300, env={**env, "MBPAAC_PROGRESS": "0"})
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
+    for spec in runs:
+        a, b = run_dir_of(spec, local), run_dir_of(spec, remote)
+        ra, rb = (json.loads((d / "run.json").read_text()) for d in (a, b))
+        assert rb["status"] == "COMPLETED"
+        for key in ("std_inside", "std_gap", "std_outside", "nll", "rmse"):
+            assert ra["result"][key] == pytest.approx(rb["result"][key], rel=1e-6), key
+        assert (b / "samples.npz").exists() and (b / "config.json").exists()
+    assert _ray_leftovers() == "", "Ray processes left behind"
