@@ -34,3 +34,34 @@ def test_mbpaac_trains_and_ddm_losses_fall(tmp_path, bonus, extra):
     s = np.load(samples[-1])
     assert s["frames"].shape[1:] == (84, 84) and s["recon"].shape == s["frames"].shape
     assert s["pred_next"].shape == (4, 84, 84)  # Breakout: one predicted frame per action
+
+
+def test_nan_in_a_ddm_loss_fails_the_run_naming_step_and_quantity(tmp_path, monkeypatch):
+    from mbpaac.ddm.autoencoders import CD
+    from mbpaac.paac import PAAC
+
+    real = CD.per_sample_loss
+    updates = []
+    monkeypatch.setattr(PAAC, "update", lambda self, *a: updates.append(a[-1]) or {
+        "loss": 0.0, "policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "lr": 0.0,
+        "grad_norm": 0.0})
+    monkeypatch.setattr(CD, "per_sample_loss", lambda self, *a, **k: (
+        real(self, *a, **k)[0] * float("nan"), real(self, *a, **k)[1]))
+    with pytest.raises(Exception, match="non-finite AE loss at step 320"):
+        run_training({**SMOKE, "bonus": "du"}, tmp_path / "nan")
+    run = json.loads((tmp_path / "nan" / "run.json").read_text())
+    assert run["status"] == "FAILED" and "AE loss at step 320" in "".join(run["fail_trace"])
+    assert max(updates) <= 320  # no policy update after the failing round
+
+
+def test_nan_bonus_never_reaches_the_policy_update(tmp_path, monkeypatch):
+    from mbpaac.ddm import bonuses
+    from mbpaac.paac import PAAC
+
+    updates = []
+    real_update = PAAC.update
+    monkeypatch.setattr(PAAC, "update", lambda self, *a: updates.append(a[-1]) or real_update(self, *a))
+    monkeypatch.setattr(bonuses, "uncertainty_bonus", lambda mc, scale=1.0: mc.float().std(0).mean((0, 2)) * float("inf"))
+    with pytest.raises(Exception, match="non-finite DU bonus at step 20"):
+        run_training({**SMOKE, "bonus": "du"}, tmp_path / "inf")
+    assert updates == []  # failed on the first rollout, before any policy update
