@@ -57,9 +57,8 @@ SCHEMA: dict[str, Key] = {
     "max_episode_frames": Key(108_000, "episode truncation [emulator frames] (30 min)"),
     # --- PAAC (thesis 2.4.3, Appendix B; SPEC "PAAC") ---
     "network": Key("nips", "policy/value network", NETWORKS),
-    "init": Key("orthogonal", "policy-net init: orthogonal (gain sqrt 2 torso, 0.01 policy, 1 value, "
-                "zero biases; a departure, see README) or torch = U(+-1/sqrt(fan_in)) as the "
-                "PAAC/thesis code, which stalled at the uniform policy on Breakout",
+    "init": Key("torch", "policy-net init: torch = U(+-1/sqrt(fan_in)) as the PAAC/thesis code; "
+                "orthogonal = gain sqrt 2 torso, 0.01 policy, 1 value, zero biases (A2C practice)",
                 ("torch", "orthogonal")),
     "t_max": Key(5, "rollout length per update [steps per env]"),
     "gamma": Key(0.99, "discount factor"),
@@ -206,10 +205,16 @@ def validate(cfg: dict) -> None:
         raise ConfigError("device", f"{dev!r}; allowed: auto, cpu, cuda, cuda:N")
 
 
+# How a run executes, not what it computes: left out of its identity (the launcher sets them).
+RUNTIME_KEYS = ("torch_threads", "env_threads")
+
+
 def run_key(cfg: dict) -> str:
-    """A stable 10-hex-digit hash of a full resolved config (same across processes)."""
+    """A stable 10-hex-digit hash of a full resolved config (same across processes),
+    RUNTIME_KEYS excluded."""
     import hashlib
     import json
 
-    blob = json.dumps({k: cfg[k] for k in sorted(cfg)}, sort_keys=True, default=str)
+    blob = json.dumps({k: cfg[k] for k in sorted(cfg) if k not in RUNTIME_KEYS},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:10]

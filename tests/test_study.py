@@ -205,3 +205,12 @@ def test_sigkill_mid_study_then_rerun_completes_every_run_once(tmp_path):
         assert info["status"] == "COMPLETED" and info["result"]["steps"] == 1600
         steps = json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]
         assert steps == sorted(set(steps))  # the resumed run logged no window twice
+
+
+def test_thread_settings_do_not_change_a_runs_identity():
+    from mbpaac import config as C
+
+    a = C.resolve({"game": "Pong"})
+    b = C.resolve({"game": "Pong", "torch_threads": 1, "env_threads": 1})
+    assert C.run_key(a) == C.run_key(b)
+    assert C.run_key(a) != C.run_key(C.resolve({"game": "Pong", "seed": 1}))
