@@ -30,7 +30,10 @@ class RunDirObserver(FileStorageObserver):
 
         path = os.path.join(self.dir, filename)
         with open(path + ".tmp", "w") as f:
-            json.dump(flatten(obj), f, sort_keys=True, indent=2)
+            if filename == "metrics.json":  # the big one: compact
+                json.dump(flatten(obj), f, sort_keys=True, separators=(",", ":"))
+            else:
+                json.dump(flatten(obj), f, sort_keys=True, indent=2)
             f.flush()
             os.fsync(f.fileno())
         os.replace(path + ".tmp", path)
