@@ -46,7 +46,7 @@ def _fmt_ci(m, lo, hi) -> str:
 def _learning_curves(done, games, variants, window, out, title) -> str | None:
     if done.empty:
         return None
-    fig, axes = plt.subplots(1, len(games), figsize=(4.2 * len(games), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(games), figsize=(max(6.0, 4.2 * len(games)), 3.6), squeeze=False)
     for ax, game in zip(axes[0], games):
         for v in variants:
             rows = done[(done["game"] == game) & (done["variant"] == v)]
