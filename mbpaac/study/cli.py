@@ -7,8 +7,9 @@ from pathlib import Path
 
 from mbpaac.study.spec import StudyError, expand, list_studies, load_study
 
-# Rough agent steps per second on a 2-core CPU (measured: see README), for `study show`.
-CPU_SPS = {"none": 1150, "al": 450, "dl": 420, "du": 400, "bdu": 350}
+# Agent steps per second on the 2-core dev CPU, for `study show` estimates: PAAC and DU
+# measured (results/foundation/cpu), the other bonuses scaled from DU by their extra work.
+CPU_SPS = {"none": 1150, "al": 240, "dl": 270, "du": 260, "bdu": 230}
 
 
 def estimate_seconds(experiment: str, cfg: dict) -> float:
