@@ -148,6 +148,7 @@ def evaluate(net: torch.nn.Module, cfg: dict, device: torch.device, seed: int) -
 def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
     """Train one run to cfg['total_steps'], resuming from run_dir/checkpoint.pt if present."""
     run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
         torch.set_num_threads(cfg["torch_threads"] or os.cpu_count() or 1)

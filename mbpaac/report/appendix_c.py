@@ -74,8 +74,11 @@ def _claims(per_seed: pd.DataFrame) -> list[str]:
             for region in ("gap", "outside"):
                 va, vb = val(a, f"std_{region}"), val(b, f"std_{region}")
                 n = int((va > vb).sum())
-                lines.append(f"{text} ({region}): {va.mean():.3f} vs {vb.mean():.3f}; larger in "
-                             f"{n}/{len(va)} seeds -> {'supported' if n > len(va) / 2 else 'not supported'}.")
+                more_seeds, more_mean = n > len(va) / 2, va.mean() > vb.mean()
+                verdict = ("supported" if more_seeds and more_mean else
+                           "not supported" if not (more_seeds or more_mean) else "mixed")
+                lines.append(f"{text} ({region}): mean {va.mean():.3f} vs {vb.mean():.3f}; larger "
+                             f"in {n}/{len(va)} seeds -> {verdict}.")
         except KeyError:
             lines.append(f"{text}: runs missing, not checked.")
     try:

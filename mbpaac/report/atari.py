@@ -108,7 +108,7 @@ def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, pd
         summary[f"{v} (thesis)"] = [ref.get("all_games", {}).get(v, np.nan),
                                     ref.get("without_montezuma", {}).get(v, np.nan)]
     summary.index.name = "games"
-    return table, summary
+    return table, summary, per.set_index(["game", "variant", "seed"])
 
 
 def _scores(done, runs, games, variants, thesis) -> pd.DataFrame:
@@ -297,15 +297,16 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                  f"![learning curves]({fig})", ""]
     aucs = _auc_tables(done, games, variants, window, thesis)
     if aucs:
-        table, summary = aucs
+        table, summary, per_run = aucs
         write_table(table, out / "auc_ratio_per_game.csv")
+        write_table(per_run, out / "auc_per_run.csv")
         write_table(summary, out / "table_6_1_auc.csv")
         text += ["## Table 6.1: AUC / PAAC AUC", "",
                  "AUC of each bonus's reward curve over steps (trapezoid), divided by the PAAC run "
                  "of the same game and seed, averaged over seeds. This table uses the "
                  "random-score-shifted curves (return - random score), which keep the ratio "
-                 "meaningful for negative returns (Pong); the unshifted ratio is in the per-run "
-                 "data. The thesis's values sit beside ours.", "",
+                 "meaningful for negative returns (Pong); both ratios per run are in "
+                 "auc_per_run.csv. The thesis's values sit beside ours.", "",
                  md_table(summary), "", "Per game:", "", md_table(table), ""]
         fig, ax = plt.subplots(figsize=(6.5, 3.2))
         table.plot.bar(ax=ax)
