@@ -9,7 +9,6 @@ same config in the same directory again resumes from the checkpoint.
 """
 from __future__ import annotations
 
-import json
 import os
 import platform
 import warnings

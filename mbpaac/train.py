@@ -219,7 +219,7 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
                 _, bootstrap = net(roll.obs[T])
             returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
             stats = learner.update(roll.obs[:T], roll.actions, returns, step)
-            if not math.isfinite(stats["loss"]):  # noqa: SIM102
+            if not math.isfinite(stats["loss"]):
                 raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {step}")
             if bonus_model is not None:
                 bonus_model.observe(roll, step, log)

@@ -10,6 +10,26 @@ TINY = dict(game="Breakout", n_envs=4, total_steps=400, log_every=40, checkpoint
             env_threads=1)
 
 
+# A two-run Appendix C study small enough to run in seconds (local and Ray launcher tests).
+TINY_REGRESSION = """
+title = "tiny regression"
+thesis_section = "Appendix C"
+experiment = "regression"
+[grid]
+model = [ { label = "relu", name = "relu_mc", passes = 4 }, { label = "boot", name = "boot2", heads = 2, passes = 1, dropout = 0.0 } ]
+seed = [0]
+[scales.smoke]
+overrides = { steps = 30, n_train = 20, n_test = 20, grid_points = 20 }
+"""
+
+
+@pytest.fixture
+def tiny_regression_study(tmp_path):
+    path = tmp_path / "tiny_regression.toml"
+    path.write_text(TINY_REGRESSION)
+    return path
+
+
 @pytest.fixture
 def tiny():
     return dict(TINY)

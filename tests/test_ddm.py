@@ -1,6 +1,4 @@
 """DDM pieces against hand-computed values: attention, AEs, TPM/bonuses, replay, alignment."""
-import math
-
 import numpy as np
 import pytest
 import torch

@@ -23,7 +23,7 @@ def test_same_seed_same_first_1000_steps(tmp_path, tiny):
     cfg = {**tiny, "total_steps": 1000, "log_every": 20, "eval_episodes": 0}
     a = run_training(cfg, tmp_path / "a")
     b = run_training(cfg, tmp_path / "b")
-    c = run_training({**cfg, "seed": 1}, tmp_path / "c")
+    run_training({**cfg, "seed": 1}, tmp_path / "c")
     assert a.status == b.status == "COMPLETED"
     ma, mb, mc = (_metrics(tmp_path / x) for x in "abc")
     assert ma["losses/policy_loss"][0][-1] >= 1000
@@ -83,7 +83,7 @@ def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):
     assert 800 <= killed_at < 4000
     out = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert f"resumed from" in out.stdout + out.stderr
+    assert "resumed from" in out.stdout + out.stderr
     run = json.loads((d / "run.json").read_text())
     assert run["status"] == "COMPLETED" and run["result"]["steps"] == 4000
     steps = json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]

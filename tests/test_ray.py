@@ -5,23 +5,12 @@ import os
 import shutil
 import subprocess
 import sys
-import textwrap
 
 import pytest
 
 from mbpaac.study.launch import launch_local, run_dir_of
 from mbpaac.study.spec import expand, load_study
 
-STUDY = """
-title = "ray toy"
-thesis_section = "Appendix C"
-experiment = "regression"
-[grid]
-model = [ { label = "relu", name = "relu_mc", passes = 4 }, { label = "boot", name = "boot2", heads = 2, passes = 1, dropout = 0.0 } ]
-seed = [0]
-[scales.smoke]
-overrides = { steps = 40, n_train = 20, n_test = 20, grid_points = 20 }
-"""
 
 
 def _netns_ok() -> bool:
@@ -38,10 +27,9 @@ def _ray_leftovers() -> str:
 
 @pytest.mark.skipif(not _netns_ok(), reason="needs root and `unshare --net` for a loopback-only "
                     "network namespace; Ray is never started against the machine's address")
-def test_ray_launcher_runs_a_study_and_matches_the_local_launcher(tmp_path):
+def test_ray_launcher_runs_a_study_and_matches_the_local_launcher(tmp_path, tiny_regression_study):
     pytest.importorskip("ray")
-    toml = tmp_path / "raytoy.toml"
-    toml.write_text(textwrap.dedent(STUDY))
+    toml = tiny_regression_study
     st = load_study(str(toml))
     runs = expand(st, "smoke")
     local = tmp_path / "local"

@@ -4,7 +4,6 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 
@@ -112,20 +111,10 @@ def test_cli_bad_study_exits_2_and_writes_nothing(tmp_path):
     assert not (tmp_path / "res").exists()
 
 
-REGRESSION = """
-title = "tiny regression"
-thesis_section = "Appendix C"
-experiment = "regression"
-[grid]
-model = [ { label = "relu", name = "relu_mc", passes = 4 }, { label = "boot", name = "boot2", heads = 2, passes = 1, dropout = 0.0 } ]
-seed = [0]
-[scales.smoke]
-overrides = { steps = 30, n_train = 20, n_test = 20, grid_points = 20 }
-"""
 
 
-def test_study_run_twice_does_no_work_the_second_time(tmp_path):
-    st = load_study(str(write(tmp_path, REGRESSION, "reg.toml")))
+def test_study_run_twice_does_no_work_the_second_time(tmp_path, tiny_regression_study):
+    st = load_study(str(tiny_regression_study))
     runs = expand(st, "smoke")
     res = tmp_path / "results"
     first = launch_local(st.experiment, runs, res, workers=1)
@@ -136,8 +125,8 @@ def test_study_run_twice_does_no_work_the_second_time(tmp_path):
     assert stamps == {r.name: (run_dir_of(r, res) / "run.json").stat().st_mtime_ns for r in runs}
 
 
-def test_corrupt_run_dir_is_reported_and_redone_not_deleted(tmp_path):
-    st = load_study(str(write(tmp_path, REGRESSION, "reg.toml")))
+def test_corrupt_run_dir_is_reported_and_redone_not_deleted(tmp_path, tiny_regression_study):
+    st = load_study(str(tiny_regression_study))
     runs = expand(st, "smoke")
     res = tmp_path / "results"
     launch_local(st.experiment, runs, res, workers=1)

@@ -10,7 +10,6 @@ and its latents z_{T-1}, z_T are carried over as z_{-1}, z_0 of the next rollout
 from __future__ import annotations
 
 import contextlib
-import math
 from pathlib import Path
 
 import numpy as np

@@ -7,7 +7,6 @@ an episode start.
 """
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 
@@ -44,9 +43,8 @@ class FrameReplay:
         r = torch.arange(self.rows, device=self.first.device)
         age = (self.head - 1 - r) % self.rows            # 0 = newest row
         ok = (age >= 1) & (age <= self.count - 2)         # t+1 and t-1 exist in the ring
-        nxt, prv = (r + 1) % self.rows, (r - 1) % self.rows
-        return (ok[:, None] & self.has_action & ~self.first & ~self.first[nxt]
-                & torch.ones_like(self.first[prv]))
+        nxt = (r + 1) % self.rows
+        return ok[:, None] & self.has_action & ~self.first & ~self.first[nxt]
 
     def sample(self, batch: int, generator: torch.Generator | None = None):
         """(x_prev, x, a, x_next): frames (B, 1, 84, 84) uint8 and actions (B,) long."""

@@ -25,6 +25,12 @@ from mbpaac.report.load import load_metric  # noqa: E402
 BASELINE = "PAAC"
 
 
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def _variant(row: pd.Series, axes: list[str]) -> str:
     parts = [str(row[f"axis.{a}"]) for a in axes if a not in ("game", "seed")]
     return "-".join(parts) or "run"
@@ -67,9 +73,7 @@ def _learning_curves(done, games, variants, window, out, title) -> str | None:
     axes[0][0].set_ylabel(f"raw return (moving avg, {window} ep.)")
     axes[0][-1].legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(out / "fig_learning_curves.png", dpi=100)
-    plt.close(fig)
+    _save(fig, out / "fig_learning_curves.png")
     return "fig_learning_curves.png"
 
 
@@ -177,9 +181,7 @@ def _ddm_losses(done, out) -> str | None:
         a.set_xlabel("agent steps")
         a.set_yscale("log")
     a2.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out / "fig_ddm_losses.png", dpi=100)
-    plt.close(fig)
+    _save(fig, out / "fig_ddm_losses.png")
     return "fig_ddm_losses.png"
 
 
@@ -210,9 +212,7 @@ def _samples(done, out, max_runs=6, max_steps=4) -> tuple[str | None, str | None
         axes[2 * i, 0].text(-5, 42, f"{name}\nframe", fontsize=6, ha="right", va="center")
         axes[2 * i + 1, 0].text(-5, 42, "recon", fontsize=6, ha="right", va="center")
     fig.suptitle("Frames (upper row) and AE reconstructions (lower row) — Figs. 6.1/6.2", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "fig_reconstructions.png", dpi=100)
-    plt.close(fig)
+    _save(fig, out / "fig_reconstructions.png")
     # predictions: the newest sample of each run, frame + predicted next frame per action
     fig, axes = plt.subplots(len(runs), 1 + max(len(np.load(f[-1])["pred_next"]) for _, f in runs),
                              squeeze=False, figsize=(12, 1.6 * len(runs)))
@@ -227,9 +227,7 @@ def _samples(done, out, max_runs=6, max_steps=4) -> tuple[str | None, str | None
             axes[i, 1 + a_idx].set_title(f"a={a_idx}", fontsize=6)
     fig.suptitle("DDM: predicted next frame for every action (decoded z_t + dz) — Figs. 6.3-6.5",
                  fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "fig_predictions.png", dpi=100)
-    plt.close(fig)
+    _save(fig, out / "fig_predictions.png")
     return "fig_reconstructions.png", "fig_predictions.png"
 
 
@@ -262,9 +260,7 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
     a2.set_title("Process CPU utilisation [%] (Fig. 6.11)")
     a2.set_xlabel("agent steps")
     a2.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "fig_timing.png", dpi=100)
-    plt.close(fig)
+    _save(fig, out / "fig_timing.png")
     return t, "fig_timing.png"
 
 
@@ -313,9 +309,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
         ax.axhline(1.0, color="black", lw=0.8)
         ax.set_ylabel("AUC / PAAC AUC")
         ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
-        fig.tight_layout()
-        fig.savefig(out / "fig_6_7_auc.png", dpi=100)
-        plt.close(fig)
+        _save(fig, out / "fig_6_7_auc.png")
         text += ["![AUC bars](fig_6_7_auc.png)", ""]
     scores = _scores(done, runs, games, variants, thesis)
     write_table(scores, out / "table_6_2_scores.csv")

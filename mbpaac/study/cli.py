@@ -1,7 +1,6 @@
 """`mbpaac study list | show | run` and `mbpaac report`: thin wrappers over the study layer."""
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -45,7 +44,7 @@ def cmd_show(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from mbpaac.study.launch import launch_local, pending, RESULTS
+    from mbpaac.study.launch import launch_local
 
     st = load_study(args.study)
     runs = expand(st, args.scale)
