@@ -29,6 +29,31 @@ LogFn = Callable[[str, float, int], None]
 CHECKPOINT_HOOKS: list[Callable[[Path], None]] = []
 
 
+class PhaseClock:
+    """Wall time of each phase of the loop, logged as a fraction of the log window
+    (`perf/frac_<phase>`): where the time goes, per run. On CUDA these are host times; the
+    loss and bonus read-backs synchronise every rollout, so they stay close to device time."""
+
+    PHASES = ("act", "env", "bonus", "learn", "ddm", "other")  # other: logs, checkpoints
+
+    def __init__(self):
+        self.spent = dict.fromkeys(self.PHASES, 0.0)
+        self.last = time.perf_counter()
+
+    def lap(self, phase: str) -> None:
+        now = time.perf_counter()
+        self.spent[phase] += now - self.last
+        self.last = now
+
+    def flush(self, log: LogFn, step: int, now: float, window_s: float) -> None:
+        """Log the window that ends at `now` (the same clock reading as the window's sps)."""
+        self.spent["other"] += now - self.last
+        self.last = now
+        for phase, spent in self.spent.items():
+            log(f"perf/frac_{phase}", spent / window_s, step)
+        self.spent = dict.fromkeys(self.PHASES, 0.0)
+
+
 class TrainingError(RuntimeError):
     """The run cannot go on (e.g. a non-finite loss); the message names step and quantity."""
 
@@ -201,10 +226,12 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
     bar = tqdm(total=cfg["total_steps"], initial=step, disable=not progress, unit="step",
                unit_scale=True, dynamic_ncols=True, mininterval=2.0)
     stats: dict[str, float] = {}
+    clock = PhaseClock()
     try:
         while step < cfg["total_steps"]:
             for t in range(T):
                 actions, _ = learner.act(roll.obs[t])
+                clock.lap("act")
                 obs, reward, done = envs.step(actions.cpu().numpy())
                 roll.actions[t] = actions
                 roll.obs[t + 1] = torch.from_numpy(obs)
@@ -212,23 +239,28 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
                 roll.dones[t] = torch.from_numpy(done)
                 step += N
                 episodes.add(step, envs.pop_finished())
+                clock.lap("env")
             rewards = roll.rewards if cfg["extrinsic"] else torch.zeros_like(roll.rewards)
             if bonus_model is not None:
                 rewards = rewards + bonus_model.intrinsic_reward(roll, step, log)
+                clock.lap("bonus")
             with torch.no_grad():
                 _, bootstrap = net(roll.obs[T])
             returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
             stats = learner.update(roll.obs[:T], roll.actions, returns, step)
             if not math.isfinite(stats["loss"]):
                 raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {step}")
+            clock.lap("learn")
             if bonus_model is not None:
-                bonus_model.observe(roll, step, log)
+                bonus_model.observe(roll, step, log)  # replay + the DDM's training rounds
+                clock.lap("ddm")
             roll.obs[0] = roll.obs[T]
             bar.update(T * N)
 
             if step >= next_log:
                 now = time.perf_counter()
                 sps = (step - window_step) / (now - window_t)
+                clock.flush(log, step, now, now - window_t)
                 window_t, window_step = now, step
                 for k in ("policy_loss", "value_loss", "entropy", "lr", "grad_norm"):
                     log(f"losses/{k}" if "loss" in k else f"charts/{k}", stats[k], step)
@@ -243,6 +275,7 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
             if step >= next_ckpt:
                 checkpoint()
                 next_ckpt += cfg["checkpoint_every"]
+            clock.lap("other")
         episodes.flush(log, step)
         checkpoint()
     finally:

@@ -45,6 +45,9 @@ def test_run_directory_is_a_sacred_run(tmp_path, tiny):
     assert "torch" in extra["provenance"]["packages"]
     assert (d / CHECKPOINT).exists()
     assert run.result["device"] == "cpu"
+    m = json.loads((d / "metrics.json").read_text())
+    assert m["perf/frac_bonus"]["values"][0] == m["perf/frac_ddm"]["values"][0] == 0.0  # PAAC
+    assert m["perf/frac_env"]["values"][0] > 0 and m["perf/frac_learn"]["values"][0] > 0
 
 
 def test_checkpoint_then_resume_restores_state(tmp_path, tiny):

@@ -29,6 +29,12 @@ def test_mbpaac_trains_and_ddm_losses_fall(tmp_path, bonus, extra):
     assert m["ddm/beta"]["values"][0] > m["ddm/beta"]["values"][-1]
     if bonus == "bdu":
         assert any(k.startswith("ddm/tpm_loss_head") for k in m)
+    frac = {k[len("perf/frac_"):]: np.array(v["values"]) for k, v in m.items()
+            if k.startswith("perf/frac_")}
+    assert set(frac) == {"act", "env", "bonus", "learn", "ddm", "other"}
+    total = sum(frac.values())
+    assert np.all(total <= 1.0 + 1e-6) and np.all(total[1:] > 0.8), total  # the phases cover the loop
+    assert frac["bonus"].mean() > 0 and frac["ddm"].max() > 0  # the DDM's time is counted
     samples = sorted((d / "samples").glob("step_*.npz"))
     assert samples
     s = np.load(samples[-1])

@@ -21,6 +21,9 @@ from mbpaac.config import RANDOM_SCORES  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.common import header, md_table, write_table  # noqa: E402
 from mbpaac.report.load import load_metric  # noqa: E402
+from mbpaac.train import PhaseClock  # noqa: E402
+
+PHASES = PhaseClock.PHASES
 
 BASELINE = "PAAC"
 
@@ -234,7 +237,7 @@ def _samples(done, out, max_runs=6, max_steps=4) -> tuple[str | None, str | None
 def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
     rows = []
     for v in variants:
-        sps, cpu = [], []
+        sps, cpu, phases = [], [], []
         for d in done[done["variant"] == v]["dir"]:
             s = load_metric(d, "perf/sps")
             if len(s) > 1:
@@ -242,14 +245,22 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
             c = load_metric(d, "perf/cpu_percent")
             if len(c):
                 cpu.append(c.mean())
+            f = {p: load_metric(d, f"perf/frac_{p}").iloc[1:].mean() for p in PHASES}
+            if all(np.isfinite(list(f.values()))):
+                phases.append(f)
         if sps:
-            rows.append({"variant": v, "steps_per_s": np.mean(sps), "cpu_percent": np.mean(cpu)})
+            row = {"variant": v, "steps_per_s": np.mean(sps), "cpu_percent": np.mean(cpu)}
+            if phases:  # share of wall time per phase of the loop (runs before it was logged: none)
+                row.update({f"{p}_%": 100 * np.mean([f[p] for f in phases]) for p in PHASES})
+            rows.append(row)
     if not rows:
         return None, None
     t = pd.DataFrame(rows).set_index("variant")
     if BASELINE in t.index:
         t["slowdown_vs_PAAC"] = t.loc[BASELINE, "steps_per_s"] / t["steps_per_s"]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.4))
+    share = [c for c in t.columns if c.endswith("_%")]
+    fig, axes = plt.subplots(1, 3 if share else 2, figsize=(15 if share else 10, 3.4))
+    a1, a2 = axes[0], axes[1]
     a1.bar(t.index, t["steps_per_s"], color="tab:blue")
     a1.set_ylabel("agent steps / s")
     a1.set_title("Throughput per setting (Fig. 6.10)")
@@ -260,6 +271,15 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
     a2.set_title("Process CPU utilisation [%] (Fig. 6.11)")
     a2.set_xlabel("agent steps")
     a2.legend(fontsize=7)
+    if share:  # ms of wall time per 1000 agent steps, stacked by phase
+        a3, bottom = axes[2], np.zeros(len(t))
+        for c in share:
+            ms = (t[c].fillna(0) / 100 * 1e6 / t["steps_per_s"]).to_numpy()
+            a3.bar(t.index, ms, bottom=bottom, label=c[:-2])
+            bottom += ms
+        a3.set_ylabel("ms per 1000 agent steps")
+        a3.set_title("Where the time goes")
+        a3.legend(fontsize=7)
     _save(fig, out / "fig_timing.png")
     return t, "fig_timing.png"
 
