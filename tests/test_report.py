@@ -42,6 +42,17 @@ def test_iqm_and_interval_against_scipy():
     assert lo >= 2.5 and hi <= 6.5
 
 
+def test_object_contrast_by_hand():
+    frames = np.zeros((2, 84, 84))
+    frames[:, 75, 10:18] = 200.0                      # an 8-pixel paddle in both frames
+    paddle = M.BREAKOUT_OBJECTS["paddle"]
+    assert M.object_contrast(frames, frames, paddle) == pytest.approx(1.0)
+    assert M.object_contrast(frames, np.full_like(frames, 30.0), paddle) == pytest.approx(0.0)
+    recon = np.where(frames > 0, 110.0, 10.0)         # half the contrast, on a grey floor
+    assert M.object_contrast(frames, recon, paddle) == pytest.approx(0.5)
+    assert np.isnan(M.object_contrast(frames, frames, M.BREAKOUT_OBJECTS["ball"]))  # no ball
+
+
 def test_normalised_score():
     assert M.normalised_score(11.0, 1.0, 21.0) == 0.5
     assert np.isnan(M.normalised_score(1.0, 0.0, 0.0))

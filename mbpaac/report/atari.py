@@ -234,18 +234,36 @@ def _samples(done, out, max_runs=6, max_steps=4) -> tuple[str | None, str | None
     return "fig_reconstructions.png", "fig_predictions.png"
 
 
+def _breakout_objects(done) -> pd.DataFrame | None:
+    """Paddle and ball contrast in every reconstruction sample of the Breakout runs."""
+    rows = []
+    for _, r in done[done["cfg.game"] == "Breakout"].iterrows():
+        for f in sorted((Path(r["dir"]) / "samples").glob("step_*.npz")):
+            s = np.load(f)
+            rows.append({"run": r["name"], "step": int(s["step"]),
+                         **{k: M.object_contrast(s["frames"], s["recon"], region)
+                            for k, region in M.BREAKOUT_OBJECTS.items()}})
+    return pd.DataFrame(rows).set_index(["run", "step"]) if rows else None
+
+
 def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
     rows = []
     for v in variants:
         sps, cpu, phases = [], [], []
-        for d in done[done["variant"] == v]["dir"]:
-            s = load_metric(d, "perf/sps")
-            if len(s) > 1:
-                sps.append(s.iloc[1:].mean())  # the first window holds start-up
+        for _, r in done[done["variant"] == v].iterrows():
+            d = r["dir"]
+            # steady state: drop the first window (start-up) and, with a DDM, every window
+            # that does not lie wholly after its warm-up (no training rounds yet)
+            warmup = r["cfg.ddm_warmup"] if r["cfg.bonus"] != "none" else 0
+            start = r["cfg.log_every"] + warmup
+            steady = lambda m: m[m.index > start]  # noqa: E731
+            s = steady(load_metric(d, "perf/sps"))
+            if len(s):
+                sps.append(s.mean())
             c = load_metric(d, "perf/cpu_percent")
             if len(c):
                 cpu.append(c.mean())
-            f = {p: load_metric(d, f"perf/frac_{p}").iloc[1:].mean() for p in PHASES}
+            f = {p: steady(load_metric(d, f"perf/frac_{p}")).mean() for p in PHASES}
             if all(np.isfinite(list(f.values()))):
                 phases.append(f)
         if sps:
@@ -349,8 +367,16 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
         text += ["## DDM training losses (Fig. 6.8)", "", f"![DDM losses]({fig})", ""]
     rec, pred = _samples(done, out)
     if rec:
-        text += ["## Reconstructions (Figs. 6.1, 6.2)", "", f"![reconstructions]({rec})", "",
-                 "## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
+        text += ["## Reconstructions (Figs. 6.1, 6.2)", "", f"![reconstructions]({rec})", ""]
+        objects = _breakout_objects(done)
+        if objects is not None:
+            write_table(objects, out / "breakout_objects.csv")
+            text += ["Breakout's moving objects in the reconstructions (section 6.1: paddle by "
+                     "200k steps, ball only after ~1.9M): contrast = (recon on the object - recon "
+                     "on the background) / (the same in the frame), 8 frames per sample; 1 = as "
+                     "sharp as the frame, 0 = invisible, — = no object in view.", "",
+                     md_table(objects.reset_index().set_index("run")), ""]
+        text += ["## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
     timing, fig = _timing(done, variants, thesis, out)
     if timing is not None:
         write_table(timing, out / "timing.csv")
@@ -359,6 +385,9 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
             others = timing.drop(BASELINE, errors="ignore")["slowdown_vs_PAAC"]
             text += [f"Mean slowdown of MB-PAAC vs PAAC here: {others.mean():.2f}x "
                      f"(thesis, GTX 980: {thesis.get('slowdown_mean', 4.16)}x).", ""]
-        text += [md_table(timing), "", f"![timing]({fig})", ""]
+        text += ["Steps/s and the share of wall time per phase (`_%` columns: policy forward, "
+                 "env step, bonus, PAAC update, replay + DDM training, logging) are means over "
+                 "the log windows after start-up and after the DDM's warm-up.", "",
+                 md_table(timing), "", f"![timing]({fig})", ""]
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"

@@ -81,3 +81,21 @@ def normalised_score(score: float, random: float, reference: float) -> float:
     if reference == random:
         return float("nan")
     return (score - random) / (reference - random)
+
+
+# Where Breakout's moving objects live in the 84x84 frame (section 6.1 reads reconstructions
+# for them): the paddle's rows, and the open field between the bricks and the paddle.
+BREAKOUT_OBJECTS = {"paddle": (slice(74, 78), slice(4, 80)), "ball": (slice(38, 74), slice(4, 80))}
+
+
+def object_contrast(frames: np.ndarray, recon: np.ndarray, region: tuple[slice, slice],
+                    threshold: float = 40.0) -> float:
+    """How visible an object is in the reconstruction: (recon on object - recon on background)
+    / (frame on object - frame on background) inside `region`, object = frame pixels above
+    `threshold`. 1 = as in the frame, 0 = invisible; NaN when the region holds no object."""
+    x = np.asarray(frames, float)[(slice(None), *region)]
+    r = np.asarray(recon, float)[(slice(None), *region)]
+    obj = x > threshold
+    if not obj.any() or obj.all():
+        return float("nan")
+    return float((r[obj].mean() - r[~obj].mean()) / (x[obj].mean() - x[~obj].mean()))
