@@ -375,7 +375,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                      "200k steps, ball only after ~1.9M): contrast = (recon on the object - recon "
                      "on the background) / (the same in the frame), 8 frames per sample; 1 = as "
                      "sharp as the frame, 0 = invisible, — = no object in view.", "",
-                     md_table(objects.reset_index().set_index("run")), ""]
+                     md_table(objects.reset_index("run")), ""]
         text += ["## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
     timing, fig = _timing(done, variants, thesis, out)
     if timing is not None:
@@ -385,9 +385,10 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
             others = timing.drop(BASELINE, errors="ignore")["slowdown_vs_PAAC"]
             text += [f"Mean slowdown of MB-PAAC vs PAAC here: {others.mean():.2f}x "
                      f"(thesis, GTX 980: {thesis.get('slowdown_mean', 4.16)}x).", ""]
-        text += ["Steps/s and the share of wall time per phase (`_%` columns: policy forward, "
-                 "env step, bonus, PAAC update, replay + DDM training, logging) are means over "
-                 "the log windows after start-up and after the DDM's warm-up.", "",
+        text += ["Steps/s" + (" and the share of wall time per phase (`_%` columns: policy "
+                 "forward, env step, bonus, PAAC update, replay + DDM training, logging)"
+                 if any(c.endswith("_%") for c in timing) else "") + " are means over the log "
+                 "windows after start-up and after the DDM's warm-up.", "",
                  md_table(timing), "", f"![timing]({fig})", ""]
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"
