@@ -22,7 +22,7 @@ test: setup
 	$(PY) -m pytest -q tests
 
 bench: setup
-	$(PY) -m pytest tests/benchmarks --benchmark-only --benchmark-columns=mean,stddev,rounds -p no:cacheprovider -s --benchmark-json=.benchmarks/latest.json  # -s: the steps/s lines; the JSON: every extra_info
+	mkdir -p .benchmarks && $(PY) -m pytest tests/benchmarks --benchmark-only --benchmark-columns=mean,stddev,rounds -p no:cacheprovider -s --benchmark-json=.benchmarks/latest.json  # -s: the steps/s lines; the JSON: every extra_info
 
 # A short real PAAC run (a few minutes on 2 cores).
 train-smoke: setup
