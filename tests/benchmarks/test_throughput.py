@@ -129,6 +129,8 @@ def test_ddm_achieved_flops_vs_bf16_matmul(benchmark):
     for _ in range(8):
         model.observe(roll, 0, lambda *x: None)
     fwd_flops, fwd_t = _flops_and_time(lambda: model.intrinsic_reward(roll, 0, None))
+    obs96 = roll.obs[1:4].reshape(-1, 4, 84, 84)  # 96 frames: the TPM's re-encode per minibatch
+    enc_flops, enc_t = _flops_and_time(lambda: model._encode(obs96), rounds=10)
     cfg_round = {**cfg, "ddm_batches": 5}
     model.cfg = cfg_round
     train_flops, train_t = _flops_and_time(lambda: model.train_round(0, lambda *x: None), rounds=2)
@@ -136,6 +138,7 @@ def test_ddm_achieved_flops_vs_bf16_matmul(benchmark):
     res = {"bf16_matmul_gflops": peak / 1e9,
            "bonus_forward_gflops": fwd_flops / fwd_t / 1e9,
            "ddm_train_gflops": train_flops / train_t / 1e9,
+           "encode_96_gflops": enc_flops / enc_t / 1e9,
            "bonus_forward_ms_per_rollout": fwd_t * 1e3,
            "ddm_train_ms_per_minibatch": train_t / 5 * 1e3}
     res["forward_frac_of_peak"] = res["bonus_forward_gflops"] / res["bf16_matmul_gflops"]
