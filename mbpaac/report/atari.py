@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from scipy import stats  # noqa: E402
 
 from mbpaac.config import RANDOM_SCORES  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
@@ -259,7 +260,7 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
             steady = lambda m: m[m.index > start]  # noqa: E731
             s = steady(load_metric(d, "perf/sps"))
             if len(s):
-                sps.append(s.mean())
+                sps.append(stats.hmean(s))  # equal-step windows: steps / total time
             c = load_metric(d, "perf/cpu_percent")
             if len(c):
                 cpu.append(c.mean())

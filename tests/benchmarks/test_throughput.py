@@ -14,6 +14,7 @@ import os
 import numpy as np
 import pytest
 import torch
+from scipy import stats
 from torch.utils.flop_counter import FlopCounterMode
 
 from mbpaac import config as C
@@ -67,13 +68,15 @@ def test_L_learner_alone(benchmark):
 
 
 def _run_sps(tmp_path, name, **kw):
-    """Steady-state agent steps/s of a real run (first log window, with start-up, dropped)."""
+    """Steady-state agent steps/s of a real run (first log window, with start-up, dropped).
+    A DDM round lands in some windows and not others, so the windows' rates are combined as
+    steps over time (harmonic mean), not averaged."""
     logged = []
     cfg = _cfg(game="Breakout", total_steps=kw.pop("total_steps", 24_000), log_every=4_000,
                eval_episodes=0, checkpoint_every=10**8, **kw)
     train(cfg, tmp_path / name, lambda k, v, s: logged.append((k, v, s)), progress=False)
     sps = [v for k, v, s in logged if k == "perf/sps"][1:]
-    return float(np.mean(sps))
+    return float(stats.hmean(sps))  # equal-step windows: total steps / total time
 
 
 def test_P_end_to_end_paac(benchmark, tmp_path):
