@@ -386,10 +386,11 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
             others = timing.drop(BASELINE, errors="ignore")["slowdown_vs_PAAC"]
             text += [f"Mean slowdown of MB-PAAC vs PAAC here: {others.mean():.2f}x "
                      f"(thesis, GTX 980: {thesis.get('slowdown_mean', 4.16)}x).", ""]
-        text += ["Steps/s" + (" and the share of wall time per phase (`_%` columns: policy "
-                 "forward, env step, bonus, PAAC update, replay + DDM training, logging)"
-                 if any(c.endswith("_%") for c in timing) else "") + " are means over the log "
-                 "windows after start-up and after the DDM's warm-up.", "",
+        text += ["Steps/s (total steps over total time)" + (" and the share of wall time per "
+                 "phase (`_%` columns: policy forward, env step, bonus, PAAC update, replay + "
+                 "DDM training, logging)" if any(c.endswith("_%") for c in timing) else "")
+                 + " are taken over the log windows after start-up and after the DDM's warm-up.",
+                 "",
                  md_table(timing), "", f"![timing]({fig})", ""]
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"
