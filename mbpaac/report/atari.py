@@ -264,9 +264,12 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
             c = load_metric(d, "perf/cpu_percent")
             if len(c):
                 cpu.append(c.mean())
-            f = {p: steady(load_metric(d, f"perf/frac_{p}")).mean() for p in PHASES}
-            if all(np.isfinite(list(f.values()))):
-                phases.append(f)
+            # windows hold equal steps but not equal time: weight each window's shares by its
+            # duration (1 / its steps/s), as the hmean above does for steps/s
+            f = {p: steady(load_metric(d, f"perf/frac_{p}")) for p in PHASES}
+            if len(s) and all(len(f[p]) == len(s) for p in PHASES):
+                w = 1.0 / s.to_numpy()
+                phases.append({p: float(np.sum(f[p].to_numpy() * w) / w.sum()) for p in PHASES})
         if sps:
             row = {"variant": v, "steps_per_s": np.mean(sps), "cpu_percent": np.mean(cpu)}
             if phases:  # share of wall time per phase of the loop (runs before it was logged: none)
