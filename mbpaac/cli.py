@@ -45,9 +45,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     run_dir = args.run_dir or Path("results/adhoc") / (
         f"{cfg['game']}-{cfg['bonus']}-s{cfg['seed']}-{C.run_key(cfg)}")
     from mbpaac.experiment import run_training
+    from mbpaac.rundir import RunDirError
 
     print(f"run directory: {run_dir}", file=sys.stderr)
-    run = run_training(updates, run_dir)
+    try:
+        run = run_training(updates, run_dir)
+    except (C.ConfigError, RunDirError) as e:
+        return _fail(str(e))
+    except KeyboardInterrupt as e:  # SIGTERM / Ctrl-C: checkpointed, INTERRUPTED
+        return _fail(f"interrupted ({e}); rerun the same command to resume", 130)
     print(f"status {run.status}; result: {run.result}")
     return 0 if run.status == "COMPLETED" else 1
 
@@ -69,12 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=cmd_train)
     p = sub.add_parser("config", help="list every config key with default and description")
     p.set_defaults(func=cmd_config)
-    try:
-        from mbpaac.study.cli import add_study_parser
+    from mbpaac.study.cli import add_study_parser  # a missing import fails loudly here
 
-        add_study_parser(sub)
-    except ImportError:
-        pass
+    add_study_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -20,11 +20,18 @@ class ConfigError(ValueError):
         self.key = key
 
 
+_NONE = object()
+
+
 @dataclass(frozen=True)
 class Key:
     default: Any
     doc: str
     allowed: tuple | None = None
+    # A key added after runs were recorded, whose `neutral` value computes exactly what the code
+    # did before the key existed: at that value it stays out of the run key (older runs keep
+    # their identity). Keys that change what a run computes have no neutral value.
+    neutral: Any = _NONE
 
 
 # Short names of the thesis's five games -> ALE ROM ids (any other ALE ROM id works too).
@@ -43,6 +50,7 @@ NETWORKS = ("nips", "nature")
 AE_ARCHS = ("fc", "cmp", "cd", "vcd")
 BONUSES = ("none", "al", "dl", "du", "bdu")
 PRECISIONS = ("auto", "fp32", "bf16")
+OPTIMIZERS = ("rmsprop_tf", "rmsprop_torch")  # keys of mbpaac.optim.OPTIMIZERS
 
 SCHEMA: dict[str, Key] = {
     # --- environment (thesis 5.2, Appendix A; SPEC "Environment") ---
@@ -63,10 +71,14 @@ SCHEMA: dict[str, Key] = {
     "t_max": Key(5, "rollout length per update [steps per env]"),
     "gamma": Key(0.99, "discount factor"),
     "lr": Key(0.0224, "RMSProp initial learning rate, annealed linearly to 0 over total_steps"),
+    "optimizer": Key("rmsprop_tf", "policy optimiser: rmsprop_tf = TensorFlow's RMSProp as Appendix "
+                     "B names it (mean square starts at 1, eps inside the sqrt); rmsprop_torch = "
+                     "torch.optim.RMSprop (eps outside, starts at 0)", OPTIMIZERS),
     "rms_alpha": Key(0.99, "RMSProp decay"),
     "rms_eps": Key(0.1, "RMSProp epsilon"),
     "entropy_coef": Key(0.01, "entropy regularisation weight"),
-    "value_coef": Key(0.5, "value-loss weight"),
+    "value_coef": Key(0.25, "weight of the summed squared value error: the code's "
+                      "0.5 * tf.nn.l2_loss(R - V) = 0.25 * sum (A2C recipe: 0.5)"),
     "clip_norm": Key(40.0, "global gradient-norm clip"),
     "total_steps": Key(80_000_000, "training budget [agent steps, summed over envs]"),
     "seed": Key(0, "seed of torch, numpy and the environments"),
@@ -79,6 +91,8 @@ SCHEMA: dict[str, Key] = {
     "checkpoint_every": Key(500_000, "checkpoint interval [agent steps]"),
     "eval_episodes": Key(30, "episodes of the final evaluation (stochastic policy, no-op starts)"),
     "eval_max_frames": Key(108_000, "truncation of evaluation episodes [emulator frames]"),
+    "eval_every": Key(0, "periodic evaluation interval [agent steps], the final evaluation's "
+                      "protocol; 0 = off (the thesis: final evaluation only)", neutral=0),
     # --- deep dynamics model (thesis 4.1, 5.3, 5.4; SPEC "Deep dynamics model") ---
     "bonus": Key("none", "curiosity bonus: none (plain PAAC), al, dl, du, bdu", BONUSES),
     "extrinsic": Key(True, "learn from the game reward (False: intrinsic reward only, 6.4.3)"),
@@ -86,7 +100,8 @@ SCHEMA: dict[str, Key] = {
     "latent_dim": Key(256, "autoencoder latent size |z|"),
     "attention_loss": Key(True, "difference-based attention loss (eq. 4.1); False = plain MSE"),
     "attention_mu": Key(4.0, "attention weight mu: unchanged pixels mu, changed 2*mu"),
-    "attention_signed": Key(False, "thesis-code variant: changed = ceil(x_t - x_{t-1}) > 0"),
+    "attention_signed": Key(False, "thesis-code variant: factor 2*(ceil(x_{t+1} - x_t) + 1), "
+                            "i.e. only pixels that get brighter (an object moves in) count"),
     "ddm_lr": Key(5e-4, "Adam learning rate of AE and TPM"),
     "tpm_width": Key(512, "TPM hidden width (text 512, thesis code 1024)"),
     "tpm_dropout": Key(0.05, "TPM dropout rate (text 0.05, thesis code 0.1)"),
@@ -105,7 +120,7 @@ SCHEMA: dict[str, Key] = {
     "beta_start": Key(0.1, "bonus scale beta at step 0"),
     "beta_end": Key(1e-4, "bonus scale beta at the end of the schedule"),
     "beta_horizon": Key(0, "steps over which beta falls linearly (0 = total_steps, the text; "
-                        "thesis code 40_000_000)"),
+                        "thesis code max(1e-4, 0.1 - step/40e6) = horizon 3_996_000)"),
     "bonus_clip": Key(0.1, "clip of beta*bonus to [-c, c] (thesis code)"),
     "sample_every": Key(250_000, "interval of AE/DDM image samples [agent steps]"),
 }
@@ -116,7 +131,15 @@ _POSITIVE_INT = ("n_envs", "t_max", "total_steps", "log_every", "checkpoint_ever
                  "latent_dim", "tpm_width", "heads", "replay_capacity", "ddm_every",
                  "ddm_batches", "ddm_batch_size", "sample_every", "max_episode_frames",
                  "eval_max_frames", "frame_skip", "max_episodes_per_log")
-_NONNEG_INT = ("noop_max", "env_threads", "torch_threads", "eval_episodes", "ddm_warmup",
+# (key, lower bound, upper bound or None, "(" = strictly above the lower bound, "[" = at least)
+_RANGES = (("gamma", 0.0, 1.0, "["), ("lr", 0.0, None, "("), ("ddm_lr", 0.0, None, "("),
+           ("rms_alpha", 0.0, 1.0, "["), ("rms_eps", 0.0, None, "["),
+           ("entropy_coef", 0.0, None, "["), ("value_coef", 0.0, None, "["),
+           ("clip_norm", 0.0, None, "("), ("beta_start", 0.0, None, "["),
+           ("beta_end", 0.0, None, "["), ("bonus_clip", 0.0, None, "("),
+           ("attention_mu", 0.0, None, "("), ("du_scale", 0.0, None, "("))
+_NONNEG_INT = ("noop_max", "env_threads", "torch_threads", "eval_episodes", "eval_every",
+               "ddm_warmup",
                "beta_horizon", "seed")
 
 
@@ -185,6 +208,11 @@ def validate(cfg: dict) -> None:
     for key in _NONNEG_INT:
         if cfg[key] < 0:
             raise ConfigError(key, f"must be >= 0, got {cfg[key]}")
+    for key, low, high, what in _RANGES:
+        v = cfg[key]
+        if not (v > low if what == "(" else v >= low) or (high is not None and v > high):
+            span = f"{'>' if what == '(' else '>='} {low}" + (f" and <= {high}" if high else "")
+            raise ConfigError(key, f"must be {span}, got {v}")
     rom_id(cfg["game"])
     if not 0.0 <= cfg["tpm_dropout"] < 1.0:
         raise ConfigError("tpm_dropout", f"must lie in [0, 1), got {cfg['tpm_dropout']}")
@@ -206,15 +234,18 @@ def validate(cfg: dict) -> None:
 
 
 # How a run executes, not what it computes: left out of its identity (the launcher sets them).
-RUNTIME_KEYS = ("torch_threads", "env_threads")
+# A checkpoint changes nothing a run computes unless the run is killed and resumed.
+RUNTIME_KEYS = ("torch_threads", "env_threads", "checkpoint_every")
 
 
 def run_key(cfg: dict) -> str:
     """A stable 10-hex-digit hash of a full resolved config (same across processes),
-    RUNTIME_KEYS excluded."""
+    RUNTIME_KEYS and keys at their neutral value excluded."""
     import hashlib
     import json
 
-    blob = json.dumps({k: cfg[k] for k in sorted(cfg) if k not in RUNTIME_KEYS},
+    blob = json.dumps({k: cfg[k] for k in sorted(cfg) if k not in RUNTIME_KEYS
+                       and not (k in SCHEMA and SCHEMA[k].neutral is not _NONE
+                                and cfg[k] == SCHEMA[k].neutral)},
                       sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:10]

@@ -9,8 +9,10 @@ same config in the same directory again resumes from the checkpoint.
 """
 from __future__ import annotations
 
+import json
 import os
 import platform
+import sys
 import warnings
 from importlib import metadata
 from pathlib import Path
@@ -20,6 +22,7 @@ from sacred import Experiment, SETTINGS  # noqa: E402
 from sacred.utils import apply_backspaces_and_linefeeds  # noqa: E402
 
 from mbpaac import config as C  # noqa: E402
+from mbpaac.rundir import RunLock, config_differences, stored_status  # noqa: E402
 from mbpaac.tracking import RunDirObserver  # noqa: E402
 
 SETTINGS.CAPTURE_MODE = "sys"
@@ -72,16 +75,49 @@ def train(_config, _run):
     _run.info["provenance"] = provenance()
     run_dir = Path(_run.observers[0].dir) if _run.observers else Path("results/adhoc/unobserved")
     progress = os.environ.get("MBPAAC_PROGRESS", "1") != "0"
-    return train_loop(cfg, run_dir, _run.log_scalar, progress=progress)
+    # metrics reach metrics.json (and the heartbeat run.json) at every log window and
+    # before every checkpoint, from this thread: sacred's timer thread is off (beat 0)
+    try:
+        return train_loop(cfg, run_dir, _run.log_scalar, progress=progress,
+                          flush=_run._emit_heartbeat)
+    finally:
+        _run._emit_heartbeat()
+
+
+class AlreadyCompleted:
+    """What run_training returns for a COMPLETED run directory: nothing was redone."""
+
+    def __init__(self, run_dir: Path):
+        self.status = "COMPLETED"
+        self.result = json.loads((run_dir / "run.json").read_text()).get("result")
+        self.skipped = True
 
 
 def run_training(updates: dict | None, run_dir: str | os.PathLike):
     """Validate `updates`, then run (or resume) the experiment in `run_dir`.
 
-    Raises ConfigError before anything is written when a key or value is bad."""
+    Raises ConfigError before anything is written when a key or value is bad, or when
+    run_dir holds a run of another config (runtime keys aside); RunDirError when another live
+    process owns run_dir. A COMPLETED run is not redone (returns AlreadyCompleted)."""
     cfg = C.resolve(updates)
-    ex.observers = [RunDirObserver(run_dir)]
-    try:
-        return ex.run(config_updates=cfg)
-    finally:
-        ex.observers = []
+    run_dir = Path(run_dir)
+    diff = config_differences(run_dir, cfg, ignore=C.RUNTIME_KEYS)
+    if diff:
+        raise C.ConfigError(diff[0], f"{run_dir} holds a run whose config differs in "
+                            f"{', '.join(diff)}; use another --run-dir (a run directory's "
+                            "identity is its config)")
+    if cfg["device"].startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise C.ConfigError("device", f"{cfg['device']!r} asked for, but torch sees no CUDA "
+                                "device; allowed here: auto, cpu")
+    with RunLock(run_dir):
+        if stored_status(run_dir) == "COMPLETED":
+            print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
+            return AlreadyCompleted(run_dir)
+        ex.observers = [RunDirObserver(run_dir)]
+        try:
+            return ex.run(config_updates=cfg, options={"--beat-interval": 0})
+        finally:
+            ex.observers = []

@@ -9,6 +9,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from mbpaac.optim import OPTIMIZERS
+
 
 def n_step_returns(rewards: torch.Tensor, dones: torch.Tensor, bootstrap: torch.Tensor,
                    gamma: float) -> torch.Tensor:
@@ -29,11 +31,12 @@ def n_step_returns(rewards: torch.Tensor, dones: torch.Tensor, bootstrap: torch.
 
 def paac_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor,
               returns: torch.Tensor, n_envs: int, entropy_coef: float = 0.01,
-              value_coef: float = 0.5) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+              value_coef: float = 0.25) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """The PAAC loss on a flattened batch of B = t_max * n_envs transitions.
 
     logits (B, A), values (B,), actions (B,) long, returns (B,).
     loss = (-sum(log pi(a|s) * A + c_H * H(pi(.|s))) + c_V * sum((R - V)^2)) / n_e
+    c_V = 0.25 is the thesis code's critic term 0.5 * tf.nn.l2_loss(R - V) (l2_loss halves).
     """
     log_probs = F.log_softmax(logits, dim=-1)
     entropy = -(log_probs.exp() * log_probs).sum(-1)
@@ -52,13 +55,12 @@ def linear_lr(step: int, lr0: float, total_steps: int) -> float:
 
 
 class PAAC:
-    """Network + RMSProp. `act` samples actions; `update` does one gradient step."""
+    """Network + RMSProp (cfg['optimizer']). `act` samples actions; `update` does one step."""
 
     def __init__(self, net: nn.Module, cfg: dict):
         self.net = net
         self.cfg = cfg
-        self.optimizer = torch.optim.RMSprop(net.parameters(), lr=cfg["lr"],
-                                             alpha=cfg["rms_alpha"], eps=cfg["rms_eps"])
+        self.optimizer = OPTIMIZERS[cfg["optimizer"]](net.parameters(), cfg)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -81,6 +83,7 @@ class PAAC:
         loss.backward()
         grad_norm = nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg["clip_norm"])
         self.optimizer.step()
-        out = {k: float(v) for k, v in parts.items()}
-        out.update(loss=float(loss.detach()), grad_norm=float(grad_norm), lr=lr)
-        return out
+        # one device read-back per update (the env's action copies sync every step anyway)
+        names = [*parts, "loss", "grad_norm"]
+        values = torch.stack([*parts.values(), loss.detach(), grad_norm]).tolist()
+        return {**dict(zip(names, values)), "lr": lr}

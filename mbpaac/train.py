@@ -6,9 +6,12 @@ curiosity bonus when `bonus != none`) and makes one PAAC update.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import signal
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -58,6 +61,35 @@ class TrainingError(RuntimeError):
     """The run cannot go on (e.g. a non-finite loss); the message names step and quantity."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or Ctrl-C: the run checkpointed and stopped (sacred records INTERRUPTED)."""
+
+
+class StopRequest:
+    """SIGTERM / SIGINT set a flag; the loop checkpoints at the end of the current update and
+    raises Interrupted. A second Ctrl-C interrupts at once (KeyboardInterrupt)."""
+
+    def __init__(self):
+        self.signal: int | None = None
+
+    def _handler(self, signum, frame):
+        if self.signal == signal.SIGINT and signum == signal.SIGINT:
+            raise KeyboardInterrupt  # Ctrl-C twice: now
+        self.signal = self.signal or signum
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self  # signals reach the main thread only; nothing to install here
+            return
+        old = {s: signal.signal(s, self._handler) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            yield self
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -91,6 +123,25 @@ def truncate_metrics(run_dir: Path, step: int) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(metrics, sort_keys=True, indent=2))
     os.replace(tmp, path)
+
+
+class HostToDevice:
+    """numpy (N, ...) -> a device tensor: on CUDA through one pinned buffer with a
+    non_blocking copy. Safe to reuse the buffer: the next env step waits for the action copy,
+    which synchronises the stream after this copy was consumed."""
+
+    def __init__(self, shape: tuple, dtype: torch.dtype, device: torch.device):
+        self.device = device
+        self.pinned = (torch.empty(shape, dtype=dtype, pin_memory=True)
+                       if device.type == "cuda" else None)
+
+    def __call__(self, array: np.ndarray, out: torch.Tensor) -> None:
+        src = torch.from_numpy(array)
+        if self.pinned is None:
+            out.copy_(src)
+            return
+        self.pinned.copy_(src)
+        out.copy_(self.pinned, non_blocking=True)
 
 
 class Rollout:
@@ -170,9 +221,18 @@ def evaluate(net: torch.nn.Module, cfg: dict, device: torch.device, seed: int) -
     return [returns[i] for i in range(n)]
 
 
-def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
-    """Train one run to cfg['total_steps'], resuming from run_dir/checkpoint.pt if present."""
-    run_dir = Path(run_dir)
+def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True,
+          flush: Callable[[], None] | None = None) -> dict:
+    """Train one run to cfg['total_steps'], resuming from run_dir/checkpoint.pt if present.
+
+    `flush` writes the logged metrics to the run record; it is called at every log window and
+    before every checkpoint, so a checkpoint never runs ahead of the metrics on disk."""
+    flush = flush or (lambda: None)
+    with StopRequest().installed() as stop:
+        return _train(cfg, Path(run_dir), log, progress, flush, stop)
+
+
+def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, flush, stop) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
@@ -194,6 +254,8 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
         net.load_state_dict(state["net"])
         learner.optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"])
+        if device.type == "cuda" and state.get("cuda_rng") is not None:
+            torch.cuda.set_rng_state_all(state["cuda_rng"])
         rng.bit_generator.state = state["np_rng"]
         episodes.load(state["episodes"])
         if bonus_model is not None:
@@ -203,9 +265,11 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
         print(f"resumed from {ckpt_path} at step {step:,}")
 
     def checkpoint() -> None:
+        flush()  # metrics first: a kill after the checkpoint leaves no gap in the record
         save_checkpoint(ckpt_path, {
             "step": step, "net": net.state_dict(), "optimizer": learner.optimizer.state_dict(),
             "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state,
+            "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else None,
             "episodes": episodes.state(),
             "ddm": bonus_model.state_dict() if bonus_model is not None else None,
         })
@@ -214,14 +278,17 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
 
     T, N = cfg["t_max"], cfg["n_envs"]
     roll = Rollout(T, N, device)
+    to_device = HostToDevice((N, 4, 84, 84), torch.uint8, device)
     # a resumed run restarts its episodes from a seed derived from the step reached
-    roll.obs[0] = torch.from_numpy(envs.reset(seed=cfg["seed"] + step))
+    to_device(envs.reset(seed=cfg["seed"] + step), roll.obs[0])
     if bonus_model is not None:
         bonus_model.begin(roll.obs[0])
     proc = psutil.Process()
     proc.cpu_percent()
     next_log = (step // cfg["log_every"] + 1) * cfg["log_every"]
     next_ckpt = (step // cfg["checkpoint_every"] + 1) * cfg["checkpoint_every"]
+    every_eval = cfg["eval_every"] if cfg["eval_episodes"] else 0
+    next_eval = (step // every_eval + 1) * every_eval if every_eval else None
     window_t, window_step = time.perf_counter(), step
     bar = tqdm(total=cfg["total_steps"], initial=step, disable=not progress, unit="step",
                unit_scale=True, dynamic_ncols=True, mininterval=2.0)
@@ -234,9 +301,9 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
                 clock.lap("act")
                 obs, reward, done = envs.step(actions.cpu().numpy())
                 roll.actions[t] = actions
-                roll.obs[t + 1] = torch.from_numpy(obs)
-                roll.rewards[t] = torch.from_numpy(reward)
-                roll.dones[t] = torch.from_numpy(done)
+                to_device(obs, roll.obs[t + 1])
+                roll.rewards[t].copy_(torch.from_numpy(reward))
+                roll.dones[t].copy_(torch.from_numpy(done))
                 step += N
                 episodes.add(step, envs.pop_finished())
                 clock.lap("env")
@@ -272,9 +339,23 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True) -> dict:
                 recent = np.mean(episodes.recent) if episodes.recent else float("nan")
                 bar.set_postfix(sps=f"{sps:,.0f}", ret100=f"{recent:.1f}", refresh=False)
                 next_log += cfg["log_every"]
+                flush()
+            if next_eval is not None and step >= next_eval:  # same protocol as the final one
+                cuda = [device] if device.type == "cuda" else []
+                with torch.random.fork_rng(devices=cuda):  # training's RNG stream untouched
+                    ev = evaluate(net, cfg, device, seed=cfg["seed"] + 2_000_000 + step)
+                for ret in ev:
+                    log("eval/return", ret, step)
+                log("eval/return_mean", float(np.mean(ev)), step)
+                next_eval += every_eval
             if step >= next_ckpt:
                 checkpoint()
                 next_ckpt += cfg["checkpoint_every"]
+            if stop.signal is not None:
+                checkpoint()
+                name = signal.Signals(stop.signal).name
+                print(f"{name}: checkpointed at step {step:,} in {run_dir}; rerun to resume")
+                raise Interrupted(f"{name} at step {step}")
             clock.lap("other")
         episodes.flush(log, step)
         checkpoint()

@@ -14,23 +14,37 @@ from mbpaac.train import Rollout
 
 
 def test_attention_weights_on_a_4x4_pair():
-    prev = torch.zeros(1, 1, 4, 4)
     cur = torch.zeros(1, 1, 4, 4)
-    cur[0, 0, 0, 0] = 0.5    # brighter
-    cur[0, 0, 1, 1] = -0.25  # darker (signed variant counts it as unchanged)
-    w = attention_weights(cur, prev, mu=4.0)
-    # text: squared weight 2*mu = 8 where changed, mu = 4 elsewhere
+    nxt = torch.zeros(1, 1, 4, 4)
+    nxt[0, 0, 0, 0] = 0.5    # the next frame is brighter here (an object moves in)
+    nxt[0, 0, 1, 1] = -0.25  # darker (the signed variant counts it as unchanged)
+    w = attention_weights(cur, nxt, mu=4.0)
+    # text: squared weight 2*mu = 8 where x_{t+1} differs from x_t, mu = 4 elsewhere
     sq = w.pow(2)[0, 0]
     assert sq[0, 0] == pytest.approx(8.0) and sq[1, 1] == pytest.approx(8.0)
     assert sq[2, 2] == pytest.approx(4.0)
-    ws = attention_weights(cur, prev, mu=4.0, signed=True)[0, 0]
-    # code: 2 * (ceil(d) + 1): d = .5 -> 4 (squared 16), d = -.25 -> 2, d = 0 -> 2
-    assert ws[0, 0] == 4.0 and ws[1, 1] == 2.0 and ws[3, 3] == 2.0
+    ws = attention_weights(cur, nxt, mu=4.0, signed=True)[0, 0]
+    # code: 2 * (ceil(x_next - x) + 1): d = .5 -> 4 (squared 16), d = -.25 -> 2, d = 0 -> 2
+    assert ws[0, 0] == pytest.approx(4.0) and ws[1, 1] == pytest.approx(2.0)
+    assert ws[3, 3] == pytest.approx(2.0)
     # eq. 4.1 on a residual of 0.1 everywhere: mean of (2 changed * 8 + 14 * 4) * 0.01 / 16
     x_hat = cur + 0.1
-    loss = reconstruction_loss(x_hat, cur, prev, mu=4.0)
+    loss = reconstruction_loss(x_hat, cur, nxt, mu=4.0)
     assert loss.item() == pytest.approx((2 * 8 + 14 * 4) * 0.01 / 16)
     assert reconstruction_loss(x_hat, cur, None).item() == pytest.approx(0.01)
+
+
+def test_signed_attention_upweights_the_pixels_an_object_moves_into():
+    # a 1-pixel "ball" moves from column 0 (x_t) to column 1 (x_{t+1})
+    x_t = torch.zeros(1, 1, 1, 3)
+    x_t[..., 0] = 0.6
+    x_next = torch.zeros(1, 1, 1, 3)
+    x_next[..., 1] = 0.6
+    w = attention_weights(x_t, x_next, mu=4.0, signed=True).pow(2)[0, 0, 0]
+    # moves into column 1: squared weight 16; leaves column 0 (darker): 4; column 2: 4
+    assert w.tolist() == pytest.approx([4.0, 16.0, 4.0])
+    # the code's formula as it is: a pixel going from 1.0 to 0 gets ceil(-1) + 1 = 0
+    assert attention_weights(torch.ones(1), torch.zeros(1), signed=True).item() == 0.0
 
 
 @pytest.mark.parametrize("arch", sorted(AUTOENCODERS))
@@ -40,8 +54,26 @@ def test_every_autoencoder_maps_84x84_to_256_and_back(arch):
     z = ae.encode(x)
     assert z.shape == (5, 256)
     assert ae.decode(z).shape == (5, 1, 84, 84)
-    loss, z2 = ae.per_sample_loss(x, torch.rand(5, 1, 84, 84))
+    loss, bonus_loss, z2 = ae.per_sample_loss(x, torch.rand(5, 1, 84, 84))
     assert loss.shape == (5,) and torch.isfinite(loss).all() and z2.shape == (5, 256)
+    assert bonus_loss.shape == (5,) and torch.isfinite(bonus_loss).all()
+
+
+def test_vcd_loss_has_no_attention_and_its_al_term_is_the_reconstruction():
+    torch.manual_seed(0)
+    ae = AUTOENCODERS["vcd"](16)
+    x = torch.rand(3, 1, 84, 84)
+    x_next = torch.rand(3, 1, 84, 84)
+    torch.manual_seed(1)
+    with_next, bce, _ = ae.per_sample_loss(x, x_next)
+    torch.manual_seed(1)
+    without, bce2, _ = ae.per_sample_loss(x, None)
+    assert torch.allclose(with_next, without) and torch.allclose(bce, bce2)  # x_next unused
+    assert (with_next > bce).all()  # the training loss adds the KL term; the AL term does not
+    # bonus_loss = BCE summed over pixels of decode(z_mean), worked through torch's formula
+    x_hat = ae.reconstruct(x)
+    manual = -(x * x_hat.log() + (1 - x) * (1 - x_hat).log()).flatten(1).sum(1)
+    assert torch.allclose(ae.bonus_loss(x_hat, x, x_next), manual, rtol=1e-4)
 
 
 def _mc_std(dropout, seed=0):
@@ -53,7 +85,7 @@ def _mc_std(dropout, seed=0):
 
 
 def test_du_is_zero_without_dropout_and_grows_with_the_rate():
-    assert _mc_std(0.0) == 0.0
+    assert _mc_std(0.0) == pytest.approx(0.0, abs=1e-6)  # no dropout: passes agree to rounding
     stds = [_mc_std(p) for p in (0.05, 0.2, 0.5)]
     assert 0 < stds[0] < stds[1] < stds[2]
 
@@ -87,10 +119,10 @@ def test_bdu_heads_disagree_after_training_on_different_batches():
 
 
 def test_normalisers_adjustment_and_clip():
-    assert B.al_bonus(torch.tensor([1.0, 4.0]), 4.0).tolist() == [0.25, 1.0]
-    assert B.dl_bonus(torch.tensor([2.0]), 8.0).item() == 0.25
+    assert B.al_bonus(torch.tensor([1.0, 4.0]), 4.0).tolist() == pytest.approx([0.25, 1.0])
+    assert B.dl_bonus(torch.tensor([2.0]), 8.0).item() == pytest.approx(0.25)
     adj = B.stochastic_adjustment(torch.tensor([0.1, 1.0, 1.5, 10.0]), mean_ae_loss=1.0)
-    assert adj.tolist() == [0.5, 1.0, 1.5, 2.0]
+    assert adj.tolist() == pytest.approx([0.5, 1.0, 1.5, 2.0])
     i = B.scaled_bonus(torch.tensor([0.5, 2.0, -3.0]), beta=0.1, clip=0.1)
     assert torch.allclose(i, torch.tensor([0.05, 0.1, -0.1]))
 
@@ -100,8 +132,23 @@ def test_beta_schedule_start_middle_end():
     assert B.beta_schedule(500, 0.1, 1e-4, 1000) == pytest.approx((0.1 + 1e-4) / 2)
     assert B.beta_schedule(1000, 0.1, 1e-4, 1000) == pytest.approx(1e-4)
     assert B.beta_schedule(5000, 0.1, 1e-4, 1000) == pytest.approx(1e-4)
-    # the thesis code: max(1e-4, 0.1 - step / 40e6) at 20M steps
-    assert B.beta_schedule(20_000_000, 0.1, 1e-4, 40_000_000) == pytest.approx(0.05, abs=1e-4)
+    # the thesis code: max(1e-4, 0.1 - step / 40e6) = a linear fall to 1e-4 over 3.996M steps
+    # (0.05 at 2M, the floor from ~4M on), not over 40M
+    for step in (0, 1_000_000, 2_000_000, 3_996_000, 4_000_000, 20_000_000, 80_000_000):
+        code = max(1e-4, 0.1 - step / 40e6)
+        assert B.beta_schedule(step, 0.1, 1e-4, 3_996_000) == pytest.approx(code, rel=1e-9)
+    assert B.beta_schedule(2_000_000, 0.1, 1e-4, 3_996_000) == pytest.approx(0.05)
+    assert B.beta_schedule(20_000_000, 0.1, 1e-4, 3_996_000) == pytest.approx(1e-4)
+
+
+def test_the_thesis_code_preset_uses_the_codes_beta():
+    from mbpaac.study.spec import expand, load_study
+
+    runs = {r.name: r.config for r in expand(load_study("thesis_code"), "paper")}
+    code = runs["code-s0"]
+    for step in (1_000_000, 3_000_000, 40_000_000):
+        beta = B.beta_schedule(step, code["beta_start"], code["beta_end"], code["beta_horizon"])
+        assert beta == pytest.approx(max(1e-4, 0.1 - step / 40e6))
 
 
 def _frame(value):
@@ -148,9 +195,13 @@ class _ValueAE(torch.nn.Module):
     def decode(self, z):
         return z[:, :1, None, None].expand(-1, 1, 84, 84) / 255
 
-    def per_sample_loss(self, x, x_prev, mu=4.0, signed=False):
+    def per_sample_loss(self, x, x_next, mu=4.0, signed=False):
         z = self.encode(x)
-        return z[:, 0], z
+        return z[:, 0], z[:, 0], z
+
+    def bonus_loss(self, x_hat, x, x_next, mu=4.0, signed=False):
+        """Traceable L_AE: 1000 * value(x_hat) + value(x_next), values in 0..255."""
+        return 1000 * x_hat.mean((1, 2, 3)) * 255 + x_next.mean((1, 2, 3)) * 255
 
     reconstruct = lambda self, x: x  # noqa: E731
 
@@ -215,3 +266,87 @@ def test_bonus_is_zero_across_an_episode_end():
 def test_bad_ddm_config_names_the_key(updates, key):
     with pytest.raises(C.ConfigError, match=f"'{key}'"):
         C.resolve(updates)
+
+
+def _traced_rollout(roll, base):
+    """obs[t] of env n: every pixel of every stacked frame = base + 10 t + n."""
+    for t in range(roll.obs.shape[0]):
+        for n in range(roll.obs.shape[1]):
+            roll.obs[t, n] = base + 10 * t + n
+
+
+def test_al_bonus_of_step_t_is_l_ae_of_x_t_weighted_against_x_next():
+    cfg = C.resolve(dict(bonus="al", n_envs=2, t_max=3, latent_dim=4, device="cpu",
+                         bonus_clip=1e9, beta_start=1.0, beta_end=1.0))
+    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model.ae = _ValueAE()
+    roll = Rollout(3, 2, torch.device("cpu"))
+    _traced_rollout(roll, 0)
+    model.begin(roll.obs[0])
+    model.intrinsic_reward(roll, 160, None)
+    model.observe(roll, 160, lambda *a: None)
+    _traced_rollout(roll, 30)   # obs[0] = 30 + n = the last rollout's obs[T]
+    bonus = model.intrinsic_reward(roll, 320, None)
+    # _ValueAE's L_AE = 1000 * x_hat(x_t) + x_next: step t of env 0 has x_t = 30 + 10t and
+    # x_{t+1} = 40 + 10t (today's code paired x_t with x_{t-1} = 20 + 10t)
+    t = torch.arange(3.0)
+    assert torch.allclose(bonus[:, 0], 1000 * (30 + 10 * t) + (40 + 10 * t))
+    assert torch.allclose(bonus[:, 1], 1000 * (31 + 10 * t) + (41 + 10 * t))
+
+
+def test_ddm_training_weights_x_t_against_x_next():
+    cfg = C.resolve(dict(bonus="du", n_envs=1, t_max=3, latent_dim=4, device="cpu",
+                         ddm_batch_size=16, ddm_batches=1, mc_passes=2))
+    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    for t in range(10):
+        row = model.replay.add(_frame(t)[None], torch.tensor([t == 0]))
+        model.replay.set_action(row, torch.tensor([0]))
+    seen = {}
+    real = model.ae.per_sample_loss
+
+    def spy(x, x_next, *a, **k):
+        seen.update(x=x[:, 0, 0, 0] * 255, x_next=x_next[:, 0, 0, 0] * 255)
+        return real(x, x_next, *a, **k)
+
+    model.ae.per_sample_loss = spy
+    model.train_round(5120, lambda *a: None)
+    assert torch.allclose(seen["x_next"], seen["x"] + 1)  # x_{t+1}, not x_{t-1}
+
+
+def test_cache_is_reencoded_after_a_ddm_round():
+    cfg = C.resolve(dict(bonus="du", n_envs=2, t_max=3, latent_dim=8, device="cpu",
+                         ddm_warmup=0, ddm_every=10_000, ddm_batch_size=4, ddm_batches=3,
+                         mc_passes=2, ddm_precision="fp32", replay_capacity=64))
+    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    roll = Rollout(3, 2, torch.device("cpu"))
+    gen = torch.Generator().manual_seed(0)
+    roll.obs[:] = torch.randint(0, 255, roll.obs.shape, generator=gen, dtype=torch.uint8)
+    model.begin(roll.obs[0])
+    for step in (6, 12, 18):  # fill the replay; the first round trains at step 6
+        model.intrinsic_reward(roll, step, None)
+        model.observe(roll, step, lambda *a: None)
+    # a round at step 24 changes the AE (Adam steps): the cache must hold its encoding
+    model.next_train = 0
+    model.observe(roll, 24, lambda *a: None)
+    with torch.no_grad():
+        expected = model.ae.encode(roll.obs[3, :, -1].reshape(-1, 1, 84, 84).float() / 255)
+        expected_prev = model.ae.encode(roll.obs[2, :, -1].reshape(-1, 1, 84, 84).float() / 255)
+    assert torch.allclose(model.cache["z"], expected, atol=1e-5)
+    assert torch.allclose(model.cache["z_prev"], expected_prev, atol=1e-5)
+
+
+def test_resume_restarts_episodes_in_the_ddm():
+    cfg = C.resolve(dict(bonus="dl", n_envs=2, t_max=3, latent_dim=4, device="cpu"))
+    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    roll = Rollout(3, 2, torch.device("cpu"))
+    model.begin(roll.obs[0])
+    model.observe(roll, 6, lambda *a: None)     # no done: prev_done is now all False
+    assert not model.prev_done.any()
+    state = model.state_dict()
+    resumed = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(1))
+    resumed.load_state_dict(state)
+    resumed.begin(roll.obs[0])                  # train() resets the envs, then calls begin
+    assert resumed.first_flags(roll)[0].all()   # obs[0] starts an episode in every env
+    head = resumed.replay.head
+    resumed.observe(roll, 12, lambda *a: None)
+    assert resumed.replay.first[head].all()     # so no replay sample straddles the resume

@@ -63,9 +63,10 @@ def test_checkpoint_then_resume_restores_state(tmp_path, tiny):
     assert torch.equal(state["torch_rng"], state2["torch_rng"])
     assert state["np_rng"] == state2["np_rng"]
     assert run2.result["steps"] == 400
-    # extending the budget continues from step 400, not from 0
-    run3 = run_training({**tiny, "total_steps": 600}, d)
-    assert run3.result["steps"] == 600
+    assert getattr(run2, "skipped", False)  # COMPLETED: nothing redone
+    # another budget is another run (the lr anneals over total_steps): refused, naming it
+    with pytest.raises(C.ConfigError, match="'total_steps'"):
+        run_training({**tiny, "total_steps": 600}, d)
 
 
 def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):

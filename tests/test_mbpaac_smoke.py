@@ -51,8 +51,11 @@ def test_nan_in_a_ddm_loss_fails_the_run_naming_step_and_quantity(tmp_path, monk
     monkeypatch.setattr(PAAC, "update", lambda self, *a: updates.append(a[-1]) or {
         "loss": 0.0, "policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "lr": 0.0,
         "grad_norm": 0.0})
-    monkeypatch.setattr(CD, "per_sample_loss", lambda self, *a, **k: (
-        real(self, *a, **k)[0] * float("nan"), real(self, *a, **k)[1]))
+    def nan_loss(self, *a, **k):
+        loss, bonus_loss, z = real(self, *a, **k)
+        return loss * float("nan"), bonus_loss, z
+
+    monkeypatch.setattr(CD, "per_sample_loss", nan_loss)
     with pytest.raises(Exception, match="non-finite AE loss at step 320"):
         run_training({**SMOKE, "bonus": "du"}, tmp_path / "nan")
     run = json.loads((tmp_path / "nan" / "run.json").read_text())

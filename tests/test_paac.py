@@ -4,7 +4,9 @@ import pytest
 import torch
 
 from mbpaac.networks import NETWORKS
-from mbpaac.paac import linear_lr, n_step_returns, paac_loss
+from mbpaac import config as C
+from mbpaac.optim import OPTIMIZERS, TFRMSprop
+from mbpaac.paac import PAAC, linear_lr, n_step_returns, paac_loss
 
 
 def test_n_step_returns_across_episode_end():
@@ -32,9 +34,11 @@ def test_paac_loss_by_hand():
     ln2 = math.log(2)
     # policy: -((-ln2*1 + .01 ln2) + (-ln2*-1 + .01 ln2)) / 2 = -.01 ln2
     assert parts["policy_loss"].item() == pytest.approx(-0.01 * ln2, rel=1e-5)
-    # value: .5 * (1 + 1) / 2
-    assert parts["value_loss"].item() == pytest.approx(0.5)
-    assert loss.item() == pytest.approx(0.5 - 0.01 * ln2, rel=1e-5)
+    # value, default c_V = 0.25 (the code's 0.5 * l2_loss = 0.25 * sum): .25 * (1 + 1) / 2
+    assert parts["value_loss"].item() == pytest.approx(0.25)
+    assert loss.item() == pytest.approx(0.25 - 0.01 * ln2, rel=1e-5)
+    _, a2c = paac_loss(logits, values, actions, returns, n_envs=2, value_coef=0.5)
+    assert a2c["value_loss"].item() == pytest.approx(0.5)
     assert parts["entropy"].item() == pytest.approx(ln2, rel=1e-5)
 
 
@@ -64,3 +68,54 @@ def test_networks_shapes_and_init(name, params):
     first = net.torso[0]
     bound = 1 / math.sqrt(first.weight[0].numel())
     assert first.weight.abs().max() <= bound and first.bias.abs().max() <= bound
+
+
+def _three_steps(opt_cls, **kw):
+    p = torch.nn.Parameter(torch.tensor([1.0]))
+    opt = opt_cls([p], **kw)
+    out = []
+    for g in (1.0, 2.0, -1.0):  # fixed gradients, so every step can be worked by hand
+        p.grad = torch.tensor([g])
+        opt.step()
+        out.append(p.item())
+    return out
+
+
+def test_tf_rmsprop_three_steps_by_hand():
+    # lr .1, alpha .9, eps .1; ms_0 = 1; theta <- theta - lr g / sqrt(ms + eps)
+    # ms_1 = .9*1 + .1*1 = 1.0;   theta_1 = 1 - .1*1/sqrt(1.1)
+    # ms_2 = .9*1.0 + .1*4 = 1.3; theta_2 = theta_1 - .1*2/sqrt(1.4)
+    # ms_3 = .9*1.3 + .1*1 = 1.27; theta_3 = theta_2 + .1*1/sqrt(1.37)
+    t1 = 1 - 0.1 / math.sqrt(1.1)
+    t2 = t1 - 0.2 / math.sqrt(1.4)
+    t3 = t2 + 0.1 / math.sqrt(1.37)
+    got = _three_steps(TFRMSprop, lr=0.1, alpha=0.9, eps=0.1)
+    assert got == pytest.approx([t1, t2, t3], rel=1e-6)
+    # torch's RMSprop (ms_0 = 0, eps outside the sqrt): first step .1/(sqrt(.1)+.1) = 2.5x larger
+    torch_steps = _three_steps(torch.optim.RMSprop, lr=0.1, alpha=0.9, eps=0.1)
+    assert 1 - torch_steps[0] == pytest.approx(0.1 / (math.sqrt(0.1) + 0.1), rel=1e-6)
+    assert (1 - torch_steps[0]) > 2 * (1 - t1)
+
+
+def test_tf_rmsprop_state_survives_a_checkpoint():
+    a = torch.nn.Parameter(torch.tensor([1.0, -2.0]))
+    opt = TFRMSprop([a], lr=0.01)
+    a.grad = torch.tensor([0.3, 0.1])
+    opt.step()
+    b = torch.nn.Parameter(a.detach().clone())
+    opt2 = TFRMSprop([b], lr=0.01)
+    opt2.load_state_dict(opt.state_dict())
+    for p, o in ((a, opt), (b, opt2)):
+        p.grad = torch.tensor([-0.2, 0.5])
+        o.step()
+    assert torch.allclose(a, b)
+
+
+def test_the_thesis_recipe_is_the_default_optimiser():
+    cfg = C.resolve({})
+    assert cfg["optimizer"] == "rmsprop_tf" and cfg["value_coef"] == 0.25
+    assert set(C.OPTIMIZERS) == set(OPTIMIZERS)
+    learner = PAAC(NETWORKS["nips"](4), cfg)
+    assert isinstance(learner.optimizer, TFRMSprop)
+    torch_learner = PAAC(NETWORKS["nips"](4), C.resolve({"optimizer": "rmsprop_torch"}))
+    assert isinstance(torch_learner.optimizer, torch.optim.RMSprop)

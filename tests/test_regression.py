@@ -37,10 +37,12 @@ def test_dropout_off_gives_zero_std():
     torch.manual_seed(0)
     net = RegressionNet("relu", dropout=0.0, heads=1)
     _, std = predictive(net, np.linspace(-1, 2, 50), passes=10)
-    assert np.all(std == 0)
+    # identical passes: the std is zero up to float rounding (which varies with the CPU's
+    # kernels: 1.2e-8 was seen on an Intel CPU with AMX), far below dropout's spread
+    assert np.all(std < 1e-6)
     net = RegressionNet("relu", dropout=0.2, heads=1)
     _, std = predictive(net, np.linspace(-1, 2, 50), passes=10)
-    assert np.all(std > 0)
+    assert np.all(std > 1e-3)
 
 
 def test_batched_passes_match_separate_passes_in_distribution():

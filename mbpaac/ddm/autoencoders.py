@@ -1,8 +1,10 @@
 """The four autoencoders of thesis 4.1.1 / 5.3.1 (SPEC "Deep dynamics model"): FC, CMP, CD, VCD.
 
 Every AE maps frames (B, 1, 84, 84) float in [0, 1] to latents z (B, |z|) and back to
-(B, 1, 84, 84). `per_sample_loss` is the training loss per frame (eq. 4.1 with attention),
-which is also the AL bonus's L_AE.
+(B, 1, 84, 84). `per_sample_loss` is the training loss per frame (eq. 4.1 with attention)
+and L_AE as the bonuses see it (AL, the stochastic adjustment); `bonus_loss` is that L_AE
+from a reconstruction made earlier (the rollout reconstructs each frame once, when it is
+encoded, and scores it when the next frame x_{t+1} arrives).
 """
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mbpaac.ddm.attention import attention_weights, reconstruction_loss
+from mbpaac.ddm.attention import reconstruction_loss
 
 
 def same_pad(k: int) -> nn.ZeroPad2d:
@@ -28,12 +30,18 @@ class AutoEncoder(nn.Module):
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
-    def per_sample_loss(self, x: torch.Tensor, x_prev: torch.Tensor | None, mu: float = 4.0,
-                        signed: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """(loss (B,) fp32, z (B, |z|)). x_prev None = plain MSE (no attention)."""
+    def per_sample_loss(self, x: torch.Tensor, x_next: torch.Tensor | None, mu: float = 4.0,
+                        signed: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(training loss (B,) fp32, L_AE for the bonuses (B,) fp32, z (B, |z|)).
+        x_next None = plain MSE (no attention)."""
         z = self.encode(x)
-        x_hat = self.decode(z)
-        return reconstruction_loss(x_hat, x, x_prev, mu, signed), z
+        loss = reconstruction_loss(self.decode(z), x, x_next, mu, signed)
+        return loss, loss.detach(), z
+
+    def bonus_loss(self, x_hat: torch.Tensor, x: torch.Tensor, x_next: torch.Tensor | None,
+                   mu: float = 4.0, signed: bool = False) -> torch.Tensor:
+        """L_AE(x_t) (B,) of a reconstruction x_hat of x, weighted against x_next (eq. 4.1)."""
+        return reconstruction_loss(x_hat, x, x_next, mu, signed)
 
     def reconstruct(self, x: torch.Tensor) -> torch.Tensor:
         return self.decode(self.encode(x))
@@ -66,8 +74,10 @@ class CD(AutoEncoder):
 
 
 class VCD(CD):
-    """Variational CD: encoder -> fc 512 -> (z_mean, z_logvar); sigmoid decoder; BCE + KL.
-    The TPM and the bonuses get z_mean."""
+    """Variational CD: encoder -> fc 512 -> (z_mean, z_logvar); sigmoid decoder.
+    Loss: plain BCE summed per frame + KL, no attention weighting (5.3.1: "except for the
+    VCD"); the AL bonus uses the reconstruction term (BCE of decode(z_mean)) alone, as the
+    code did. The TPM and the bonuses get z_mean."""
 
     sigmoid_output = True
 
@@ -80,16 +90,19 @@ class VCD(CD):
     def encode(self, x):
         return self.mean(self.fc(self.conv(x)))
 
-    def per_sample_loss(self, x, x_prev, mu=4.0, signed=False):
+    def per_sample_loss(self, x, x_next, mu=4.0, signed=False):
         h = self.fc(self.conv(x))
         z_mean, z_logvar = self.mean(h), self.logvar(h)
         z = z_mean + torch.exp(0.5 * z_logvar) * torch.randn_like(z_mean)
         logits = self.deconv(self.dec_fc(z).view(-1, 64, 10, 10)).float()
         bce = F.binary_cross_entropy_with_logits(logits, x.float(), reduction="none")
-        if x_prev is not None:  # attention weights on the per-pixel BCE (weight, not factor^2)
-            bce = bce * attention_weights(x.float(), x_prev.float(), mu, signed).pow(2)
+        bce = bce.flatten(1).sum(1)          # x_next unused: no attention for the VCD (5.3.1)
         kl = -0.5 * (1 + z_logvar - z_mean.pow(2) - z_logvar.exp()).float().sum(1)
-        return bce.flatten(1).sum(1) + kl, z_mean
+        return bce + kl, bce.detach(), z_mean
+
+    def bonus_loss(self, x_hat, x, x_next, mu=4.0, signed=False):
+        p = x_hat.float().clamp(1e-7, 1 - 1e-7)  # decode() already applied the sigmoid
+        return F.binary_cross_entropy(p, x.float(), reduction="none").flatten(1).sum(1)
 
 
 class CMP(AutoEncoder):

@@ -60,7 +60,8 @@ class CuriosityModel:
         self.opt_tpm = torch.optim.Adam(self.tpm.parameters(), lr=cfg["ddm_lr"])
         self.replay = FrameReplay(cfg["replay_capacity"], cfg["n_envs"], device)
         self.dtype = resolve_precision(cfg["ddm_precision"], device)
-        self.gen = torch.Generator(device="cpu").manual_seed(int(rng.integers(2**62)))
+        # replay sampling and head choice, on the device the replay lives on
+        self.gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**62)))
         # loss normalisers: max / mean of the last round's minibatch losses, 1.0 before it
         self.norm = {"max_ae": 1.0, "mean_ae": 1.0, "max_tpm": 1.0}
         self.next_train = cfg["ddm_warmup"]
@@ -68,8 +69,9 @@ class CuriosityModel:
         self.next_log = 0
         self.cache: dict[str, torch.Tensor] = {}
         # done flags of the previous rollout's last step: obs[0] of this one starts an episode
+        # (all True at begin(): the envs were just reset; never restored from a checkpoint)
         self.prev_done = torch.ones(cfg["n_envs"], dtype=torch.bool, device=device)
-        self.last: dict[str, float] = {}
+        self.last: dict[str, torch.Tensor | float] = {}
         self.need_ae_loss = cfg["bonus"] == "al" or cfg["stochastic_adjust"]
 
     # --- helpers --------------------------------------------------------------------------
@@ -83,24 +85,39 @@ class CuriosityModel:
         """uint8 (..., 84, 84) -> float (B, 1, 84, 84) in [0, 1]."""
         return x.reshape(-1, 1, 84, 84).float().div_(255.0)
 
-    def _encode(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """obs (B, 4, 84, 84) uint8 -> z (B, |z|) fp32 and, if a bonus needs it, L_AE (B,)
-        of the newest frame with the attention weights against the frame before it."""
-        x = self._frames(obs[:, -1])
+    def _encode(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """frames (B, 84, 84) uint8 -> z (B, |z|) fp32 and, if a bonus needs L_AE, the
+        reconstruction x_hat (B, 1, 84, 84): scored by `_ae_loss` once x_{t+1} is known."""
+        x = self._frames(frames)
         with torch.no_grad(), self.autocast():
-            if self.need_ae_loss:
-                x_prev = self._frames(obs[:, -2]) if self.cfg["attention_loss"] else None
-                loss, z = self.ae.per_sample_loss(x, x_prev, self.cfg["attention_mu"],
-                                                  self.cfg["attention_signed"])
-                return z.float(), loss.float()
-            return self.ae.encode(x).float(), None
+            z = self.ae.encode(x)
+            x_hat = self.ae.decode(z) if self.need_ae_loss else None
+        return z.float(), x_hat
+
+    def _ae_loss(self, x_hat: torch.Tensor, frames: torch.Tensor,
+                 frames_next: torch.Tensor) -> torch.Tensor:
+        """L_AE(x_t) (B,) fp32 with the attention weights against x_{t+1} (eq. 4.1)."""
+        cfg = self.cfg
+        x_next = self._frames(frames_next) if cfg["attention_loss"] else None
+        with torch.no_grad():
+            return self.ae.bonus_loss(x_hat, self._frames(frames), x_next, cfg["attention_mu"],
+                                      cfg["attention_signed"]).float()
+
+    def _remember(self, frame_prev: torch.Tensor, frame: torch.Tensor) -> None:
+        """Cache z_{-1}, z_0 (and x_0's reconstruction) of the next rollout, encoded by the
+        current AE: called at the start and after every DDM round (no stale encoder)."""
+        z, x_hat = self._encode(torch.stack([frame_prev, frame]).flatten(0, 1))
+        z_prev, z0 = z.chunk(2)
+        self.cache = {"z_prev": z_prev, "z": z0}
+        if x_hat is not None:
+            self.cache["x_hat"] = x_hat.chunk(2)[1]
 
     # --- the loop's interface -------------------------------------------------------------
     def begin(self, obs0: torch.Tensor) -> None:
-        z0, l0 = self._encode(obs0)
-        self.cache = {"z_prev": z0, "z": z0}
-        if l0 is not None:
-            self.cache["ae_loss"] = l0
+        """Start (or restart after a resume, whose envs were reset): every env begins an
+        episode, so no replay row or bonus straddles the restart."""
+        self.prev_done = torch.ones(self.cfg["n_envs"], dtype=torch.bool, device=self.device)
+        self._remember(obs0[:, -1], obs0[:, -1])
 
     def first_flags(self, roll) -> torch.Tensor:
         """(T, N): obs[t] is the first observation of an episode (done at t-1)."""
@@ -113,15 +130,19 @@ class CuriosityModel:
     def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
         """(T, N) i_t = clip(beta * bonus_t) for the rollout, one batched pass for all T*N."""
         cfg, T, N = self.cfg, roll.actions.shape[0], roll.actions.shape[1]
-        z_new, l_new = self._encode(roll.obs[1:].reshape(T * N, 4, 84, 84))
+        frames = roll.obs[:, :, -1]                               # (T+1, N, 84, 84): x_0..x_T
+        z_new, xh_new = self._encode(frames[1:].reshape(T * N, 84, 84))
         z = torch.cat([self.cache["z_prev"][None], self.cache["z"][None],
                        z_new.view(T, N, -1)])                     # z[t+1] = z_t, t = -1..T
         z_prev, z_t, z_next = z[:T], z[1:T + 1], z[2:]            # (T, N, |z|)
         a = roll.actions
         first = self.first_flags(roll)
-        valid = (~first & ~roll.dones).float()                    # x_{t-1}, x_{t+1} same episode
-        if self.need_ae_loss:
-            ae_loss = torch.cat([self.cache["ae_loss"][None], l_new.view(T, N)])[:T]  # L_AE(x_t)
+        # DL/DU/BDU need x_{t-1}, x_t, x_{t+1} of one episode; AL needs x_t, x_{t+1}
+        valid = (~roll.dones if cfg["bonus"] == "al" else ~first & ~roll.dones).float()
+        if self.need_ae_loss:  # L_AE(x_t, x_{t+1}) for t = 0..T-1 (eq. 4.1)
+            x_hat = torch.cat([self.cache["x_hat"], xh_new[:(T - 1) * N]])
+            ae_loss = self._ae_loss(x_hat, frames[:T].reshape(T * N, 84, 84),
+                                    frames[1:].reshape(T * N, 84, 84)).view(T, N)
         bonus_name = cfg["bonus"]
         flat = lambda t: t.reshape(T * N, *t.shape[2:])  # noqa: E731
         with torch.no_grad(), self.autocast():
@@ -145,9 +166,10 @@ class CuriosityModel:
         intrinsic = B.scaled_bonus(bonus, beta, cfg["bonus_clip"])
         self.cache = {"z_prev": z[T], "z": z[T + 1]}
         if self.need_ae_loss:
-            self.cache["ae_loss"] = l_new.view(T, N)[-1]
-        self.last.update(bonus_mean=float(bonus.mean()), bonus_max=float(bonus.max()),
-                         intrinsic_mean=float(intrinsic.mean()), beta=beta)
+            self.cache["x_hat"] = xh_new[(T - 1) * N:]
+        # tensors: read back (a device sync) only when logged, not every rollout
+        self.last.update(bonus_mean=bonus.mean(), bonus_max=bonus.max(),
+                         intrinsic_mean=intrinsic.mean(), beta=beta)
         return intrinsic
 
     def observe(self, roll, step: int, log) -> None:
@@ -161,9 +183,10 @@ class CuriosityModel:
         if step >= self.next_train:
             self.train_round(step, log)
             self.next_train = max(self.next_train + self.cfg["ddm_every"], step)
+            self._remember(roll.obs[T - 1, :, -1], roll.obs[T, :, -1])  # re-encode: new AE
         if step >= self.next_log:
             for k, v in self.last.items():
-                log(f"ddm/{k}", v, step)
+                log(f"ddm/{k}", float(v), step)
             self.next_log += self.cfg["log_every"]
         if self.run_dir is not None and step >= self.next_sample:
             self.save_sample(roll, step)
@@ -172,35 +195,40 @@ class CuriosityModel:
     # --- DDM training (Algorithm 1, lines 20-25) ------------------------------------------
     def train_round(self, step: int, log) -> None:
         cfg = self.cfg
-        ae_losses, tpm_losses, heads = [], [], []
-        for _ in range(cfg["ddm_batches"]):
-            xp, x, a, xn = self.replay.sample(cfg["ddm_batch_size"], self.gen)
+        ae_losses, bonus_losses, tpm_losses = [], [], []
+        idx = self.replay.valid_index()
+        # each minibatch trains one random bootstrap head (drawn for the round at once)
+        heads = torch.randint(self.tpm.heads.heads, (cfg["ddm_batches"],), generator=self.gen,
+                              device=self.device).tolist()
+        for head in heads:
+            xp, x, a, xn = self.replay.sample(cfg["ddm_batch_size"], self.gen, idx)
             xp, x, xn = self._frames(xp), self._frames(x), self._frames(xn)
-            with self.autocast():  # AE first ...
-                loss, _ = self.ae.per_sample_loss(
-                    x, xp if cfg["attention_loss"] else None, cfg["attention_mu"],
+            with self.autocast():  # AE first: L_MSE*(x_t, x_{t+1}) (eq. 4.1) ...
+                loss, bonus_loss, _ = self.ae.per_sample_loss(
+                    x, xn if cfg["attention_loss"] else None, cfg["attention_mu"],
                     cfg["attention_signed"])
                 ae_loss = loss.float().mean()
-            _finite("AE loss", ae_loss, step)
             self.opt_ae.zero_grad(set_to_none=True)
             ae_loss.backward()
             self.opt_ae.step()
             with torch.no_grad(), self.autocast():  # ... then the TPM on re-encoded latents
                 zs = self.ae.encode(torch.cat([xp, x, xn])).float().chunk(3)
-            head = int(torch.randint(self.tpm.heads.heads, (1,), generator=self.gen))
             with self.autocast():
                 dz = self.tpm.predict_one(zs[0], zs[1], a, head)
                 tpm_loss = F.mse_loss(dz.float(), zs[2] - zs[1])
-            _finite("TPM loss", tpm_loss, step)
             self.opt_tpm.zero_grad(set_to_none=True)
             tpm_loss.backward()
             self.opt_tpm.step()
             ae_losses.append(ae_loss.detach())
+            bonus_losses.append(bonus_loss.float().mean())  # normalisers: L_AE as AL sees it
             tpm_losses.append(tpm_loss.detach())
-            heads.append(head)
+        # one read-back per round; a non-finite loss fails the run naming the quantity
+        _finite("AE loss", torch.stack(ae_losses), step)
+        _finite("TPM loss", torch.stack(tpm_losses), step)
         ae_l = torch.stack(ae_losses).cpu().numpy()
+        bonus_l = torch.stack(bonus_losses).cpu().numpy()
         tpm_l = torch.stack(tpm_losses).cpu().numpy()
-        self.norm = {"max_ae": float(ae_l.max()), "mean_ae": float(ae_l.mean()),
+        self.norm = {"max_ae": float(bonus_l.max()), "mean_ae": float(bonus_l.mean()),
                      "max_tpm": float(tpm_l.max())}
         log("ddm/ae_loss", float(ae_l.mean()), step)
         log("ddm/tpm_loss", float(tpm_l.mean()), step)
@@ -235,7 +263,7 @@ class CuriosityModel:
     def state_dict(self) -> dict:
         return {"ae": self.ae.state_dict(), "tpm": self.tpm.state_dict(),
                 "opt_ae": self.opt_ae.state_dict(), "opt_tpm": self.opt_tpm.state_dict(),
-                "replay": self.replay.state_dict(), "norm": self.norm, "prev_done": self.prev_done, "gen": self.gen.get_state(),
+                "replay": self.replay.state_dict(), "norm": self.norm, "gen": self.gen.get_state(),
                 "next": (self.next_train, self.next_sample, self.next_log)}
 
     def load_state_dict(self, s: dict) -> None:
@@ -245,6 +273,5 @@ class CuriosityModel:
         self.opt_tpm.load_state_dict(s["opt_tpm"])
         self.replay.load_state_dict(s["replay"])
         self.norm = s["norm"]
-        self.prev_done = s["prev_done"].to(self.device)
         self.gen.set_state(s["gen"])
         self.next_train, self.next_sample, self.next_log = s["next"]

@@ -46,11 +46,19 @@ class FrameReplay:
         nxt = (r + 1) % self.rows
         return ok[:, None] & self.has_action & ~self.first & ~self.first[nxt]
 
-    def sample(self, batch: int, generator: torch.Generator | None = None):
-        """(x_prev, x, a, x_next): frames (B, 1, 84, 84) uint8 and actions (B,) long."""
+    def valid_index(self) -> torch.Tensor:
+        """Flat indices (row * N + env) of every valid sample centre (one device sync)."""
         idx = torch.nonzero(self.valid().flatten()).squeeze(1)
         if len(idx) == 0:
             raise RuntimeError("replay holds no valid transition yet")
+        return idx
+
+    def sample(self, batch: int, generator: torch.Generator | None = None,
+               idx: torch.Tensor | None = None):
+        """(x_prev, x, a, x_next): frames (B, 1, 84, 84) uint8 and actions (B,) long, uniform
+        over the valid samples (`idx` from valid_index(), reused across a round's batches).
+        `generator` lives on the replay's device."""
+        idx = self.valid_index() if idx is None else idx
         pick = idx[torch.randint(len(idx), (batch,), generator=generator, device=idx.device)]
         t, n = pick // self.n_envs, pick % self.n_envs
         f = self.frames

@@ -36,7 +36,8 @@ def _save(fig, path: Path) -> None:
 
 
 def _variant(row: pd.Series, axes: list[str]) -> str:
-    parts = [str(row[f"axis.{a}"]) for a in axes if a not in ("game", "seed")]
+    parts = [str(row[f"axis.{a}"]) for a in axes if a not in ("game", "seed")
+             and row[f"axis.{a}"]]  # an empty label is an axis's default value
     return "-".join(parts) or "run"
 
 

@@ -49,12 +49,18 @@ def cmd_run(args) -> int:
     st = load_study(args.study)
     runs = expand(st, args.scale)
     results = Path(args.results)
-    if args.launcher == "ray":
-        from mbpaac.study.ray_launcher import launch_ray
+    print(f"results: {results.resolve() / st.name / args.scale}", file=sys.stderr)
+    try:
+        if args.launcher == "ray":
+            from mbpaac.study.ray_launcher import launch_ray
 
-        statuses = launch_ray(st.experiment, runs, results)
-    else:
-        statuses = launch_local(st.experiment, runs, results, workers=args.workers)
+            statuses = launch_ray(st.experiment, runs, results)
+        else:
+            statuses = launch_local(st.experiment, runs, results, workers=args.workers)
+    except KeyboardInterrupt:
+        print("interrupted: runs in flight checkpointed (INTERRUPTED), queued runs not "
+              "started; rerun the same command to resume", file=sys.stderr)
+        return 130
     failed = {n: s for n, s in statuses.items() if not s.startswith("COMPLETED")}
     for n, s in failed.items():
         print(f"run {n}: {s}", file=sys.stderr)

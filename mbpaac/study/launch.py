@@ -1,22 +1,54 @@
 """Where runs execute: the `local` process pool, or a Ray cluster (`ray`).
 
 What to run comes from `spec.expand`; a launcher only executes RunSpecs. Runs whose directory
-holds a COMPLETED record are skipped; any other existing run resumes from its checkpoint.
+holds a COMPLETED record are skipped, and so are runs another live process owns (the run
+directory's lock); any other existing run resumes from its checkpoint.
+
+Interrupts: Ctrl-C or SIGTERM stops the runs in flight at their next update (each
+checkpoints and records INTERRUPTED), starts no queued run, and exits 130. Pool workers
+watch their parent and stop the same way if it dies (SIGKILL included): no orphans.
 """
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from tqdm import tqdm
 
+from mbpaac.rundir import owner
 from mbpaac.study.spec import RunSpec, experiments
 from mbpaac.study.status import run_status
 
 RESULTS = Path("results")
+NOT_STARTED = "NOT STARTED (interrupted)"
+_stopping = threading.Event()  # in a pool worker: the study is being stopped
+_busy = threading.Event()      # in a pool worker: a run is in flight
+
+
+def _worker_init(parent: int) -> None:
+    """Pool worker: SIGTERM / a dead parent stop it; Ctrl-C reaches the run in flight only."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run's own handler takes it while training
+
+    def on_term(signum, frame):
+        _stopping.set()
+
+    signal.signal(signal.SIGTERM, on_term)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        _stopping.set()
+        os.kill(os.getpid(), signal.SIGTERM)  # a run in flight checkpoints and stops ...
+        while _busy.is_set():
+            time.sleep(0.2)
+        os._exit(0)                           # ... then the orphaned worker goes too
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
 def run_dir_of(spec: RunSpec, results: Path = RESULTS) -> Path:
@@ -39,12 +71,20 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int) -> tuple
         updates.setdefault("torch_threads", threads)
         updates.setdefault("env_threads", threads)
     t0 = time.perf_counter()
+    if _stopping.is_set():
+        return spec.name, NOT_STARTED, 0.0
     _, run = experiments()[experiment]
+    _busy.set()
     try:
         result = run(updates, run_dir)
         status = result.status
+    except KeyboardInterrupt:  # SIGTERM / Ctrl-C: checkpointed, INTERRUPTED on disk
+        _stopping.set()
+        status = "INTERRUPTED"
     except Exception as e:  # the run's own directory records FAILED and the trace
         status = f"FAILED ({e.__class__.__name__}: {e})"
+    finally:
+        _busy.clear()
     return spec.name, status, time.perf_counter() - t0
 
 
@@ -52,10 +92,14 @@ def pending(runs: list[RunSpec], results: Path = RESULTS) -> tuple[list[RunSpec]
     """Runs still to do, and the corrupt run directories found (reported, kept, redone)."""
     todo, problems = [], []
     for spec in runs:
-        status, problem = run_status(run_dir_of(spec, results))
+        run_dir = run_dir_of(spec, results)
+        status, problem = run_status(run_dir)
         if problem:
             problems.append(problem)
-        if status != "COMPLETED":
+        pid = owner(run_dir)
+        if pid is not None:
+            problems.append(f"{run_dir}: in use by another process (PID {pid}); skipped")
+        elif status != "COMPLETED":
             todo.append(spec)
     return todo, problems
 
@@ -65,7 +109,8 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
     """Run every pending spec in a process pool sized to the cores; one tqdm bar for all."""
     todo, problems = pending(runs, results)
     for p in problems:
-        print(f"warning: {p}; treated as not done (left in place)", file=sys.stderr)
+        print(f"warning: {p}" + ("" if "skipped" in p else "; treated as not done (left in place)"),
+              file=sys.stderr)
     cores = os.cpu_count() or 1
     workers = max(1, min(workers or cores, len(todo) or 1, cores))
     threads = max(1, cores // workers)
@@ -74,20 +119,66 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
         return out
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study",
                dynamic_ncols=True)
-    if workers == 1:
+    try:
+        if workers == 1:
+            _run_inline(experiment, todo, results, threads, out, bar)
+        else:
+            _run_pool(experiment, todo, results, workers, threads, out, bar)
+    finally:
+        bar.close()
+    return out
+
+
+def _run_inline(experiment, todo, results, threads, out, bar) -> None:
+    """One run at a time in this process: the run's own SIGINT/SIGTERM handler stops it."""
+    old = signal.signal(signal.SIGTERM, lambda *a: _stopping.set())
+    try:
         for spec in todo:
             name, status, _ = execute(experiment, spec, str(run_dir_of(spec, results)), threads)
             out[name] = status
             bar.update(1)
-    else:
-        import multiprocessing as mp
+            if status == "INTERRUPTED" or _stopping.is_set():
+                break
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    for spec in todo:
+        out.setdefault(spec.name, NOT_STARTED)
+    if _stopping.is_set():
+        raise KeyboardInterrupt("study interrupted")
 
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(execute, experiment, s, str(run_dir_of(s, results)), threads)
-                       for s in todo]
-            for fut in as_completed(futures):
-                name, status, _ = fut.result()
-                out[name] = status
-                bar.update(1)
-    bar.close()
-    return out
+
+def _run_pool(experiment, todo, results, workers, threads, out, bar) -> None:
+    import multiprocessing as mp
+
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    interrupted = False
+
+    def stop(signum=None, frame=None):
+        nonlocal interrupted
+        interrupted = True
+        for fut in futures:
+            fut.cancel()  # queued runs never start
+        for proc in list(pool._processes.values()):  # runs in flight checkpoint and stop
+            if proc.is_alive():
+                os.kill(proc.pid, signal.SIGTERM)
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    futures = []
+    try:
+        futures = [pool.submit(execute, experiment, s, str(run_dir_of(s, results)), threads)
+                   for s in todo]
+        for fut in as_completed(futures):
+            if fut.cancelled():
+                continue
+            name, status, _ = fut.result()
+            out[name] = status
+            bar.update(1)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        pool.shutdown(wait=True, cancel_futures=True)
+    for spec in todo:
+        out.setdefault(spec.name, NOT_STARTED)
+    if interrupted:
+        raise KeyboardInterrupt("study interrupted")

@@ -6,23 +6,40 @@ A study file (TOML) holds:
     [grid]            axes, expanded in file order as a cartesian product; an axis value that
                       is a table sets several keys together (its `label`, if any, names it)
     [[cells]]         per-cell overrides: match = {key = value, ...}, set = {...}
-    [scales.<name>]   per scale (smoke, cpu, paper): `overrides` of the config, `seeds`
-                      (replaces the seed axis), `grid` (narrows other axes)
+    [[exclude]]       match = {key = value, ...}: grid points not to run (e.g. PAAC under a
+                      bonus-only axis)
+    [scales.<name>]   per scale (smoke, cpu, paper): `presets` (names of tables in
+                      studies/presets.toml, applied in order), `overrides` of the config,
+                      `seeds` (replaces the seed axis), `grid` (narrows other axes)
     [report], [thesis]  read by the report layer only
 """
 from __future__ import annotations
 
 import itertools
-import tomllib
+import re
+import sys
+import tomllib  # Python 3.11+ (pyproject's requires-python)
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from mbpaac import config as C
 
-STUDIES_DIR = Path(__file__).resolve().parents[2] / "studies"
+
+def _studies_dir() -> Path:
+    """The shipped studies: `studies/` of a source checkout (editable install), else the copy
+    a wheel installs under <prefix>/share/mbpaac/studies (`pip install .`)."""
+    checkout = Path(__file__).resolve().parents[2] / "studies"
+    if checkout.is_dir():
+        return checkout
+    return Path(sys.prefix) / "share" / "mbpaac" / "studies"
+
+
+STUDIES_DIR = _studies_dir()
 TOP_KEYS = {"title", "thesis_section", "experiment", "description", "base", "grid", "cells",
-            "scales", "report", "thesis"}
-SCALE_KEYS = {"seeds", "description", "overrides", "grid"}
+            "exclude", "scales", "report", "thesis"}
+SCALE_KEYS = {"seeds", "description", "overrides", "grid", "presets"}
+CELL_KEYS = {"match", "set", "scales"}
+PRESETS_FILE = "presets.toml"  # shared override tables, written once (not a study)
 
 
 class StudyError(ValueError):
@@ -87,6 +104,8 @@ def find_study(name_or_path: str) -> Path:
     if p.suffix == ".toml" or p.exists():
         if not p.exists():
             raise StudyError(p, "path", "no such study file")
+        if not p.is_file():
+            raise StudyError(p, "path", "a directory, not a study file (give a .toml file)")
         return p
     candidate = STUDIES_DIR / f"{name_or_path.replace('-', '_')}.toml"
     if not candidate.exists():
@@ -96,7 +115,34 @@ def find_study(name_or_path: str) -> Path:
 
 
 def list_studies() -> list[str]:
-    return sorted(p.stem for p in STUDIES_DIR.glob("*.toml"))
+    return sorted(p.stem for p in STUDIES_DIR.glob("*.toml") if p.name != PRESETS_FILE)
+
+
+def load_presets(directory: Path = STUDIES_DIR) -> dict[str, dict]:
+    """name -> config overrides, from studies/presets.toml (empty if there is none)."""
+    path = Path(directory) / PRESETS_FILE
+    if not path.exists():
+        return {}
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError(path, "toml", f"not valid TOML: {e}") from None
+
+
+def _check_match_tables(path, name: str, tables, allowed: set[str], scales: list[str]) -> None:
+    if not isinstance(tables, list):
+        raise StudyError(path, name, "expected an array of tables ([[...]])")
+    for i, table in enumerate(tables):
+        for key in table:
+            if key not in allowed:
+                raise StudyError(path, f"{name}[{i}].{key}", "unknown key; allowed: "
+                                 f"{', '.join(sorted(allowed))}")
+        if not isinstance(table.get("match"), dict) or not table["match"]:
+            raise StudyError(path, f"{name}[{i}].match", "a non-empty table of key = value")
+        for scale in table.get("scales", {}):
+            if scale not in scales:
+                raise StudyError(path, f"{name}[{i}].scales.{scale}",
+                                 f"unknown scale; allowed: {', '.join(scales)}")
 
 
 def load_study(name_or_path: str) -> Study:
@@ -114,7 +160,12 @@ def load_study(name_or_path: str) -> Study:
                          f"{', '.join(experiments())}")
     if not study.scales:
         raise StudyError(path, "scales", "a study needs at least one scale (smoke, cpu, paper)")
+    _check_match_tables(path, "cells", data.get("cells", []), CELL_KEYS, study.scales)
+    _check_match_tables(path, "exclude", data.get("exclude", []), {"match"}, study.scales)
     return study
+
+
+_LABEL = re.compile(r"[A-Za-z0-9_.+=-]+")
 
 
 def _axis_values(path, axis: str, values) -> list[tuple[str, dict]]:
@@ -129,6 +180,10 @@ def _axis_values(path, axis: str, values) -> list[tuple[str, dict]]:
             out.append((label, v))
         else:
             out.append((f"s{v}" if axis == "seed" else str(v), {axis: v}))
+    for label, _ in out:  # labels name run directories: nothing that leaves --results
+        if label and (not _LABEL.fullmatch(label) or ".." in label):
+            raise StudyError(path, f"grid.{axis}", f"label {label!r} may hold only letters, "
+                             "digits and . _ + = - (no path separators, no '..')")
     return out
 
 
@@ -156,16 +211,36 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
         raise StudyError(path, "grid", "empty grid: give at least one axis (e.g. seed = [0])")
     axes = [_axis_values(path, axis, values) for axis, values in grid.items()]
     base = dict(data.get("base", {}))
-    scale_over = dict(sc.get("overrides", {}))
+    scale_over = {}
+    presets = load_presets(path.parent) if sc.get("presets") else {}
+    if not presets and sc.get("presets"):
+        presets = load_presets()  # a study file outside studies/ uses the shipped presets
+    for name in sc.get("presets", []):
+        if name not in presets:
+            raise StudyError(path, f"scales.{scale}.presets", f"unknown preset {name!r}; "
+                             f"allowed: {', '.join(presets) or f'none ({PRESETS_FILE} missing)'}")
+        scale_over.update(presets[name])
+    scale_over.update(sc.get("overrides", {}))
     cells = data.get("cells", [])
+    excluded = [e["match"] for e in data.get("exclude", [])]
+    known = set(resolve({}))
+    for name, tables in (("cells", cells), ("exclude", data.get("exclude", []))):
+        for i, table in enumerate(tables):
+            for key in table["match"]:
+                if key not in known:
+                    raise StudyError(path, f"{name}[{i}].match.{key}", "unknown config key; "
+                                     f"allowed: {', '.join(sorted(known))}")
+    matches = lambda m, upd: all(upd.get(k) == v for k, v in m.items())  # noqa: E731
     runs = []
     for combo in itertools.product(*axes):
         updates = dict(base)
         for _, kv in combo:
             updates.update(kv)
-        # order: base < grid < matching cells' `set` < the scale < matching cells' scale
-        matched = [c for c in cells if all(updates.get(k) == v
-                                           for k, v in c.get("match", {}).items())]
+        if any(matches(m, updates) for m in excluded):
+            continue
+        # order: base < grid < matching cells' `set` < the scale's presets < its overrides
+        # < matching cells' scale
+        matched = [c for c in cells if matches(c["match"], updates)]
         for cell in matched:
             updates.update(cell.get("set", {}))
         updates.update(scale_over)
@@ -175,7 +250,7 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
             cfg = resolve(updates)
         except C.ConfigError as e:
             raise StudyError(path, e.key, str(e)) from None
-        name = "-".join(label for label, _ in combo)
+        name = "-".join(label for label, _ in combo if label)  # {} = the default: no label
         labels = {axis: label for axis, (label, _) in zip(grid, combo)}
         runs.append(RunSpec(study.name, scale, name, C.run_key(cfg), updates, cfg, labels))
     keys = [r.key for r in runs]

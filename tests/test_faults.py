@@ -1,0 +1,259 @@
+"""Faults a fair but hostile user meets: two writers, kills, interrupts, changed configs,
+bad values, escaping labels. Each test fails on the code before the fix it guards."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+import torch
+
+from mbpaac.experiment import run_training
+from mbpaac.rundir import RunLock, owner
+from mbpaac.study.launch import pending, run_dir_of
+from mbpaac.study.spec import StudyError, expand, load_study
+from mbpaac.study.status import run_status
+
+ENV = {**os.environ, "MBPAAC_PROGRESS": "0"}
+CLI = [sys.executable, "-m", "mbpaac.cli"]
+
+
+def _wait(predicate, seconds: float, what: str):
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if predicate():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {seconds}s waiting for {what}")
+
+
+def _metric_steps(run_dir: Path, key: str) -> list[int]:
+    path = run_dir / "metrics.json"
+    if not path.exists():
+        return []
+    return json.loads(path.read_text()).get(key, {}).get("steps", [])
+
+
+def _with(cfg: dict) -> list[str]:
+    return ["with", *(f"{k}={v!r}" for k, v in cfg.items())]
+
+
+# --- 1. one writer per run directory ---------------------------------------------------------
+def test_a_second_writer_is_refused_naming_the_owner_and_a_killed_owner_frees_it(tmp_path, tiny):
+    d = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import time
+        from mbpaac.rundir import RunLock
+        RunLock({str(d)!r}).acquire()
+        print("locked", flush=True)
+        time.sleep(60)""")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        out = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(tiny)], env=ENV,
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2
+        lines = [ln for ln in out.stderr.splitlines() if ln.startswith("mbpaac: error")]
+        assert len(lines) == 1 and f"PID {holder.pid}" in lines[0], out.stderr
+        assert not (d / "run.json").exists()  # nothing written by the refused writer
+        assert owner(d) == holder.pid
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert owner(d) is None  # the kernel dropped the lock with the process: no stale lock
+    with RunLock(d):
+        pass
+
+
+def test_a_study_run_skips_runs_owned_by_another_process(tmp_path):
+    runs = expand(load_study("foundation"), "smoke")
+    res = tmp_path / "results"
+    with RunLock(run_dir_of(runs[0], res)):
+        todo, problems = pending(runs, res)
+    assert [r.name for r in todo] == [runs[1].name]
+    assert any("in use by another process" in p for p in problems)
+
+
+# --- 3. SIGTERM / Ctrl-C -------------------------------------------------------------------------
+def test_sigterm_checkpoints_marks_interrupted_and_a_rerun_resumes(tmp_path, tiny):
+    d = tmp_path / "run"
+    cfg = {**tiny, "total_steps": 4000, "checkpoint_every": 100_000, "eval_episodes": 1}
+    args = [*CLI, "train", "--run-dir", str(d), *_with(cfg)]
+    proc = subprocess.Popen(args, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    _wait(lambda: len(_metric_steps(d, "losses/policy_loss")) >= 2, 120, "first log windows")
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("SIGTERM did not stop the run within 30 s")
+    assert proc.returncode == 130, proc.stderr.read()[-2000:]
+    assert run_status(d)[0] == "INTERRUPTED"
+    step = torch.load(d / "checkpoint.pt", weights_only=False)["step"]
+    assert 0 < step < 4000  # checkpointed where it stopped, not at a periodic checkpoint
+    assert max(_metric_steps(d, "losses/policy_loss")) <= step
+    run = run_training(cfg, d)
+    assert run.status == "COMPLETED" and run.result["steps"] == 4000
+
+
+# --- 4. metrics flushed with every checkpoint -----------------------------------------------------
+def test_sigkill_right_after_a_checkpoint_leaves_no_gap_in_the_metrics(tmp_path, tiny):
+    cfg = {**tiny, "total_steps": 1200, "checkpoint_every": 600, "eval_episodes": 1}
+    ref = tmp_path / "ref"
+    run_training(cfg, ref)
+    killed = tmp_path / "killed"
+    code = textwrap.dedent(f"""
+        import os, signal
+        from mbpaac import train as T
+        from mbpaac.experiment import run_training
+        T.CHECKPOINT_HOOKS.append(lambda d: os.kill(os.getpid(), signal.SIGKILL))
+        run_training({cfg!r}, {str(killed)!r})""")
+    out = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, timeout=120)
+    assert out.returncode == -signal.SIGKILL
+    assert torch.load(killed / "checkpoint.pt", weights_only=False)["step"] == 600
+    run = run_training(cfg, killed)
+    assert run.status == "COMPLETED"
+    for key in ("losses/policy_loss", "perf/sps", "charts/entropy"):
+        assert _metric_steps(killed, key) == _metric_steps(ref, key), key
+
+
+# --- 6. a run directory's identity is its config -----------------------------------------------
+def test_another_config_on_a_run_dir_is_refused_and_a_completed_run_is_not_redone(tmp_path, tiny):
+    d = tmp_path / "run"
+    assert run_training(tiny, d).status == "COMPLETED"
+    before = {f: (d / f).read_text() for f in ("config.json", "metrics.json", "run.json")}
+    for change, key in (({"seed": 5}, "seed"), ({"game": "Pong"}, "game")):
+        out = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with({**tiny, **change})],
+                             env=ENV, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and f"'{key}'" in out.stderr and "Traceback" not in out.stderr
+    again = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(tiny)], env=ENV,
+                           capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "already COMPLETED" in again.stderr
+    after = {f: (d / f).read_text() for f in before}
+    assert after == before  # no re-evaluation, no extra episode/count point
+
+
+# --- 8. values refused up front --------------------------------------------------------------
+@pytest.mark.parametrize("pair,key", [("gamma=2", "gamma"), ("gamma=-0.5", "gamma"),
+                                      ("entropy_coef=-1", "entropy_coef"), ("lr=-1", "lr"),
+                                      ("lr=0.0", "lr"), ("optimizer='adam'", "optimizer")]
+                         + ([] if torch.cuda.is_available() else [("device='cuda'", "device")]))
+def test_bad_values_exit_2_before_anything_is_written(tmp_path, pair, key):
+    d = tmp_path / "bad"
+    out = subprocess.run([*CLI, "train", "--run-dir", str(d), "with", pair], env=ENV,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and f"'{key}'" in out.stderr and "Traceback" not in out.stderr
+    assert not d.exists()
+
+
+STUDY = """
+title = "t"
+experiment = "atari"
+[grid]
+bonus = [ {{ label = "{label}", bonus = "none" }} ]
+seed = [0]
+{extra}
+[scales.smoke]
+presets = ["smoke"]
+"""
+
+
+@pytest.mark.parametrize("extra,key", [
+    ("[[cells]]\nmach = { bonus = 'none' }", "cells[0].mach"),
+    ("[[cells]]\nmatch = { bonus = 'none' }\nsett = { gamma = 0.9 }", "cells[0].sett"),
+    ("[[cells]]\nmatch = { bonus = 'none' }\nscales.smok = { gamma = 0.9 }", "cells[0].scales.smok"),
+    ("[[cells]]\nmatch = { bonsu = 'none' }", "cells[0].match.bonsu"),
+    ("[[exclude]]\nmatch = { bonsu = 'none' }", "exclude[0].match.bonsu")])
+def test_misspelt_keys_in_cells_are_refused(tmp_path, extra, key):
+    p = tmp_path / "s.toml"
+    p.write_text(STUDY.format(label="PAAC", extra=extra))
+    with pytest.raises(StudyError) as e:
+        expand(load_study(str(p)), "smoke")
+    assert e.value.key == key
+
+
+# --- 9. paths ----------------------------------------------------------------------------------
+def test_a_label_that_would_leave_the_results_dir_is_refused(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(STUDY.format(label="../../../ESCAPED", extra=""))
+    with pytest.raises(StudyError, match="no path separators"):
+        expand(load_study(str(p)), "smoke")
+
+
+def test_a_directory_as_study_is_one_clear_error(tmp_path):
+    out = subprocess.run([*CLI, "study", "show", str(tmp_path)], env=ENV, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and "a directory" in out.stderr and "Traceback" not in out.stderr
+
+
+# --- 2./3. the study launcher: no orphans, Ctrl-C stops cleanly -------------------------------
+PAIR = """
+title = "long pair"
+experiment = "atari"
+[base]
+game = "Breakout"
+n_envs = 4
+total_steps = 400_000
+log_every = 400
+checkpoint_every = 1_000_000
+eval_episodes = 1
+[grid]
+seed = [0, 1, 2]
+[scales.smoke]
+"""
+
+
+def _start_pair(tmp_path):
+    toml = tmp_path / "pair.toml"
+    toml.write_text(PAIR)
+    res = tmp_path / "results"
+    runs = expand(load_study(str(toml)), "smoke")
+    proc = subprocess.Popen([*CLI, "study", "run", str(toml), "--workers", "2", "--no-report",
+                             "--results", str(res)], env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    dirs = [run_dir_of(r, res) for r in runs]
+    # two runs in flight (2 workers), the third queued
+    _wait(lambda: sum(len(_metric_steps(d, "losses/policy_loss")) > 0 for d in dirs) == 2,
+          180, "two runs logging")
+    workers = psutil.Process(proc.pid).children()
+    assert len(workers) >= 2
+    return proc, dirs, workers
+
+
+def _assert_stopped_cleanly(dirs, workers):
+    started = [d for d in dirs if d.exists()]
+    assert len(started) == 2, "a queued run was started"
+    _wait(lambda: all(owner(d) is None for d in started), 30, "the workers to let go")
+    for d in started:
+        assert run_status(d)[0] == "INTERRUPTED"
+        assert (d / "checkpoint.pt").exists()
+    alive = lambda: [w for w in workers if w.is_running() and w.status() != "zombie"]  # noqa: E731
+    _wait(lambda: not alive(), 30, "the worker processes to exit (no orphans)")
+
+
+def test_sigkill_of_the_study_parent_leaves_no_worker_running(tmp_path):
+    proc, dirs, workers = _start_pair(tmp_path)
+    os.kill(proc.pid, signal.SIGKILL)  # the parent alone; its workers must notice
+    proc.wait()
+    _assert_stopped_cleanly(dirs, workers)
+    time.sleep(2)
+    assert not dirs[2].exists()
+
+
+def test_ctrl_c_stops_runs_in_flight_starts_no_queued_run_and_exits_130(tmp_path):
+    proc, dirs, workers = _start_pair(tmp_path)
+    t0 = time.time()
+    os.killpg(proc.pid, signal.SIGINT)  # what the terminal does: the whole process group
+    try:
+        proc.wait(timeout=40)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError("the study did not stop within 40 s of Ctrl-C")
+    assert proc.returncode == 130, proc.stderr.read()[-3000:]
+    assert time.time() - t0 < 40
+    _assert_stopped_cleanly(dirs, workers)
