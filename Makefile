@@ -7,7 +7,7 @@ LAUNCHER      ?= local
 PY            := $(VENV)/bin/python
 STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: setup test bench train-smoke clean-venv
+.PHONY: setup test test-fast bench device-check train-smoke clean-venv
 
 setup: $(STAMP)
 
@@ -20,6 +20,15 @@ $(STAMP): pyproject.toml
 
 test: setup
 	$(PY) -m pytest -q tests
+
+# Unit tests and the fault tests, no training beyond a few hundred steps (under 2 minutes).
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow" tests
+
+# One prepared check of this machine (CUDA when present): every bonus trains, a killed DU run
+# resumes, steps/s and DDM GFLOP/s; the table goes to results/device_check/<device>.json.
+device-check: setup
+	$(PY) -m mbpaac.bench.device_check
 
 bench: setup
 	mkdir -p .benchmarks && $(PY) -m pytest tests/benchmarks --benchmark-only --benchmark-columns=mean,stddev,rounds -p no:cacheprovider -s --benchmark-json=.benchmarks/latest.json  # -s: the steps/s lines; the JSON: every extra_info

@@ -48,6 +48,7 @@ def provenance() -> dict:
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     return {"packages": pkgs, "machine": platform.node(), "cpu": platform.processor() or
             platform.machine(), "cpu_count": os.cpu_count(), "gpu": gpu,
+            "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"),
             "python": platform.python_version(), "code_version": code_version()}
 
 

@@ -372,4 +372,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, flush, stop) ->
         "eval_returns": eval_returns,
         "eval_mean": float(np.mean(eval_returns)) if eval_returns else None,
         "device": str(device),
+        "device_name": (torch.cuda.get_device_name(device) if device.type == "cuda"
+                        else "cpu"),
+        "ddm_dtype": str(bonus_model.dtype).replace("torch.", "") if bonus_model else None,
     }

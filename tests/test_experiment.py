@@ -19,6 +19,7 @@ def _metrics(run_dir: Path) -> dict:
     return {k: (v["steps"], v["values"]) for k, v in m.items() if not k.startswith("perf/")}
 
 
+@pytest.mark.slow
 def test_same_seed_same_first_1000_steps(tmp_path, tiny):
     cfg = {**tiny, "total_steps": 1000, "log_every": 20, "eval_episodes": 0}
     a = run_training(cfg, tmp_path / "a")
@@ -50,6 +51,7 @@ def test_run_directory_is_a_sacred_run(tmp_path, tiny):
     assert m["perf/frac_env"]["values"][0] > 0 and m["perf/frac_learn"]["values"][0] > 0
 
 
+@pytest.mark.slow
 def test_checkpoint_then_resume_restores_state(tmp_path, tiny):
     d = tmp_path / "r"
     run_training(tiny, d)
@@ -69,6 +71,7 @@ def test_checkpoint_then_resume_restores_state(tmp_path, tiny):
         run_training({**tiny, "total_steps": 600}, d)
 
 
+@pytest.mark.slow
 def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):
     d = tmp_path / "killed"
     args = [sys.executable, "-m", "mbpaac.cli", "train", "--run-dir", str(d), "with",

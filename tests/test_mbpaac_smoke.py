@@ -12,6 +12,7 @@ SMOKE = dict(game="Breakout", n_envs=4, total_steps=1600, ddm_warmup=320, ddm_ev
              sample_every=800, device="cpu", torch_threads=1, env_threads=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bonus,extra", [("al", {}), ("dl", {}), ("du", {}),
                                          ("bdu", {"heads": 3}),
                                          ("du", {"extrinsic": False, "stochastic_adjust": True})])

@@ -27,6 +27,7 @@ def _ray_leftovers() -> str:
 
 @pytest.mark.skipif(not _netns_ok(), reason="needs root and `unshare --net` for a loopback-only "
                     "network namespace; Ray is never started against the machine's address")
+@pytest.mark.slow
 def test_ray_launcher_runs_a_study_and_matches_the_local_launcher(tmp_path, tiny_regression_study):
     pytest.importorskip("ray")
     toml = tiny_regression_study

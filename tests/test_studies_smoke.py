@@ -6,6 +6,7 @@ from mbpaac.study.launch import launch_local
 from mbpaac.study.spec import expand, list_studies, load_study
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list_studies())
 def test_study_runs_at_smoke_scale_and_reports(tmp_path, name):
     st = load_study(name)

@@ -160,6 +160,7 @@ overrides = { total_steps = 1600 }
 """
 
 
+@pytest.mark.slow
 def test_sigkill_mid_study_then_rerun_completes_every_run_once(tmp_path):
     import signal
     import time
@@ -203,3 +204,45 @@ def test_thread_settings_do_not_change_a_runs_identity():
     b = C.resolve({"game": "Pong", "torch_threads": 1, "env_threads": 1})
     assert C.run_key(a) == C.run_key(b)
     assert C.run_key(a) != C.run_key(C.resolve({"game": "Pong", "seed": 1}))
+
+
+def test_gpu_slots_place_k_runs_per_gpu():
+    from mbpaac.study.launch import gpu_slots
+
+    assert gpu_slots(["0", "1"], 2) == ["0", "0", "1", "1"]
+    assert gpu_slots(["3"], 1) == ["3"]
+    for bad in ((["0"], 0), (["a"], 1), ([], 1)):
+        with pytest.raises(ValueError):
+            gpu_slots(*bad)
+
+
+@pytest.mark.slow
+def test_each_local_worker_sees_its_own_gpu(tmp_path):
+    """--gpus 0,1: two workers, each run records the CUDA_VISIBLE_DEVICES it ran under (on a
+    machine without a GPU the run falls back to the CPU; the assignment is what is tested)."""
+    toml = write(tmp_path, textwrap.dedent("""
+        title = "two gpus"
+        experiment = "atari"
+        [base]
+        n_envs = 4
+        total_steps = 200
+        log_every = 100
+        eval_episodes = 0
+        device = "auto"
+        [grid]
+        seed = [0, 1]
+        [scales.smoke]
+        """), "gpus.toml")
+    res = tmp_path / "results"
+    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "run", str(toml),
+                          "--gpus", "0,1", "--no-report", "--results", str(res)],
+                         env={**os.environ, "MBPAAC_PROGRESS": "0"}, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    seen = sorted(json.loads((d / "info.json").read_text())["provenance"]["cuda_visible_devices"]
+                  for d in (res / "gpus" / "smoke").iterdir())
+    assert seen == ["0", "1"]
+    bad = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "run", str(toml),
+                          "--gpus", "x", "--results", str(res)], capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and "--gpus" in bad.stderr and "Traceback" not in bad.stderr

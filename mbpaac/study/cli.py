@@ -6,15 +6,56 @@ from pathlib import Path
 
 from mbpaac.study.spec import StudyError, expand, list_studies, load_study
 
-# Agent steps per second on the 2-core dev CPU, for `study show` estimates: PAAC and DU
-# measured (results/foundation/cpu), the other bonuses scaled from DU by their extra work.
-CPU_SPS = {"none": 1150, "al": 240, "dl": 270, "du": 260, "bdu": 230}
+# Fallback agent steps/s per bonus when no measured rate is found (the 2-core dev CPU's
+# timing study of December: PAAC 1,020, AL 161, DL 215, DU 184, BDU 160).
+FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160}
 
 
-def estimate_seconds(experiment: str, cfg: dict) -> float:
+def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float], str]:
+    """bonus -> agent steps/s and where they came from: the newest device-check JSON for
+    `device`, else the newest COMPLETED timing runs (total steps over total time), else the
+    fallback constants. Reads JSON only (no torch)."""
+    import json
+
+    from mbpaac.study.status import run_status
+
+    check = Path(results) / "device_check" / f"{device}.json"
+    if check.exists():
+        try:
+            data = json.loads(check.read_text())
+            return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    best: dict[str, tuple[float, float]] = {}  # bonus -> (mtime, sps)
+    for scale in ("cpu", "paper", "smoke"):
+        for d in sorted((Path(results) / "timing" / scale).glob("*")):
+            if run_status(d)[0] != "COMPLETED":
+                continue
+            try:
+                cfg = json.loads((d / "config.json").read_text())
+                sps = json.loads((d / "metrics.json").read_text())["perf/sps"]["values"]
+            except (OSError, ValueError, KeyError):
+                continue
+            if str(cfg.get("device", "auto")) not in ("auto", device) or len(sps) < 3:
+                continue
+            steady = sps[len(sps) // 2:]  # after start-up and the DDM warm-up
+            rate = len(steady) / sum(1.0 / v for v in steady)  # equal-step windows: hmean
+            mtime = (d / "run.json").stat().st_mtime
+            if cfg["bonus"] not in best or mtime > best[cfg["bonus"]][0]:
+                best[cfg["bonus"]] = (mtime, rate)
+        if best:
+            return {k: v for k, (_, v) in best.items()}, f"{Path(results) / 'timing' / scale}"
+    return dict(FALLBACK_SPS), "built-in December timing figures (no timing results found)"
+
+
+def estimate_seconds(experiment: str, cfg: dict, rates: dict[str, float] | None = None) -> float:
     if experiment == "regression":
         return 2e-3 * cfg["steps"] * (1 + 0.2 * cfg["heads"]) + 2
-    return 10 + cfg["total_steps"] / CPU_SPS.get(cfg["bonus"], 400)  # + start-up and eval
+    rates = rates or FALLBACK_SPS
+    sps = rates.get(cfg["bonus"], rates.get("du", 184))
+    if cfg["bonus"] == "bdu" and "bdu" not in rates:
+        sps *= 10 / max(cfg["heads"], 1) * 0.87  # BDU(10) ran at ~0.87x DU
+    return 10 + cfg["total_steps"] / sps  # + start-up and eval
 
 
 def _fmt(seconds: float) -> str:
@@ -32,31 +73,44 @@ def cmd_list(args) -> int:
 def cmd_show(args) -> int:
     st = load_study(args.study)
     runs = expand(st, args.scale)
+    rates, source = measured_rates(Path(args.results))
     print(f"{st.title}  [{st.data.get('thesis_section', '')}]  scale={args.scale}")
     total = 0.0
     for r in runs:
-        est = estimate_seconds(st.experiment, r.config)
+        est = estimate_seconds(st.experiment, r.config, rates)
         total += est
         steps = r.config.get("total_steps", r.config.get("steps"))
         print(f"  {r.dirname:48s} steps={steps:>12,}  ~{_fmt(est)}")
-    print(f"{len(runs)} runs; estimated {_fmt(total)} of one 2-core CPU in total")
+    where = "this machine's CPU" if st.experiment == "regression" else f"rates from {source}"
+    print(f"{len(runs)} runs; estimated {_fmt(total)} in total, one run at a time ({where})")
     return 0
 
 
 def cmd_run(args) -> int:
     from mbpaac.study.launch import launch_local
 
+    from mbpaac.study.launch import gpu_slots
+
     st = load_study(args.study)
     runs = expand(st, args.scale)
     results = Path(args.results)
+    if args.gpus:
+        try:
+            gpu_slots(args.gpus.split(","), args.runs_per_gpu)
+        except ValueError as e:
+            print(f"mbpaac: error: {e}", file=sys.stderr)
+            return 2
     print(f"results: {results.resolve() / st.name / args.scale}", file=sys.stderr)
     try:
         if args.launcher == "ray":
             from mbpaac.study.ray_launcher import launch_ray
 
-            statuses = launch_ray(st.experiment, runs, results)
+            statuses = launch_ray(st.experiment, runs, results, cpus_per_run=args.cpus_per_run,
+                                  gpus_per_run=args.gpus_per_run)
         else:
-            statuses = launch_local(st.experiment, runs, results, workers=args.workers)
+            gpus = args.gpus.split(",") if args.gpus else None
+            statuses = launch_local(st.experiment, runs, results, workers=args.workers,
+                                    gpus=gpus, runs_per_gpu=args.runs_per_gpu)
     except KeyboardInterrupt:
         print("interrupted: runs in flight checkpointed (INTERRUPTED), queued runs not "
               "started; rerun the same command to resume", file=sys.stderr)
@@ -107,6 +161,12 @@ def add_study_parser(sub) -> None:
         if name == "run":
             q.add_argument("--launcher", choices=("local", "ray"), default="local")
             q.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
+            q.add_argument("--gpus", default=None, help="local: GPU indices, e.g. 0,1; one "
+                           "worker per GPU slot, each seeing its GPU alone")
+            q.add_argument("--runs-per-gpu", type=int, default=1, help="local: runs sharing a GPU")
+            q.add_argument("--cpus-per-run", type=float, default=1, help="ray: CPUs per run task")
+            q.add_argument("--gpus-per-run", type=float, default=0, help="ray: GPUs per run task "
+                           "(fractions share a GPU)")
             q.add_argument("--no-report", action="store_true")
         q.set_defaults(func=_guard(func))
     p = sub.add_parser("report", help="build a study's report from results/")

@@ -30,8 +30,24 @@ _stopping = threading.Event()  # in a pool worker: the study is being stopped
 _busy = threading.Event()      # in a pool worker: a run is in flight
 
 
-def _worker_init(parent: int) -> None:
+def gpu_slots(gpus: list[str], runs_per_gpu: int) -> list[str]:
+    """One CUDA_VISIBLE_DEVICES value per worker: ['0', '1'] x 2 -> ['0', '0', '1', '1']."""
+    if runs_per_gpu < 1:
+        raise ValueError(f"--runs-per-gpu must be >= 1, got {runs_per_gpu}")
+    if not gpus or any(not g.strip().isdigit() for g in gpus):
+        raise ValueError(f"--gpus takes GPU indices like 0,1; got {','.join(gpus)!r}")
+    return [g.strip() for g in gpus for _ in range(runs_per_gpu)]
+
+
+def _take_slot(slots) -> None:
+    """Pool worker, before torch is imported: see only the GPU of the slot it drew."""
+    if slots is not None:
+        os.environ["CUDA_VISIBLE_DEVICES"] = slots.get_nowait()
+
+
+def _worker_init(parent: int, slots=None) -> None:
     """Pool worker: SIGTERM / a dead parent stop it; Ctrl-C reaches the run in flight only."""
+    _take_slot(slots)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run's own handler takes it while training
 
     def on_term(signum, frame):
@@ -105,14 +121,20 @@ def pending(runs: list[RunSpec], results: Path = RESULTS) -> tuple[list[RunSpec]
 
 
 def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
-                 workers: int | None = None) -> dict[str, str]:
-    """Run every pending spec in a process pool sized to the cores; one tqdm bar for all."""
+                 workers: int | None = None, gpus: list[str] | None = None,
+                 runs_per_gpu: int = 1) -> dict[str, str]:
+    """Run every pending spec in a process pool sized to the cores (or, with `gpus`, one
+    worker per GPU slot: each sees its GPU alone through CUDA_VISIBLE_DEVICES); one bar."""
     todo, problems = pending(runs, results)
     for p in problems:
         print(f"warning: {p}" + ("" if "skipped" in p else "; treated as not done (left in place)"),
               file=sys.stderr)
     cores = os.cpu_count() or 1
-    workers = max(1, min(workers or cores, len(todo) or 1, cores))
+    slots = gpu_slots(gpus, runs_per_gpu) if gpus else None
+    if slots:
+        workers = len(slots)
+    else:
+        workers = max(1, min(workers or cores, len(todo) or 1, cores))
     threads = max(1, cores // workers)
     out = {r.name: "COMPLETED (skipped)" for r in runs if r not in todo}
     if not todo:
@@ -120,10 +142,10 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study",
                dynamic_ncols=True)
     try:
-        if workers == 1:
+        if workers == 1 and not slots:
             _run_inline(experiment, todo, results, threads, out, bar)
         else:
-            _run_pool(experiment, todo, results, workers, threads, out, bar)
+            _run_pool(experiment, todo, results, workers, threads, out, bar, slots)
     finally:
         bar.close()
     return out
@@ -147,11 +169,17 @@ def _run_inline(experiment, todo, results, threads, out, bar) -> None:
         raise KeyboardInterrupt("study interrupted")
 
 
-def _run_pool(experiment, todo, results, workers, threads, out, bar) -> None:
+def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None) -> None:
     import multiprocessing as mp
 
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                               initializer=_worker_init, initargs=(os.getpid(),))
+    ctx = mp.get_context("spawn")
+    queue = None
+    if slots:
+        queue = ctx.Queue()
+        for slot in slots:
+            queue.put(slot)
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(), queue))
     interrupted = False
 
     def stop(signum=None, frame=None):

@@ -93,7 +93,8 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
         sink = CheckpointSink.options(num_cpus=0).remote(initial)
         task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run,
                           max_retries=max_retries, retry_exceptions=False)(_remote_run)
-        refs = {task.remote(experiment, s, sink, cpus_per_run): s for s in todo}
+        threads = max(1, int(cpus_per_run))
+        refs = {task.remote(experiment, s, sink, threads): s for s in todo}
         bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study (ray)")
         remaining = list(refs)
         while remaining:

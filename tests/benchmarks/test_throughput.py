@@ -133,7 +133,7 @@ def test_ddm_achieved_flops_vs_bf16_matmul(benchmark):
         model.observe(roll, 0, lambda *x: None)
     fwd_flops, fwd_t = _flops_and_time(lambda: model.intrinsic_reward(roll, 0, None))
     obs96 = roll.obs[1:4].reshape(-1, 4, 84, 84)  # 96 frames: the TPM's re-encode per minibatch
-    enc_flops, enc_t = _flops_and_time(lambda: model._encode(obs96), rounds=10)
+    enc_flops, enc_t = _flops_and_time(lambda: model._encode(obs96[:, -1]), rounds=10)
     cfg_round = {**cfg, "ddm_batches": 5}
     model.cfg = cfg_round
     train_flops, train_t = _flops_and_time(lambda: model.train_round(0, lambda *x: None), rounds=2)

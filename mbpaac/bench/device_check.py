@@ -1,0 +1,203 @@
+"""One prepared check of a machine (CUDA when present, else CPU): does every setting train,
+does a killed run resume, and how fast is it.
+
+    python -m mbpaac.bench.device_check                 # the full check (~30k steps each)
+    python -m mbpaac.bench.device_check --reduced       # seconds: what CI runs on the CPU
+
+PAAC, AL, DL, DU and BDU(10) each train on Breakout; one DU run is SIGKILLed right after its
+first checkpoint and resumed (its metric steps must match an unbroken run's); then the DDM's
+achieved GFLOP/s against a bf16 matmul measured in this process. Prints one table and writes
+it as JSON (`--out`, default results/device_check/<device>.json; `study show` reads it).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus": "dl"}),
+            ("DU", {"bonus": "du"}), ("BDU", {"bonus": "bdu", "heads": 10})]
+
+
+def base_config(steps: int, reduced: bool, device: str) -> dict:
+    cfg = dict(game="Breakout", total_steps=steps, eval_episodes=0, checkpoint_every=10**9,
+               log_every=max(steps // 6, 160), device=device)
+    if reduced:  # every code path in seconds: small envs, early and small DDM rounds
+        cfg.update(n_envs=8, ddm_warmup=320, ddm_every=320, ddm_batches=4, ddm_batch_size=8,
+                   replay_capacity=2048, mc_passes=4, sample_every=10**9)
+    else:         # DDM rounds from the start: the windows hold the steady 1-in-5120 mix
+        cfg.update(ddm_warmup=0, sample_every=10**9)
+    return cfg
+
+
+def steady_sps(logged: list[tuple[str, float, int]]) -> float:
+    """Total steps over total time of the log windows after the first (start-up)."""
+    sps = [v for k, v, _ in logged if k == "perf/sps"][1:] or [v for k, v, _ in logged
+                                                               if k == "perf/sps"]
+    return len(sps) / sum(1.0 / v for v in sps)
+
+
+def time_settings(cfg: dict, workdir: Path) -> list[dict]:
+    import torch
+
+    from mbpaac import config as C
+    from mbpaac.train import train
+
+    rows = []
+    for label, extra in SETTINGS:
+        run_cfg = C.resolve({**cfg, **extra})
+        logged: list = []
+        if torch.cuda.is_available():
+            torch.cuda.reset_peak_memory_stats()
+        t0 = time.perf_counter()
+        result = train(run_cfg, workdir / label, lambda k, v, s: logged.append((k, v, s)),
+                       progress=False)
+        rows.append({"setting": label, "bonus": run_cfg["bonus"], "steps": result["steps"],
+                     "wall_s": time.perf_counter() - t0, "steps_per_s": steady_sps(logged),
+                     "ddm_dtype": result["ddm_dtype"],
+                     "gpu_mem_peak_mb": (torch.cuda.max_memory_allocated() / 2**20
+                                         if torch.cuda.is_available() else None)})
+    paac = rows[0]["steps_per_s"]
+    for r in rows:
+        r["slowdown_vs_paac"] = paac / r["steps_per_s"]
+    return rows
+
+
+def kill_and_resume(cfg: dict, workdir: Path) -> dict:
+    """DU: SIGKILL right after the first checkpoint, resume; compare with an unbroken run."""
+    from mbpaac.experiment import run_training
+
+    steps = cfg["total_steps"]
+    du = {**cfg, "bonus": "du", "checkpoint_every": max(steps // 2, 160)}
+    ref, killed = workdir / "du_ref", workdir / "du_killed"
+    run_training(du, ref)
+    code = textwrap.dedent(f"""
+        import os, signal
+        from mbpaac import train as T
+        from mbpaac.experiment import run_training
+        T.CHECKPOINT_HOOKS.append(lambda d: os.kill(os.getpid(), signal.SIGKILL))
+        run_training({du!r}, {str(killed)!r})""")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=1800,
+                         env={**os.environ, "MBPAAC_PROGRESS": "0"})
+    killed_ok = out.returncode == -signal.SIGKILL
+    run = run_training(du, killed)
+    steps_of = lambda d: json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]  # noqa: E731
+    same = steps_of(ref) == steps_of(killed)
+    return {"killed_after_checkpoint": killed_ok, "resumed_status": run.status,
+            "metric_steps_match_unbroken_run": same,
+            "ok": killed_ok and run.status == "COMPLETED" and same}
+
+
+def ddm_flops(device_name: str, reduced: bool = False) -> dict:
+    """Achieved GFLOP/s of the DDM's bonus forward and training round against a matmul in the
+    DDM's own dtype (bf16 where the device has it, as ddm_precision=auto picks; fp32 on a CPU
+    without bf16, where bf16 would only be emulated), measured in this process."""
+    import numpy as np
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from mbpaac import config as C
+    from mbpaac.ddm.model import CuriosityModel
+    from mbpaac.train import Rollout
+
+    device = torch.device(device_name)
+
+    def sync():
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+
+    def flops_and_time(fn, rounds=5):
+        with FlopCounterMode(display=False) as fc:
+            fn()
+        fn()
+        sync()
+        t0 = time.perf_counter()
+        for _ in range(rounds):
+            fn()
+        sync()
+        return fc.get_total_flops(), (time.perf_counter() - t0) / rounds
+
+    small = dict(n_envs=8, mc_passes=4, ddm_batch_size=8) if reduced else {}
+    cfg = C.resolve({"bonus": "du", "device": device_name, "ddm_batches": 5, **small})
+    model = CuriosityModel(cfg, 4, device, np.random.default_rng(0))
+    n = 8192 if device.type == "cuda" else (512 if reduced else 2048)
+    a = torch.randn(n, n, dtype=model.dtype, device=device)
+    mm_flops, mm_t = flops_and_time(lambda: a @ a, rounds=10)
+    roll = Rollout(cfg["t_max"], cfg["n_envs"], device)
+    roll.obs.random_(0, 255)
+    model.begin(roll.obs[0])
+    for _ in range(8):
+        model.observe(roll, 0, lambda *x: None)
+    fwd_flops, fwd_t = flops_and_time(lambda: model.intrinsic_reward(roll, 0, None))
+    train_flops, train_t = flops_and_time(lambda: model.train_round(0, lambda *x: None), 2)
+    peak = mm_flops / mm_t / 1e9
+    return {"matmul_gflops": peak, "matmul_dtype": str(model.dtype).replace("torch.", ""),
+            "bonus_forward_gflops": fwd_flops / fwd_t / 1e9,
+            "ddm_train_gflops": train_flops / train_t / 1e9,
+            "forward_frac_of_peak": fwd_flops / fwd_t / 1e9 / peak,
+            "train_frac_of_peak": train_flops / train_t / 1e9 / peak}
+
+
+def table(report: dict) -> str:
+    lines = [f"device: {report['device_name']} ({report['device']}), "
+             f"{report['steps_per_setting']:,} steps per setting"
+             + (" [reduced]" if report["reduced"] else ""),
+             f"{'setting':8s} {'steps/s':>9s} {'vs PAAC':>8s} {'DDM dtype':>9s} {'GPU MB':>8s}"]
+    for r in report["rows"]:
+        mem = f"{r['gpu_mem_peak_mb']:.0f}" if r["gpu_mem_peak_mb"] is not None else "-"
+        lines.append(f"{r['setting']:8s} {r['steps_per_s']:9,.0f} {r['slowdown_vs_paac']:7.2f}x "
+                     f"{str(r['ddm_dtype'] or '-'):>9s} {mem:>8s}")
+    f = report["flops"]
+    lines.append(f"DDM: bonus forward {f['bonus_forward_gflops']:.0f} GFLOP/s "
+                 f"({f['forward_frac_of_peak']:.0%} of a {f['matmul_dtype']} matmul's "
+                 f"{f['matmul_gflops']:.0f}), "
+                 f"training {f['ddm_train_gflops']:.0f} GFLOP/s ({f['train_frac_of_peak']:.0%})")
+    k = report["kill_resume"]
+    lines.append(f"DU SIGKILL after checkpoint + resume: {'ok' if k['ok'] else 'FAILED'} {k}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--reduced", action="store_true", help="a few thousand steps (CI, CPU)")
+    p.add_argument("--steps", type=int, default=None, help="agent steps per setting")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--out", type=Path, default=None)
+    args = p.parse_args(argv)
+    os.environ.setdefault("MBPAAC_PROGRESS", "0")
+    import torch
+
+    device = args.device
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    steps = args.steps or (1600 if args.reduced else 30_720)
+    cfg = base_config(steps, args.reduced, device)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = time_settings(cfg, Path(tmp))
+        kill = kill_and_resume(cfg, Path(tmp))
+    report = {"device": device, "reduced": args.reduced, "steps_per_setting": steps,
+              "device_name": (torch.cuda.get_device_name(0) if device.startswith("cuda")
+                              else platform.processor() or platform.machine()),
+              "cpu_count": os.cpu_count(), "torch": torch.__version__, "rows": rows,
+              "kill_resume": kill, "flops": ddm_flops(device, args.reduced),
+              "seconds": time.perf_counter() - t0}
+    print(table(report))
+    out = args.out or Path("results") / "device_check" / (
+        f"{device.split(':')[0]}{'-reduced' if args.reduced else ''}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2))
+    print(f"written: {out} ({report['seconds']:.0f} s)")
+    return 0 if kill["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
