@@ -44,8 +44,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(str(e))
     run_dir = args.run_dir or Path("results/adhoc") / (
         f"{cfg['game']}-{cfg['bonus']}-s{cfg['seed']}-{C.run_key(cfg)}")
+    from mbpaac.ddm.model import DDMError
     from mbpaac.experiment import run_training
     from mbpaac.rundir import RunDirError
+    from mbpaac.train import TrainingError
 
     print(f"run directory: {run_dir}", file=sys.stderr)
     try:
@@ -54,8 +56,22 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(str(e))
     except KeyboardInterrupt as e:  # SIGTERM / Ctrl-C: checkpointed, INTERRUPTED
         return _fail(f"interrupted ({e}); rerun the same command to resume", 130)
+    except (TrainingError, DDMError) as e:  # the run is FAILED; its trace is in run.json
+        return _fail(f"{e} (run FAILED; trace in {Path(run_dir) / 'run.json'})", 1)
     print(f"status {run.status}; result: {run.result}")
     return 0 if run.status == "COMPLETED" else 1
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    from mbpaac.play import PlayError, play
+
+    try:
+        play(args.run_dir, args.episodes, args.video, args.greedy, args.seed)
+    except PlayError as e:
+        return _fail(str(e))
+    if args.video:
+        print(f"video: {args.video}")
+    return 0
 
 
 def cmd_config(args: argparse.Namespace) -> int:
@@ -73,6 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", type=Path, help="run directory (default results/adhoc/...)")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="with key=value ...")
     p.set_defaults(func=cmd_train)
+    p = sub.add_parser("play", help="watch a trained run's agent play (and record an MP4)")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--video", type=Path, default=None, help="write an MP4 here")
+    p.add_argument("--greedy", action="store_true", help="argmax actions (default: sampled)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_play)
     p = sub.add_parser("config", help="list every config key with default and description")
     p.set_defaults(func=cmd_config)
     from mbpaac.study.cli import add_study_parser  # a missing import fails loudly here

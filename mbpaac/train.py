@@ -27,6 +27,8 @@ from mbpaac.networks import NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
 
 CHECKPOINT = "checkpoint.pt"
+PREVIOUS = "checkpoint.prev.pt"  # the one before, kept for when the newest cannot be read
+POLICY = "policy.pt"  # the policy alone (weights + what rebuilds it): small, committed
 LogFn = Callable[[str, float, int], None]
 # Called with the run directory after every checkpoint (the Ray launcher ships it home).
 CHECKPOINT_HOOKS: list[Callable[[Path], None]] = []
@@ -104,10 +106,52 @@ def seed_everything(seed: int) -> np.random.Generator:
 
 
 def save_checkpoint(path: Path, state: dict) -> None:
-    """Atomic: a crash mid-write leaves the previous checkpoint intact."""
+    """Atomic: a crash mid-write leaves the previous checkpoint intact; the one before is
+    kept as checkpoint.prev.pt."""
     tmp = path.with_suffix(".tmp")
     torch.save(state, tmp)
+    if path.exists():
+        os.replace(path, path.with_name(PREVIOUS))
     os.replace(tmp, path)
+
+
+def save_policy(path: Path, net: torch.nn.Module, cfg: dict, n_actions: int, step: int) -> None:
+    """policy.pt: the network's weights and the config that rebuilds it (no optimiser, no
+    replay; the NIPS net is ~2.7 MB), written atomically beside every checkpoint."""
+    from mbpaac.config import rom_id
+
+    tmp = path.with_suffix(".tmp")
+    torch.save({"net": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+                "config": dict(cfg), "n_actions": n_actions, "rom": rom_id(cfg["game"]),
+                "step": step}, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(run_dir: Path, device: torch.device) -> dict | None:
+    """The newest readable checkpoint of run_dir, or None if there is none. An unreadable
+    newest one is one clear error naming the file and what to do (MBPAAC_REDO_CORRUPT=1, as
+    `study run` sets it: fall back to checkpoint.prev.pt, or start over, with a warning)."""
+    path, prev = run_dir / CHECKPOINT, run_dir / PREVIOUS
+    if not path.exists():
+        return None
+    try:
+        return torch.load(path, map_location=device, weights_only=False)
+    except Exception as e:  # truncated, zeroed, or not a checkpoint at all
+        what = f"{path}: unreadable checkpoint ({e.__class__.__name__})"
+        fix = (f"delete it to resume from the previous checkpoint {prev.name}" if prev.exists()
+               else "delete it (and metrics.json) to restart the run from step 0")
+        if os.environ.get("MBPAAC_REDO_CORRUPT") != "1":
+            raise TrainingError(f"{what}; {fix}") from None
+        print(f"warning: {what}; " + ("resuming from " + prev.name if prev.exists()
+                                      else "restarting from step 0"), flush=True)
+        os.replace(path, path.with_suffix(".corrupt"))
+        if prev.exists():
+            os.replace(prev, path)
+            return load_checkpoint(run_dir, device)
+        for f in ("metrics.json",):
+            if (run_dir / f).exists():
+                os.replace(run_dir / f, run_dir / (f + ".corrupt"))
+        return None
 
 
 def truncate_metrics(run_dir: Path, step: int) -> None:
@@ -115,7 +159,14 @@ def truncate_metrics(run_dir: Path, step: int) -> None:
     path = run_dir / "metrics.json"
     if not path.exists():
         return
-    metrics = json.loads(path.read_text())
+    try:
+        metrics = json.loads(path.read_text())
+        if not isinstance(metrics, dict):
+            raise ValueError("not a table of series")
+    except ValueError as e:
+        raise TrainingError(f"{path}: unreadable metrics record ({e.__class__.__name__}); "
+                            "delete it to resume with the curve restarting at step "
+                            f"{step:,}, or delete the run directory to redo the run") from None
     for series in metrics.values():
         keep = [i for i, s in enumerate(series["steps"]) if s <= step]
         for field in ("values", "steps", "timestamps"):
@@ -249,8 +300,8 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, flush, stop) ->
     episodes = EpisodeLog(cfg["max_episodes_per_log"], rng)
 
     step, ckpt_path = 0, run_dir / CHECKPOINT
-    if ckpt_path.exists():
-        state = torch.load(ckpt_path, map_location=device, weights_only=False)
+    state = load_checkpoint(run_dir, device)
+    if state is not None:
         net.load_state_dict(state["net"])
         learner.optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"])
@@ -273,6 +324,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, flush, stop) ->
             "episodes": episodes.state(),
             "ddm": bonus_model.state_dict() if bonus_model is not None else None,
         })
+        save_policy(run_dir / POLICY, net, cfg, envs.n_actions, step)
         for hook in CHECKPOINT_HOOKS:
             hook(run_dir)
 

@@ -257,3 +257,38 @@ def test_ctrl_c_stops_runs_in_flight_starts_no_queued_run_and_exits_130(tmp_path
     assert proc.returncode == 130, proc.stderr.read()[-3000:]
     assert time.time() - t0 < 40
     _assert_stopped_cleanly(dirs, workers)
+
+
+# --- 7. corrupt records ------------------------------------------------------------------------
+def test_a_zeroed_checkpoint_is_one_clear_error_and_a_study_falls_back_to_the_previous(tmp_path, tiny):
+    d = tmp_path / "run"
+    cfg = {**tiny, "total_steps": 400, "checkpoint_every": 100, "eval_episodes": 0}
+    run_training(cfg, d)
+    assert (d / "checkpoint.prev.pt").exists()
+    run = json.loads((d / "run.json").read_text())
+    run["status"] = "INTERRUPTED"  # as if it had stopped; its newest checkpoint then broke
+    (d / "run.json").write_text(json.dumps(run))
+    (d / "checkpoint.pt").write_bytes(b"\0" * 64)
+    out = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(cfg)], env=ENV,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "checkpoint.pt: unreadable checkpoint" in out.stderr
+    assert "delete it to resume from the previous checkpoint checkpoint.prev.pt" in out.stderr
+    redo = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(cfg)], timeout=120,
+                          env={**ENV, "MBPAAC_REDO_CORRUPT": "1"}, capture_output=True, text=True)
+    assert redo.returncode == 0, redo.stderr[-2000:]
+    assert "resuming from checkpoint.prev.pt" in redo.stdout + redo.stderr
+    assert run_status(d)[0] == "COMPLETED"
+
+
+@pytest.mark.parametrize("damage", ["truncated_metrics", "null_run", "list_config"])
+def test_damaged_records_are_corrupt_with_a_hint_not_a_crash(tmp_path, damage):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "config.json").write_text("[]" if damage == "list_config" else "{}")
+    (d / "run.json").write_text("null" if damage == "null_run" else
+                                json.dumps({"status": "COMPLETED", "result": {"steps": 1}}))
+    (d / "metrics.json").write_text('{"a": {"values": [1' if damage == "truncated_metrics"
+                                    else "{}")
+    status, problem = run_status(d)
+    assert status == "CORRUPT" and "delete the run directory" in problem

@@ -62,6 +62,9 @@ def _claims(per_seed: pd.DataFrame) -> list[str]:
     try:
         relu = val("relu_mc", "std_outside") / val("relu_mc", "std_inside")
         tanh = val("tanh_mc", "std_outside") / val("tanh_mc", "std_inside")
+        relu, tanh = relu.align(tanh, join="inner")  # seeds both have (one may be missing)
+        if not len(relu):
+            raise KeyError("no common seed")
         n = int((relu > tanh).sum())
         lines.append(f"ReLU's uncertainty grows away from the data, Tanh's does not: outside/inside "
                      f"std ratio ReLU {relu.mean():.2f} vs Tanh {tanh.mean():.2f} (mean over "
@@ -72,7 +75,9 @@ def _claims(per_seed: pd.DataFrame) -> list[str]:
     for a, b, text in (("boot4", "boot2", "4 heads give more uncertainty than 2"),):
         try:
             for region in ("gap", "outside"):
-                va, vb = val(a, f"std_{region}"), val(b, f"std_{region}")
+                va, vb = val(a, f"std_{region}").align(val(b, f"std_{region}"), join="inner")
+                if not len(va):
+                    raise KeyError("no common seed")
                 n = int((va > vb).sum())
                 more_seeds, more_mean = n > len(va) / 2, va.mean() > vb.mean()
                 verdict = ("supported" if more_seeds and more_mean else

@@ -75,6 +75,7 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int) -> tuple
     """Run one spec in this process (a pool worker): returns (name, status, seconds)."""
     os.environ["MBPAAC_PROGRESS"] = "0"
     os.environ["MBPAAC_THREADS"] = str(threads)
+    os.environ["MBPAAC_REDO_CORRUPT"] = "1"  # a study redoes what it cannot trust
     import logging
 
     import torch

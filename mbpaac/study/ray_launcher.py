@@ -20,7 +20,7 @@ from tqdm import tqdm
 from mbpaac.study.launch import pending, run_dir_of
 from mbpaac.study.spec import RunSpec
 
-SKIP = ("cout.txt",)
+SKIP = ("cout.txt", "checkpoint.prev.pt", ".lock")
 
 
 def pack(run_dir: Path) -> bytes:

@@ -17,10 +17,21 @@ def run_status(run_dir: Path) -> tuple[str, str | None]:
         return "CORRUPT", f"{run_json} is missing"
     try:
         run = json.loads(run_json.read_text())
-        json.loads((Path(run_dir) / "config.json").read_text())
+        cfg = json.loads((Path(run_dir) / "config.json").read_text())
     except (OSError, json.JSONDecodeError) as e:
-        return "CORRUPT", f"{run_json.parent}: unreadable run record ({e.__class__.__name__}: {e})"
+        return "CORRUPT", (f"{run_json.parent}: unreadable run record ({e.__class__.__name__}: "
+                           f"{e}); delete the run directory to redo the run")
+    if not isinstance(run, dict) or not isinstance(cfg, dict):
+        return "CORRUPT", (f"{run_json.parent}: run.json or config.json is not a record "
+                           "(wrong JSON shape); delete the run directory to redo the run")
     status = run.get("status", "CORRUPT")
     if status == "COMPLETED" and run.get("result") is None:
         return "CORRUPT", f"{run_json}: COMPLETED without a result"
+    if status == "COMPLETED" and Path(run_dir, "metrics.json").exists():
+        try:
+            if not isinstance(json.loads(Path(run_dir, "metrics.json").read_text()), dict):
+                raise ValueError("not a table of series")
+        except (OSError, ValueError) as e:
+            return "CORRUPT", (f"{run_dir}/metrics.json: unreadable ({e.__class__.__name__}); "
+                               "the run's curves are lost: delete the run directory to redo it")
     return status, None

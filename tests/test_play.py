@@ -1,0 +1,62 @@
+"""`mbpaac play`: rebuilds a run's agent from policy.pt, plays, records an MP4."""
+import json
+import subprocess
+import sys
+
+import imageio.v2 as imageio
+import pytest
+
+from mbpaac.experiment import run_training
+from mbpaac.play import play
+
+CLI = [sys.executable, "-m", "mbpaac.cli", "play"]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("play") / "run"
+    cfg = dict(game="Breakout", n_envs=4, total_steps=400, log_every=200, eval_episodes=1,
+               eval_max_frames=800, device="cpu", torch_threads=1, env_threads=1)
+    assert run_training(cfg, d).status == "COMPLETED"
+    return d
+
+
+def test_policy_artefact_is_small_and_self_describing(finished_run):
+    import torch
+
+    blob = torch.load(finished_run / "policy.pt", weights_only=False)
+    assert (finished_run / "policy.pt").stat().st_size < 5 * 2**20
+    assert blob["config"]["game"] == "Breakout" and blob["n_actions"] == 4 and blob["step"] == 400
+    assert "replay" not in blob and "optimizer" not in blob
+
+
+def test_play_writes_a_video_with_one_frame_per_agent_step(finished_run, tmp_path):
+    video = tmp_path / "out.mp4"
+    res = play(finished_run, episodes=2, video=video, seed=3)
+    assert len(res["returns"]) == 2 and res["frames"] == res["steps"] > 0
+    reader = imageio.get_reader(str(video))
+    assert sum(1 for _ in reader) == res["steps"]  # the file decodes, every step is a frame
+    h, w = reader.get_meta_data()["size"][::-1]
+    assert (h, w) == (630, 660)  # 210x160 x3 plus the 180 px strip
+    again = play(finished_run, episodes=2, seed=3)
+    assert again["returns"] == res["returns"]  # same seed, same games
+
+
+@pytest.mark.parametrize("damage", ["running", "no_policy", "corrupt_policy", "not_a_run"])
+def test_unplayable_run_dirs_are_one_line_and_exit_2(finished_run, tmp_path, damage):
+    import shutil
+
+    d = tmp_path / "r"
+    shutil.copytree(finished_run, d)
+    if damage == "running":
+        run = json.loads((d / "run.json").read_text())
+        (d / "run.json").write_text(json.dumps({**run, "status": "RUNNING"}))
+    elif damage == "no_policy":
+        (d / "policy.pt").unlink()
+    elif damage == "corrupt_policy":
+        (d / "policy.pt").write_bytes(b"\0" * 100)
+    else:
+        (d / "run.json").unlink()
+    out = subprocess.run([*CLI, str(d)], capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
