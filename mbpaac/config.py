@@ -46,6 +46,10 @@ THESIS_GAMES = {
 RANDOM_SCORES = {"Pong": -20.7, "Breakout": 1.7, "Seaquest": 68.4, "Qbert": 163.9,
                  "MontezumaRevenge": 0.0}
 
+# Phases of the training loop whose wall-time shares every log window records
+# (perf/frac_<phase>; `other` = logs, checkpoints). The report reads them from here.
+PHASES = ("act", "env", "bonus", "learn", "ddm", "other")
+
 NETWORKS = ("nips", "nature")
 AE_ARCHS = ("fc", "cmp", "cd", "vcd")
 BONUSES = ("none", "al", "dl", "du", "bdu")

@@ -22,6 +22,7 @@ import psutil
 import torch
 from tqdm import tqdm
 
+from mbpaac.config import PHASES
 from mbpaac.envs import AtariVec
 from mbpaac.networks import NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
@@ -39,7 +40,7 @@ class PhaseClock:
     (`perf/frac_<phase>`): where the time goes, per run. On CUDA these are host times; the
     loss and bonus read-backs synchronise every rollout, so they stay close to device time."""
 
-    PHASES = ("act", "env", "bonus", "learn", "ddm", "other")  # other: logs, checkpoints
+    PHASES = PHASES
 
     def __init__(self):
         self.spent = dict.fromkeys(self.PHASES, 0.0)

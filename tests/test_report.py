@@ -141,3 +141,28 @@ def test_report_of_a_study_with_no_results(tmp_path):
     p.write_text(textwrap.dedent(STUDY))
     out = build_report(load_study(str(p)), "cpu", tmp_path / "nothing", tmp_path / "reports")
     assert "runs found / expected: 0 / 8" in out.read_text()
+
+
+def test_report_and_study_list_show_import_neither_torch_nor_the_ale(tmp_path):
+    """The light layers stay light: with torch and ale_py made unimportable, `study list`,
+    `study show`, `study status` and `report` still work (on committed results and on none)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'ale_py'):\n"
+        "            raise ImportError(f'blocked: {name}')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from mbpaac.cli import main\n"
+        f"assert main(['study', 'list']) == 0\n"
+        f"assert main(['study', 'show', 'bonus_comparison', '--scale', 'paper']) == 0\n"
+        f"assert main(['study', 'status', 'appendix_c', '--scale', 'cpu']) == 0\n"
+        f"assert main(['report', 'appendix_c', '--scale', 'cpu', '--reports', {str(tmp_path)!r}]) == 0\n"
+        f"assert main(['report', 'foundation', '--scale', 'smoke', '--results', {str(tmp_path / 'none')!r},"
+        f" '--reports', {str(tmp_path)!r}]) == 0\n"
+        "assert not {m.split('.')[0] for m in sys.modules} & {'torch', 'ale_py'}\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]

@@ -246,3 +246,26 @@ def test_each_local_worker_sees_its_own_gpu(tmp_path):
                           "--gpus", "x", "--results", str(res)], capture_output=True, text=True,
                          timeout=60)
     assert bad.returncode == 2 and "--gpus" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_regression_study):
+    from mbpaac.study.launch import run_dir_of
+
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    done, killed = (run_dir_of(r, res) for r in runs)
+    for d, status in ((done, "COMPLETED"), (killed, "RUNNING")):
+        d.mkdir(parents=True)
+        (d / "config.json").write_text("{}")
+        (d / "run.json").write_text(json.dumps({"status": status, "result": {"x": 1}}))
+    (killed / "metrics.json").write_text(json.dumps(
+        {"perf/sps": {"steps": [10, 20], "values": [5.0, 5.0], "timestamps": [0, 0]}}))
+    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "status",
+                          str(tiny_regression_study), "--results", str(res)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lines = {ln.split()[0]: ln for ln in out.stdout.splitlines() if ln.startswith("  ")}
+    assert "COMPLETED" in lines[runs[0].dirname]
+    # RUNNING on disk but no live owner: a killed run, shown as STOPPED with its step
+    assert "STOPPED" in lines[runs[1].dirname] and " 20/" in lines[runs[1].dirname]
+    assert "2 runs: 1 COMPLETED, 1 STOPPED" in out.stdout

@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from mbpaac.report.common import header, md_table, write_table  # noqa: E402
-from mbpaac.uncertainty.regression import true_function  # noqa: E402
+from mbpaac.uncertainty.data import true_function  # noqa: E402
 
 METRICS = ["std_inside", "std_gap", "std_outside", "nll", "rmse", "predict_ms"]
 FIGURES = {"C.1": (["relu_mc", "tanh_mc"], "MC dropout: ReLU (left) vs Tanh (right)"),

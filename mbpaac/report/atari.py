@@ -18,13 +18,10 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from mbpaac.config import RANDOM_SCORES  # noqa: E402
+from mbpaac.config import PHASES, RANDOM_SCORES  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.common import header, md_table, write_table  # noqa: E402
 from mbpaac.report.load import load_metric  # noqa: E402
-from mbpaac.train import PhaseClock  # noqa: E402
-
-PHASES = PhaseClock.PHASES
 
 BASELINE = "PAAC"
 

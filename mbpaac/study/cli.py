@@ -86,6 +86,59 @@ def cmd_show(args) -> int:
     return 0
 
 
+def run_progress(run_dir: Path) -> tuple[int, float | None]:
+    """(step reached, recent agent steps/s) from a run's metrics record (0, None if none)."""
+    import json
+
+    try:
+        sps = json.loads((Path(run_dir) / "metrics.json").read_text())["perf/sps"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0, None
+    if not sps.get("steps"):
+        return 0, None
+    recent = sps["values"][-3:]
+    return int(sps["steps"][-1]), len(recent) / sum(1.0 / v for v in recent)
+
+
+def cmd_status(args) -> int:
+    from mbpaac.rundir import owner
+    from mbpaac.study.launch import run_dir_of
+    from mbpaac.study.status import run_status
+
+    st = load_study(args.study)
+    runs = expand(st, args.scale)
+    results = Path(args.results)
+    rates, source = measured_rates(results)
+    print(f"{st.title}  scale={args.scale}  ({results / st.name / args.scale})")
+    left, counts = 0.0, {}
+    for r in runs:
+        d = run_dir_of(r, results)
+        status, problem = run_status(d)
+        total = r.config.get("total_steps", r.config.get("steps", 0))
+        step, sps = run_progress(d) if status != "MISSING" else (0, None)
+        if status == "COMPLETED":
+            step = total
+        pid = owner(d) if d.exists() else None
+        if status == "RUNNING" and pid is None:
+            status = "STOPPED"  # RUNNING on disk, but no live process owns it (killed)
+        counts[status] = counts.get(status, 0) + 1
+        if status == "COMPLETED":
+            eta = 0.0
+        elif sps and pid is not None:
+            eta = (total - step) / sps
+        else:
+            eta = estimate_seconds(st.experiment, r.config, rates) * (1 - step / max(total, 1))
+        left += eta
+        rate = f"{sps:7,.0f}/s" if sps and status != "COMPLETED" else " " * 9
+        own = f" pid {pid}" if pid else ""
+        print(f"  {r.dirname:44s} {status:11s} {step:>12,}/{total:<12,} {rate}  "
+              f"eta {_fmt(eta) if eta else '-':>7s}{own}" + (f"  ({problem})" if problem else ""))
+    summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
+    print(f"{len(runs)} runs: {summary}; about {_fmt(left)} of work left, one run at a time "
+          f"(running runs at their own rate, others at rates from {source})")
+    return 0
+
+
 def cmd_run(args) -> int:
     from mbpaac.study.launch import launch_local
 
@@ -152,6 +205,7 @@ def add_study_parser(sub) -> None:
     q = ssub.add_parser("list", help="the studies under studies/")
     q.set_defaults(func=_guard(cmd_list))
     for name, func, hlp in (("show", cmd_show, "the expanded runs and their estimated cost"),
+                            ("status", cmd_status, "each run's status, step, steps/s and ETA"),
                             ("run", cmd_run, "run the study (skips COMPLETED runs), then its report")):
         q = ssub.add_parser(name, help=hlp)
         q.add_argument("study", help="a study name under studies/ or a path to a .toml file")

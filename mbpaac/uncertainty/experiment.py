@@ -11,12 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from mbpaac import config as C
-from mbpaac.tracking import RunDirObserver
-from mbpaac.uncertainty.regression import ACTIVATIONS, RANGES, ModelSpec, OptionError, run_model
+from mbpaac.uncertainty.data import ACTIVATION_NAMES, RANGES, ModelSpec, OptionError
 
 SCHEMA: dict[str, C.Key] = {
     "name": C.Key("relu_mc", "model label used in tables and figures"),
-    "activation": C.Key("relu", "hidden activation", tuple(ACTIVATIONS)),
+    "activation": C.Key("relu", "hidden activation", ACTIVATION_NAMES),
     "dropout": C.Key(0.03, "dropout rate on both hidden layers (text 0.03, code 0.05)"),
     "heads": C.Key(1, "bootstrap heads (1 = none)"),
     "passes": C.Key(100, "MC-dropout passes T (1 = dropout off at prediction)"),
@@ -61,6 +60,8 @@ def _main(_config, _run):
     torch.set_num_threads(int(os.environ.get("MBPAAC_THREADS", "1")))
     from mbpaac.experiment import provenance
 
+    from mbpaac.uncertainty.regression import run_model
+
     cfg = {k: _config[k] for k in SCHEMA}
     _run.info["provenance"] = provenance()
     res = run_model(_spec(cfg), cfg["seed"], n_train=cfg["n_train"], n_test=cfg["n_test"],
@@ -77,6 +78,7 @@ def _main(_config, _run):
 def run_regression(updates: dict | None, run_dir: str | os.PathLike):
     """Validate, then run one regression model in `run_dir` (sacred FileStorage layout)."""
     from mbpaac.experiment import SETTINGS  # noqa: F401  (shared sacred settings)
+    from mbpaac.tracking import RunDirObserver
     from sacred import Experiment
 
     cfg = resolve(updates)
