@@ -7,7 +7,7 @@ LAUNCHER      ?= local
 PY            := $(VENV)/bin/python
 STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: setup test test-fast bench device-check train-smoke clean-venv
+.PHONY: setup test test-fast bench device-check tensorboard train-smoke clean-venv
 
 setup: $(STAMP)
 
@@ -39,6 +39,11 @@ train-smoke: setup
 
 study-%: setup
 	$(VENV)/bin/mbpaac study run $(subst -,_,$*) --scale $(SCALE) --launcher $(LAUNCHER)
+
+# Live view of a study's runs (loopback only): make tensorboard STUDY=foundation SCALE=cpu
+STUDY ?= foundation
+tensorboard: setup
+	$(VENV)/bin/mbpaac tensorboard $(STUDY) --scale $(SCALE)
 
 report-%: setup
 	$(VENV)/bin/mbpaac report $(subst -,_,$*) --scale $(SCALE)

@@ -273,6 +273,41 @@ def evaluate(net: torch.nn.Module, cfg: dict, device: torch.device, seed: int) -
     return [returns[i] for i in range(n)]
 
 
+TENSORBOARD = "tb"  # <run>/tb/: TensorBoard event files (live view; sacred's record is the truth)
+
+
+class LiveScalars:
+    """Every logged scalar also goes to TensorBoard (`<run>/tb`), and the DDM's samples as
+    images. On resume from step S the writer purges the points after S that a killed run had
+    written, so TensorBoard shows each step once."""
+
+    def __init__(self, run_dir: Path, resumed_at: int | None):
+        from torch.utils.tensorboard import SummaryWriter
+
+        if resumed_at is None and (run_dir / TENSORBOARD).exists():  # a start from step 0
+            import shutil
+
+            shutil.rmtree(run_dir / TENSORBOARD)
+        self.writer = SummaryWriter(str(run_dir / TENSORBOARD),
+                                    purge_step=None if resumed_at is None else resumed_at + 1)
+
+    def wrap(self, log: LogFn) -> LogFn:
+        def both(key: str, value: float, step: int) -> None:
+            log(key, value, step)
+            self.writer.add_scalar(key, value, step)
+        return both
+
+    def images(self, tag: str, frames: np.ndarray, step: int) -> None:
+        """frames (n, 84, 84) uint8."""
+        self.writer.add_images(tag, frames[:, None], step, dataformats="NCHW")
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def close(self) -> None:
+        self.writer.close()
+
+
 def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True,
           flush: Callable[[], None] | None = None) -> dict:
     """Train one run to cfg['total_steps'], resuming from run_dir/checkpoint.pt if present.
@@ -284,7 +319,7 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True,
         return _train(cfg, Path(run_dir), log, progress, flush, stop)
 
 
-def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, flush, stop) -> dict:
+def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, stop) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
@@ -315,6 +350,16 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, flush, stop) ->
         step = state["step"]
         truncate_metrics(run_dir, step)
         print(f"resumed from {ckpt_path} at step {step:,}")
+    else:  # a killed run that never checkpointed starts over: drop its earlier points
+        truncate_metrics(run_dir, 0)
+    live = LiveScalars(run_dir, step if state is not None else None)
+    log = live.wrap(log)
+    if bonus_model is not None:
+        bonus_model.on_sample = live.images
+
+    def flush() -> None:
+        record_flush()
+        live.flush()
 
     def checkpoint() -> None:
         flush()  # metrics first: a kill after the checkpoint leaves no gap in the record
@@ -415,6 +460,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, flush, stop) ->
     finally:
         bar.close()
         envs.close()
+        live.close()
 
     eval_returns = evaluate(net, cfg, device, seed=cfg["seed"] + 1_000_000)
     recent = list(episodes.recent)

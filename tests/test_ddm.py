@@ -350,3 +350,23 @@ def test_resume_restarts_episodes_in_the_ddm():
     head = resumed.replay.head
     resumed.observe(roll, 12, lambda *a: None)
     assert resumed.replay.first[head].all()     # so no replay sample straddles the resume
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+@pytest.mark.parametrize("bonus", ["al", "dl", "du"])
+def test_ddm_runs_in_either_precision_on_any_cpu(precision, bonus):
+    """bf16 must work whether or not this CPU has native bf16 (autocast emulates it)."""
+    cfg = C.resolve(dict(bonus=bonus, n_envs=2, t_max=3, device="cpu", ddm_precision=precision,
+                         ddm_batch_size=4, ddm_batches=2, mc_passes=3, replay_capacity=64,
+                         ddm_warmup=0))
+    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    assert model.dtype == (torch.bfloat16 if precision == "bf16" else torch.float32)
+    roll = Rollout(3, 2, torch.device("cpu"))
+    roll.obs[:] = torch.randint(0, 255, roll.obs.shape, generator=torch.Generator().manual_seed(0),
+                                dtype=torch.uint8)
+    model.begin(roll.obs[0])
+    for step in (6, 12, 18):
+        bonus_t = model.intrinsic_reward(roll, step, None)
+        model.observe(roll, step, lambda *a: None)
+    assert bonus_t.dtype == torch.float32 and torch.isfinite(bonus_t).all()
+    assert np.isfinite(model.norm["max_ae"]) and np.isfinite(model.norm["max_tpm"])

@@ -132,3 +132,16 @@ def test_config_errors_name_allowed_values():
         C.resolve({"network": "resnet"})
     with pytest.raises(C.ConfigError, match="expected int"):
         C.resolve({"n_envs": "32"})
+
+
+def test_periodic_evaluation_logs_with_the_final_protocol_and_leaves_training_alone(tmp_path, tiny):
+    cfg = {**tiny, "eval_episodes": 2, "eval_max_frames": 400}
+    run_training({**cfg, "eval_every": 200}, tmp_path / "with")
+    run_training(cfg, tmp_path / "without")
+    m = json.loads((tmp_path / "with" / "metrics.json").read_text())
+    assert m["eval/return_mean"]["steps"] == [200, 400]
+    assert len(m["eval/return"]["values"]) == 4  # 2 episodes per evaluation
+    ref = json.loads((tmp_path / "without" / "metrics.json").read_text())
+    # the evaluations draw from their own RNG stream: training is step-for-step the same
+    assert m["losses/policy_loss"]["values"] == ref["losses/policy_loss"]["values"]
+    assert C.run_key(C.resolve(cfg)) == C.run_key(C.resolve({**cfg, "eval_every": 0}))

@@ -292,3 +292,22 @@ def test_damaged_records_are_corrupt_with_a_hint_not_a_crash(tmp_path, damage):
                                     else "{}")
     status, problem = run_status(d)
     assert status == "CORRUPT" and "delete the run directory" in problem
+
+
+def test_tensorboard_after_a_kill_and_resume_holds_each_step_once(tmp_path, tiny):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    d = tmp_path / "run"
+    cfg = {**tiny, "total_steps": 4000, "checkpoint_every": 1000, "eval_episodes": 0}
+    proc = subprocess.Popen([*CLI, "train", "--run-dir", str(d), *_with(cfg)], env=ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # killed after it logged (and flushed) windows beyond its checkpoint at 1000
+    _wait(lambda: max(_metric_steps(d, "losses/policy_loss") or [0]) >= 1400, 120, "step 1400")
+    proc.kill()
+    proc.wait()
+    assert run_training(cfg, d).status == "COMPLETED"
+    acc = EventAccumulator(str(d / "tb"))
+    acc.Reload()
+    steps = [e.step for e in acc.Scalars("losses/policy_loss")]
+    assert steps == sorted(set(steps))  # no duplicated or orphaned point
+    assert steps == _metric_steps(d, "losses/policy_loss")

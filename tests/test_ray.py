@@ -51,3 +51,38 @@ def test_ray_launcher_runs_a_study_and_matches_the_local_launcher(tmp_path, tiny
             assert ra["result"][key] == pytest.approx(rb["result"][key], rel=1e-6), key
         assert (b / "samples.npz").exists() and (b / "config.json").exists()
     assert _ray_leftovers() == "", "Ray processes left behind"
+
+
+@pytest.mark.skipif(not _netns_ok(), reason="needs root and `unshare --net` for a loopback-only "
+                    "network namespace; Ray is never started against the machine's address")
+@pytest.mark.slow
+def test_a_killed_ray_driver_leaves_each_runs_last_checkpoint_in_results(tmp_path):
+    """SIGKILL of the driver mid-run: the checkpoints that reached the driver's node are in
+    results/ already (the sink writes them through), so a rerun resumes instead of restarting."""
+    pytest.importorskip("ray")
+    toml = tmp_path / "long.toml"
+    toml.write_text("""
+title = "long"
+experiment = "atari"
+[base]
+n_envs = 4
+total_steps = 100_000
+log_every = 400
+checkpoint_every = 400
+eval_episodes = 0
+device = "cpu"
+[grid]
+seed = [0]
+[scales.smoke]
+""")
+    res = tmp_path / "results"
+    ckpt = run_dir_of(expand(load_study(str(toml)), "smoke")[0], res) / "checkpoint.pt"
+    cmd = (f"ip link set lo up && {sys.executable} -m mbpaac.cli study run {toml} --scale smoke "
+           f"--launcher ray --no-report --results {res} & DRIVER=$!; "
+           f"for i in $(seq 600); do [ -f {ckpt} ] && break; sleep 0.2; done; "
+           f"kill -9 $DRIVER; wait $DRIVER; sleep 1; "
+           f"{os.path.join(os.path.dirname(sys.executable), 'ray')} stop --force >/dev/null 2>&1; true")
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True, text=True,
+                   timeout=300, env={**env, "MBPAAC_PROGRESS": "0"})
+    assert ckpt.exists(), "no checkpoint reached results/ before the driver died"

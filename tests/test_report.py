@@ -105,12 +105,19 @@ def test_report_from_a_fabricated_tree_has_the_expected_cells(tmp_path):
     assert scores.loc["Breakout", "DU best"] == 40 and scores.loc["Pong", "PAAC best"] == 20
     assert scores.loc["Breakout", "DU (thesis)"] == 473.4
     auc = pd.read_csv(out.parent / "auc_ratio_per_game.csv", index_col=0)
-    # Breakout, random 1.7: seed 0 (2-1.7)/(1-1.7) < 0 ... worked per seed then averaged
-    b0 = (2 - 1.7) / (1 - 1.7)
-    b1 = (4 - 1.7) / (2 - 1.7)
-    assert auc.loc["Breakout", "DU"] == pytest.approx((b0 + b1) / 2, rel=1e-3)
+    # Breakout, random 1.7: PAAC seed 0 returns 1.0, below random: the ratio would divide by
+    # a denominator at (here below) random level, so the game's ratio is undefined
+    assert auc.loc["Breakout", "DU"] == "undefined (PAAC at random level)"
+    per_run = pd.read_csv(out.parent / "auc_per_run.csv")
+    b1 = (4 - 1.7) / (2 - 1.7)  # seed 1's PAAC (2.0) is above random: its ratio is kept
+    row = per_run[(per_run.game == "Breakout") & (per_run.seed == 1)]
+    assert row["auc_ratio_random_shifted"].iloc[0] == pytest.approx(b1, rel=1e-3)
     p0, p1 = (2 + 20.7) / (1 + 20.7), (4 + 20.7) / (2 + 20.7)
-    assert auc.loc["Pong", "DU"] == pytest.approx((p0 + p1) / 2, rel=1e-3)
+    assert float(auc.loc["Pong", "DU"]) == pytest.approx((p0 + p1) / 2, rel=1e-3)
+    # an average "across games" over the one game that has a ratio is no average
+    summary = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0)
+    assert summary.loc["all games", "DU (ours)"] == "n/a (1 game)"
+    assert "undefined (PAAC at random level)" in text
     # idempotent: byte-identical tables on a rebuild
     before = {f.name: f.read_bytes() for f in out.parent.glob("*.csv")}
     build_report(st, "cpu", res, tmp_path / "reports")
@@ -129,7 +136,9 @@ def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
     assert "runs found / expected: 7 / 8" not in text  # the mismatched one is not counted
     assert "Pong-DU-s0" in text and "missing" in text
     assert "stored config differs" in text and str(other) in text
-    assert f"{bad / 'metrics.json'}: empty metrics file" in text
+    # a COMPLETED run whose metrics are unreadable is CORRUPT: listed, not counted
+    assert f"{bad}/metrics.json: unreadable" in text
+    assert "runs found / expected: 4 / 8" in text  # 2 missing, 1 mismatched, 1 corrupt
     import pandas as pd
     scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col=0)
     assert pd.isna(scores.loc["Pong", "DU best"])           # a gap, not a zero
@@ -166,3 +175,83 @@ def test_report_and_study_list_show_import_neither_torch_nor_the_ale(tmp_path):
         "assert not {m.split('.')[0] for m in sys.modules} & {'torch', 'ale_py'}\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
+
+
+def test_guards_near_zero_denominator_one_game_one_run(tmp_path):
+    """PAAC noisy around the random score: no AUC ratio; one game and one run: no IQM."""
+    import pandas as pd
+
+    study = """
+    title = "one game"
+    experiment = "atari"
+    [grid]
+    bonus = [ { label = "PAAC", bonus = "none" }, { label = "DU", bonus = "du" } ]
+    seed = [0]
+    [scales.cpu]
+    overrides = { total_steps = 1000 }
+    """
+    p = tmp_path / "one.toml"
+    p.write_text(textwrap.dedent(study))
+    st = load_study(str(p))
+    res = tmp_path / "results"
+    steps = list(range(100, 1001, 100))
+    for spec in expand(st, "cpu"):
+        d = res / st.name / "cpu" / spec.dirname
+        d.mkdir(parents=True)
+        # PAAC: 1.7 +- 1 (random level, within noise); DU: 5
+        vals = ([1.7 + (-1) ** i for i in range(10)] if spec.labels["bonus"] == "PAAC"
+                else [5.0] * 10)
+        (d / "config.json").write_text(json.dumps(spec.config))
+        (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
+            "eval_mean": vals[-1], "steps": 1000, "device": "cpu"}}))
+        (d / "metrics.json").write_text(json.dumps({"episode/return": {
+            "values": vals, "steps": steps, "timestamps": [""] * 10}}))
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    auc = pd.read_csv(out.parent / "auc_ratio_per_game.csv", index_col=0)
+    assert auc.loc["Breakout", "DU"] == "undefined (PAAC at random level)"
+    agg = pd.read_csv(out.parent / "aggregate_iqm.csv", index_col=0)
+    assert agg.loc["DU", "iqm"].startswith("n/a (1 game, 1 run)")
+
+
+def test_clearly_above_by_hand():
+    assert M.clearly_above(np.array([3.0, 3.0, 3.0]), 1.7)          # no spread, above
+    assert not M.clearly_above(np.array([0.7, 2.7, 0.7, 2.7]), 1.7)  # mean at the level
+    assert not M.clearly_above(np.array([9.0]), 1.7)                 # one value: no error bar
+    x = np.array([2.0, 3.0, 4.0])  # mean 3, sem 1/sqrt(3) = .577: 1.3 above 1.7 > 2 sem
+    assert M.clearly_above(x, 1.7) and not M.clearly_above(x, 2.0)
+
+
+def test_a_one_run_task_enters_each_bootstrap_resample_once(monkeypatch):
+    seen = {}
+    real = stats.bootstrap
+
+    def spy(data, statistic, **kw):
+        seen["value"] = statistic(*data)  # the statistic on the original data
+        return real(data, statistic, **kw)
+
+    monkeypatch.setattr(M.stats, "bootstrap", spy)
+    scores = {"a": np.array([1.0, 2.0, 3.0, 4.0]), "b": np.array([10.0])}
+    point, lo, hi = M.iqm_with_ci(scores, seed=0)
+    assert seen["value"] == pytest.approx(point)  # b weighs the same as in the point estimate
+    assert point == pytest.approx(stats.trim_mean([1, 2, 3, 4, 10], 0.25))
+
+
+def test_a_report_has_the_sections_its_study_asks_for_and_no_others(tmp_path):
+    st, res = fabricate(tmp_path)
+    st.data["report"] = {"sections": ["runs", "scores"]}
+    text = build_report(st, "cpu", res, tmp_path / "reports").read_text()
+    assert "## Table 6.2" in text and "## Runs" in text
+    assert "## Table 6.1" not in text and "Learning curves" not in text and "IQM" not in text
+
+
+@pytest.mark.parametrize("extra,key", [("[report]\nfigures = ['6.1']", "report.figures"),
+                                       ("[report]\nsections = ['tables']", "report.sections"),
+                                       ("[thesis]\nclaims = ['x']", "thesis.claims")])
+def test_unknown_report_and_thesis_keys_are_refused(tmp_path, extra, key):
+    from mbpaac.study.spec import StudyError
+
+    p = tmp_path / "bad.toml"
+    p.write_text(textwrap.dedent(STUDY).replace("[thesis.final_score]", extra + "\n[thesis.final_score]"))
+    with pytest.raises(StudyError) as e:
+        load_study(str(p))
+    assert e.value.key == key

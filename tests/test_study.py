@@ -269,3 +269,33 @@ def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_reg
     # RUNNING on disk but no live owner: a killed run, shown as STOPPED with its step
     assert "STOPPED" in lines[runs[1].dirname] and " 20/" in lines[runs[1].dirname]
     assert "2 runs: 1 COMPLETED, 1 STOPPED" in out.stdout
+
+
+@pytest.mark.slow
+def test_a_built_wheel_ships_the_study_files(tmp_path):
+    """`pip install .` (not editable) must find the shipped studies: the wheel carries them
+    as data files under share/mbpaac/studies, where spec._studies_dir() looks."""
+    import zipfile
+
+    from mbpaac.study import spec
+
+    root = spec.STUDIES_DIR.parent
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                          "-q", "-w", str(tmp_path), str(root)], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    (wheel,) = tmp_path.glob("mbpaac-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    shipped = {n.rsplit("/", 1)[1][:-5] for n in names if "/data/share/mbpaac/studies/" in n}
+    assert shipped == set(list_studies()) | {"presets"}
+
+
+def test_studies_dir_falls_back_to_the_installed_copy(monkeypatch, tmp_path):
+    from mbpaac.study import spec
+
+    fake_pkg = tmp_path / "site" / "mbpaac" / "study" / "spec.py"
+    fake_pkg.parent.mkdir(parents=True)
+    fake_pkg.write_text("")
+    monkeypatch.setattr(spec, "__file__", str(fake_pkg))
+    monkeypatch.setattr(sys, "prefix", str(tmp_path / "prefix"))
+    assert spec._studies_dir() == tmp_path / "prefix" / "share" / "mbpaac" / "studies"

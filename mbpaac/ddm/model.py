@@ -73,6 +73,7 @@ class CuriosityModel:
         self.prev_done = torch.ones(cfg["n_envs"], dtype=torch.bool, device=device)
         self.last: dict[str, torch.Tensor | float] = {}
         self.need_ae_loss = cfg["bonus"] == "al" or cfg["stochastic_adjust"]
+        self.on_sample = None  # optional (tag, frames (n, 84, 84) uint8, step): live images
 
     # --- helpers --------------------------------------------------------------------------
     def autocast(self):
@@ -255,6 +256,10 @@ class CuriosityModel:
         to8 = lambda t: (t.clamp(0, 1) * 255).round().to(torch.uint8).squeeze(1).cpu().numpy()  # noqa: E731
         out = self.run_dir / "samples"
         out.mkdir(parents=True, exist_ok=True)
+        if self.on_sample is not None:
+            self.on_sample("ddm/frames", to8(x), step)
+            self.on_sample("ddm/reconstructions", to8(recon), step)
+            self.on_sample("ddm/predicted_next_per_action", to8(pred), step)
         np.savez_compressed(out / f"step_{step:010d}.npz", step=step, frames=to8(x),
                             recon=to8(recon), pred_frame=to8(x[:1]), pred_prev=obs[:1, -2].cpu().numpy(),
                             pred_next=to8(pred), actions=acts.cpu().numpy())

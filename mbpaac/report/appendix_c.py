@@ -107,6 +107,9 @@ def _claims(per_seed: pd.DataFrame) -> list[str]:
 
 
 def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path) -> Path:
+    from mbpaac.study.spec import REPORT_SECTIONS
+
+    sections = set(study.data.get("report", {}).get("sections", REPORT_SECTIONS["regression"]))
     done = runs[runs["status"] == "COMPLETED"]
     steps = sorted(set(runs["cfg.steps"]))
     text = [header(study, scale, runs, problems, f"{', '.join(map(str, steps))} Adam steps"), ""]
@@ -119,14 +122,17 @@ def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path)
         write_table(agg, out / "uncertainty.csv")
         means = agg[[c for c in agg.columns if c.endswith("_mean")]]
         means.columns = [c[:-5] for c in means.columns]
-        text += ["## Uncertainty by region (mean over seeds; std in uncertainty.csv)", "",
-                 "std_* is the mean predictive std on the grid inside the data intervals, in the "
-                 "gap between them, and outside them; NLL and RMSE are on held-out points from "
-                 "the data intervals (NLL adds the training residual as aleatoric noise).", "",
-                 md_table(means), "", "## The thesis's claims, checked", ""]
-        text += [f"- {line}" for line in _claims(done)]
-        text.append("")
-    for fig, (models, title) in FIGURES.items():
+        if "uncertainty" in sections:
+            text += ["## Uncertainty by region (mean over seeds; std in uncertainty.csv)", "",
+                     "std_* is the mean predictive std on the grid inside the data intervals, in "
+                     "the gap between them, and outside them; NLL and RMSE are on held-out points "
+                     "from the data intervals (NLL adds the training residual as aleatoric "
+                     "noise).", "", md_table(means), ""]
+        if "claims" in sections:
+            text += ["## The thesis's claims, checked", ""]
+            text += [f"- {line}" for line in _claims(done)]
+            text.append("")
+    for fig, (models, title) in FIGURES.items() if "figures" in sections else ():
         name = f"fig_{fig.replace('.', '_')}.png"
         if _figure(runs, models, f"Fig. {fig}: {title}", out / name):
             text += [f"## Fig. {fig}", "", f"![Fig. {fig}]({name})", ""]

@@ -79,13 +79,25 @@ def _learning_curves(done, games, variants, window, out, title) -> str | None:
     return "fig_learning_curves.png"
 
 
+UNDEFINED = "undefined (PAAC at random level)"
+
+
+def _paac_above_random(run_dir: str, game: str) -> bool:
+    """The guard of every normalised AUC: PAAC's episode returns over its run must lie
+    clearly (2 standard errors) above the random score, or the ratio divides by noise."""
+    r = load_metric(run_dir, "episode/return")
+    return M.clearly_above(r.to_numpy(), RANDOM_SCORES.get(game, 0.0)) if len(r) else False
+
+
 def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, pd.DataFrame] | None:
-    """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed)."""
+    """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed); a game
+    whose PAAC runs are not clearly above random gets no ratio (UNDEFINED)."""
     if BASELINE not in variants:
         return None
     rows = []
     for game in games:
         base = done[(done["game"] == game) & (done["variant"] == BASELINE)].set_index("seed")
+        guard = {seed: _paac_above_random(d, game) for seed, d in base["dir"].items()}
         for v in variants:
             if v == BASELINE:
                 continue
@@ -95,26 +107,39 @@ def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, pd
                 c, b = _curve(r["dir"], window), _curve(base.loc[r["seed"], "dir"], window)
                 if c is None or b is None:
                     continue
+                ok = guard[r["seed"]]
                 rows.append({"game": game, "variant": v, "seed": r["seed"],
-                             "auc_ratio": M.normalised_auc(*c, *b),
+                             "paac_above_random": ok,
+                             "auc_ratio": M.normalised_auc(*c, *b) if ok else np.nan,
                              "auc_ratio_random_shifted": M.normalised_auc(
-                                 *c, *b, shift=RANDOM_SCORES.get(game, 0.0))})
+                                 *c, *b, shift=RANDOM_SCORES.get(game, 0.0)) if ok else np.nan})
     cols = [v for v in variants if v != BASELINE]
     if not rows:
         return None
     per = pd.DataFrame(rows)
     table = per.pivot_table(index="game", columns="variant", values="auc_ratio_random_shifted",
-                            aggfunc="mean").reindex(index=games, columns=cols)
+                            aggfunc="mean", dropna=False).reindex(index=games, columns=cols)
     table.index.name = "game"
+    defined = per.groupby("game")["paac_above_random"].all()
+    shown = table.astype(object)
+    for g in games:
+        if g in defined and not defined[g]:  # one PAAC seed at random level: no ratio
+            table.loc[g] = np.nan
+            shown.loc[g] = UNDEFINED
     summary = pd.DataFrame(index=["all games", "without MontezumaRevenge"], columns=[])
+
+    def across(col: pd.Series) -> object:  # an aggregate needs >= 2 games with a ratio
+        col = col.dropna()
+        return col.mean() if len(col) >= 2 else f"n/a ({len(col)} game{'s' * (len(col) != 1)})"
+
     for v in cols:
-        summary[f"{v} (ours)"] = [table[v].mean(), table[v].drop("MontezumaRevenge",
-                                                                errors="ignore").mean()]
+        summary[f"{v} (ours)"] = [across(table[v]), across(table[v].drop("MontezumaRevenge",
+                                                                          errors="ignore"))]
         ref = thesis.get("auc_ratio", {})
         summary[f"{v} (thesis)"] = [ref.get("all_games", {}).get(v, np.nan),
                                     ref.get("without_montezuma", {}).get(v, np.nan)]
     summary.index.name = "games"
-    return table, summary, per.set_index(["game", "variant", "seed"])
+    return shown, summary, per.set_index(["game", "variant", "seed"])
 
 
 def _scores(done, runs, games, variants, thesis) -> pd.DataFrame:
@@ -152,9 +177,15 @@ def _iqm(done, games, variants, seed=0) -> pd.DataFrame | None:
             if vals:
                 scores[g] = np.array(vals)
         if scores:
+            n_runs = sum(len(s) for s in scores.values())
+            if len(scores) < 2 or n_runs < 2:  # an aggregate of one is no aggregate
+                rows.append({"variant": v, "iqm": f"n/a ({len(scores)} game, {n_runs} run)",
+                             "ci_low": np.nan, "ci_high": np.nan, "games": len(scores),
+                             "runs": n_runs})
+                continue
             m, lo, hi = M.iqm_with_ci(scores, seed=seed)
             rows.append({"variant": v, "iqm": m, "ci_low": lo, "ci_high": hi,
-                         "games": len(scores), "runs": sum(len(s) for s in scores.values())})
+                         "games": len(scores), "runs": n_runs})
     return pd.DataFrame(rows).set_index("variant") if rows else None
 
 
@@ -245,10 +276,19 @@ def _breakout_objects(done) -> pd.DataFrame | None:
     return pd.DataFrame(rows).set_index(["run", "step"]) if rows else None
 
 
+def _cores(done) -> int | None:
+    for info in done.get("info", pd.Series(dtype=object)).dropna():
+        try:
+            return json.loads(Path(info).read_text())["provenance"]["cpu_count"]
+        except (OSError, ValueError, KeyError):
+            continue
+    return None
+
+
 def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
     rows = []
     for v in variants:
-        sps, cpu, phases = [], [], []
+        sps, cpu, cpu_min, phases = [], [], [], []
         for _, r in done[done["variant"] == v].iterrows():
             d = r["dir"]
             # steady state: drop the first window (start-up) and, with a DDM, every window
@@ -259,9 +299,10 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
             s = steady(load_metric(d, "perf/sps"))
             if len(s):
                 sps.append(stats.hmean(s))  # equal-step windows: steps / total time
-            c = load_metric(d, "perf/cpu_percent")
+            c = steady(load_metric(d, "perf/cpu_percent"))
             if len(c):
                 cpu.append(c.mean())
+                cpu_min.append(c.min())
             # windows hold equal steps but not equal time: weight each window's shares by its
             # duration (1 / its steps/s), as the hmean above does for steps/s
             f = {p: steady(load_metric(d, f"perf/frac_{p}")) for p in PHASES}
@@ -269,7 +310,11 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
                 w = 1.0 / s.to_numpy()
                 phases.append({p: float(np.sum(f[p].to_numpy() * w) / w.sum()) for p in PHASES})
         if sps:
-            row = {"variant": v, "steps_per_s": np.mean(sps), "cpu_percent": np.mean(cpu)}
+            row = {"variant": v, "steps_per_s": np.mean(sps), "cpu_percent": np.mean(cpu),
+                   "cpu_percent_min": np.min(cpu_min) if cpu_min else np.nan,
+                   "ddm_dtype": ", ".join(sorted({str(x) for x in done.loc[
+                       done["variant"] == v, "res.ddm_dtype"].dropna()})) or "-"
+                   if "res.ddm_dtype" in done else "-"}
             if phases:  # share of wall time per phase of the loop (runs before it was logged: none)
                 row.update({f"{p}_%": 100 * np.mean([f[p] for f in phases]) for p in PHASES})
             rows.append(row)
@@ -305,7 +350,10 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
 
 
 def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> Path:
+    from mbpaac.study.spec import REPORT_SECTIONS
+
     cfg = study.data.get("report", {})
+    sections = set(cfg.get("sections", REPORT_SECTIONS["atari"]))  # what the study asks for
     window = int(cfg.get("smoothing_episodes", 50))
     thesis = study.data.get("thesis", {})
     axes = [c[len("axis."):] for c in runs.columns if c.startswith("axis.")]
@@ -323,15 +371,17 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                                      "res.eval_mean"] + (["res.mean_return_last_100"]
                                                          if "res.mean_return_last_100" in runs else [])]
     write_table(listing, out / "runs.csv")
-    text += ["## Runs", "", md_table(listing), ""]
+    if "runs" in sections:
+        text += ["## Runs", "", md_table(listing), ""]
 
-    fig = _learning_curves(done, games, variants, window, out, study.title)
+    fig = _learning_curves(done, games, variants, window, out, study.title) if (
+        "curves" in sections) else None
     if fig:
         text += ["## Learning curves (Figs. 6.6, 6.9)", "",
                  f"Moving average of the raw episode return over {window} episodes; mean over "
                  "seeds, band = min..max of seeds; dotted = the thesis's random score.", "",
                  f"![learning curves]({fig})", ""]
-    aucs = _auc_tables(done, games, variants, window, thesis)
+    aucs = _auc_tables(done, games, variants, window, thesis) if "auc" in sections else None
     if aucs:
         table, summary, per_run = aucs
         write_table(table, out / "auc_ratio_per_game.csv")
@@ -342,10 +392,13 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                  "of the same game and seed, averaged over seeds. This table uses the "
                  "random-score-shifted curves (return - random score), which keep the ratio "
                  "meaningful for negative returns (Pong); both ratios per run are in "
-                 "auc_per_run.csv. The thesis's values sit beside ours.", "",
+                 "auc_per_run.csv. The thesis's values sit beside ours. A game whose PAAC "
+                 f"returns are not clearly (2 standard errors) above the random score gets "
+                 f"\"{UNDEFINED}\": its ratio would divide by noise; an average over fewer "
+                 "than two games is n/a.", "",
                  md_table(summary), "", "Per game:", "", md_table(table), ""]
         fig, ax = plt.subplots(figsize=(6.5, 3.2))
-        table.plot.bar(ax=ax)
+        table.apply(pd.to_numeric, errors="coerce").plot.bar(ax=ax)
         ax.axhline(1.0, color="black", lw=0.8)
         ax.set_ylabel("AUC / PAAC AUC")
         ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
@@ -353,21 +406,21 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
         text += ["![AUC bars](fig_6_7_auc.png)", ""]
     scores = _scores(done, runs, games, variants, thesis)
     write_table(scores, out / "table_6_2_scores.csv")
-    text += ["## Table 6.2: final scores", "",
+    text += [] if "scores" not in sections else ["## Table 6.2: final scores", "",
              "Mean raw return of each run's final evaluation (stochastic policy, no-op starts); "
              "'best' is the best seed, as the thesis reports, beside the mean over seeds with a "
              "95% t-interval.", "", md_table(scores), ""]
-    agg = _iqm(done, games, variants)
+    agg = _iqm(done, games, variants) if "aggregate" in sections else None
     if agg is not None:
         write_table(agg, out / "aggregate_iqm.csv")
         text += ["## Aggregate across games (IQM)", "",
                  "Interquartile mean of PAAC-normalised final scores, (score - random) / "
                  "(PAAC - random), with a 95% stratified bootstrap interval (scipy, seed 0; "
                  "Agarwal et al. 2021). The thesis has no such aggregate.", "", md_table(agg), ""]
-    fig = _ddm_losses(done, out)
+    fig = _ddm_losses(done, out) if "ddm" in sections else None
     if fig:
         text += ["## DDM training losses (Fig. 6.8)", "", f"![DDM losses]({fig})", ""]
-    rec, pred = _samples(done, out)
+    rec, pred = _samples(done, out) if "reconstructions" in sections else (None, None)
     if rec:
         text += ["## Reconstructions (Figs. 6.1, 6.2)", "", f"![reconstructions]({rec})", ""]
         objects = _breakout_objects(done)
@@ -379,7 +432,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                      "sharp as the frame, 0 = invisible, — = no object in view.", "",
                      md_table(objects.reset_index("run")), ""]
         text += ["## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
-    timing, fig = _timing(done, variants, thesis, out)
+    timing, fig = _timing(done, variants, thesis, out) if "timing" in sections else (None, None)
     if timing is not None:
         write_table(timing, out / "timing.csv")
         text += ["## Timing (Figs. 6.10, 6.11)", ""]
@@ -387,6 +440,18 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
             others = timing.drop(BASELINE, errors="ignore")["slowdown_vs_PAAC"]
             text += [f"Mean slowdown of MB-PAAC vs PAAC here: {others.mean():.2f}x "
                      f"(thesis, GTX 980: {thesis.get('slowdown_mean', 4.16)}x).", ""]
+            if {"DU", "DL"} <= set(timing.index):
+                text += [f"DU / DL wall time here: {timing.loc['DU', 'slowdown_vs_PAAC'] / timing.loc['DL', 'slowdown_vs_PAAC']:.3f}"
+                         f" (thesis: {thesis.get('du_vs_dl', 1.064)}).", ""]
+        cores = 100 * (_cores(done) or 1)
+        shared = timing[timing["cpu_percent_min"] < 0.95 * cores] if "cpu_percent_min" in timing else []
+        text += [f"Quiet machine? Each run's own CPU use in its measured windows is in "
+                 f"`cpu_percent` (mean) and `cpu_percent_min` (lowest window), out of {cores:.0f}% "
+                 "(all cores): "
+                 + ("every run had the machine to itself in every window (>= 95% of all "
+                    "cores)." if not len(shared) else
+                    f"{', '.join(shared.index)} had less than 95% of the cores in some window "
+                    "(something else ran then; its rate is understated)."), ""]
         text += ["Steps/s (total steps over total time)" + (" and the share of wall time per "
                  "phase (`_%` columns: policy forward, env step, bonus, PAAC update, replay + "
                  "DDM training, logging)" if any(c.endswith("_%") for c in timing) else "")

@@ -46,6 +46,15 @@ def normalised_auc(steps, values, base_steps, base_values, shift: float = 0.0,
     return auc(grid, on_grid(steps, values, grid), shift) / denom
 
 
+def clearly_above(values: np.ndarray, level: float, z: float = 2.0) -> bool:
+    """Whether the mean of `values` lies more than z standard errors above `level` (a
+    normalising denominator that is not within noise of zero)."""
+    v = np.asarray(values, float) - level
+    if len(v) < 2:
+        return False
+    return bool(v.mean() > z * stats.sem(v))
+
+
 def iqm(x: np.ndarray) -> float:
     """Interquartile mean: the mean of the middle 50% (scipy's 25%-trimmed mean)."""
     return float(stats.trim_mean(np.asarray(x, float).ravel(), 0.25))
@@ -59,8 +68,12 @@ def iqm_with_ci(scores: dict[str, np.ndarray], seed: int = 0, n_resamples: int =
     point = iqm(np.concatenate(samples))
     if sum(len(s) for s in samples) < 2 or all(len(s) < 2 for s in samples):
         return point, float("nan"), float("nan")
-    samples = [s if len(s) > 1 else np.repeat(s, 2) for s in samples]  # a 1-run task is fixed
-    res = stats.bootstrap(samples, lambda *xs: iqm(np.concatenate(xs)), n_resamples=n_resamples,
+    # a one-run task has nothing to resample: it enters every resample once, as it enters the
+    # point estimate (repeating it would weigh it double in the resamples only)
+    fixed = [s for s in samples if len(s) == 1]
+    samples = [s for s in samples if len(s) > 1]
+    res = stats.bootstrap(samples, lambda *xs: iqm(np.concatenate([*xs, *fixed])),
+                          n_resamples=n_resamples,
                           confidence_level=confidence, method="percentile", vectorized=False,
                           random_state=np.random.default_rng(seed))
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)

@@ -44,7 +44,10 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
             if cfg["bonus"] not in best or mtime > best[cfg["bonus"]][0]:
                 best[cfg["bonus"]] = (mtime, rate)
         if best:
-            return {k: v for k, (_, v) in best.items()}, f"{Path(results) / 'timing' / scale}"
+            rates = {**FALLBACK_SPS, **{k: v for k, (_, v) in best.items()}}
+            missing = sorted(set(FALLBACK_SPS) - set(best))
+            return rates, f"{Path(results) / 'timing' / scale}" + (
+                f" (built-in figures for {', '.join(missing)})" if missing else "")
     return dict(FALLBACK_SPS), "built-in December timing figures (no timing results found)"
 
 
@@ -86,24 +89,10 @@ def cmd_show(args) -> int:
     return 0
 
 
-def run_progress(run_dir: Path) -> tuple[int, float | None]:
-    """(step reached, recent agent steps/s) from a run's metrics record (0, None if none)."""
-    import json
-
-    try:
-        sps = json.loads((Path(run_dir) / "metrics.json").read_text())["perf/sps"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return 0, None
-    if not sps.get("steps"):
-        return 0, None
-    recent = sps["values"][-3:]
-    return int(sps["steps"][-1]), len(recent) / sum(1.0 / v for v in recent)
-
-
 def cmd_status(args) -> int:
     from mbpaac.rundir import owner
     from mbpaac.study.launch import run_dir_of
-    from mbpaac.study.status import run_status
+    from mbpaac.study.status import run_progress, run_status
 
     st = load_study(args.study)
     runs = expand(st, args.scale)
@@ -137,6 +126,20 @@ def cmd_status(args) -> int:
     print(f"{len(runs)} runs: {summary}; about {_fmt(left)} of work left, one run at a time "
           f"(running runs at their own rate, others at rates from {source})")
     return 0
+
+
+def cmd_tensorboard(args) -> int:
+    """Serve a study's runs (each run's tb/ directory) in TensorBoard, on loopback only."""
+    import subprocess
+
+    st = load_study(args.study)
+    logdir = Path(args.results) / st.name / args.scale
+    print(f"TensorBoard on http://127.0.0.1:{args.port} for {logdir} (Ctrl-C to stop)")
+    try:
+        return subprocess.call([sys.executable, "-m", "tensorboard.main", "--logdir",
+                                str(logdir), "--host", "127.0.0.1", "--port", str(args.port)])
+    except KeyboardInterrupt:
+        return 0
 
 
 def cmd_run(args) -> int:
@@ -223,6 +226,12 @@ def add_study_parser(sub) -> None:
                            "(fractions share a GPU)")
             q.add_argument("--no-report", action="store_true")
         q.set_defaults(func=_guard(func))
+    p = sub.add_parser("tensorboard", help="serve a study's live scalars and DDM images")
+    p.add_argument("study")
+    p.add_argument("--scale", default="smoke")
+    p.add_argument("--results", default="results")
+    p.add_argument("--port", type=int, default=6006)
+    p.set_defaults(func=_guard(cmd_tensorboard))
     p = sub.add_parser("report", help="build a study's report from results/")
     p.add_argument("study")
     p.add_argument("--scale", default="smoke")

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from mbpaac.rundir import owner
 from mbpaac.study.spec import RunSpec, experiments
-from mbpaac.study.status import run_status
+from mbpaac.study.status import run_progress, run_status
 
 RESULTS = Path("results")
 NOT_STARTED = "NOT STARTED (interrupted)"
@@ -194,6 +194,19 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None)
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     futures = []
+    # one aggregate agent-steps bar fed by the workers' metrics records (runs bar: `bar`)
+    dirs = [run_dir_of(s, results) for s in todo]
+    total = sum(s.config.get("total_steps", s.config.get("steps", 0)) for s in todo)
+    steps_bar = tqdm(total=total, unit="step", unit_scale=True, desc="agent steps",
+                     dynamic_ncols=True, position=1, leave=False)
+    watching = threading.Event()
+
+    def watch_steps():
+        while not watching.wait(5.0):
+            steps_bar.n = sum(run_progress(d)[0] for d in dirs)
+            steps_bar.refresh()
+
+    threading.Thread(target=watch_steps, daemon=True, name="steps-bar").start()
     try:
         futures = [pool.submit(execute, experiment, s, str(run_dir_of(s, results)), threads)
                    for s in todo]
@@ -204,6 +217,8 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None)
             out[name] = status
             bar.update(1)
     finally:
+        watching.set()
+        steps_bar.close()
         for s, h in old.items():
             signal.signal(s, h)
         pool.shutdown(wait=True, cancel_futures=True)

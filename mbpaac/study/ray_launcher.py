@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import os
+import signal
 import sys
 import tarfile
 import tempfile
@@ -65,13 +66,17 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
 
     @ray.remote
     class CheckpointSink:
-        """Driver-side store of each run's newest checkpointed run directory."""
+        """Driver-side store of each run's newest checkpointed run directory. It runs on the
+        driver's node and unpacks every checkpoint into results/ as it arrives, so a driver
+        that dies mid-study (SIGKILL included) leaves each run's last checkpoint behind."""
 
-        def __init__(self, initial: dict[str, bytes]):
+        def __init__(self, initial: dict[str, bytes], homes: dict[str, str]):
             self.blobs = dict(initial)
+            self.homes = homes
 
         def store(self, key: str, blob: bytes) -> None:
             self.blobs[key] = blob
+            unpack(blob, Path(self.homes[key]))
 
         def latest(self, key: str) -> bytes | None:
             return self.blobs.get(key)
@@ -87,10 +92,17 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
         address = os.environ.get("RAY_ADDRESS")
         ray.init(address=address, include_dashboard=False, log_to_driver=False,
                  **({} if address else {"num_cpus": os.cpu_count()}))
+    # SIGTERM (a scheduler's stop) becomes KeyboardInterrupt: the finally below shuts the
+    # cluster this driver started down on every exit it can catch
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
         initial = {s.key: pack(run_dir_of(s, results)) for s in todo
                    if run_dir_of(s, results).exists()}
-        sink = CheckpointSink.options(num_cpus=0).remote(initial)
+        homes = {s.key: str(run_dir_of(s, results).resolve()) for s in todo}
+        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+        sink = CheckpointSink.options(num_cpus=0, scheduling_strategy=here).remote(initial, homes)
         task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run,
                           max_retries=max_retries, retry_exceptions=False)(_remote_run)
         threads = max(1, int(cpus_per_run))
@@ -112,6 +124,11 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
             bar.update(1)
         bar.close()
     finally:
+        signal.signal(signal.SIGTERM, old_term)
         if started_here:
             ray.shutdown()
     return out
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")

@@ -7,7 +7,7 @@ A study file (TOML) holds:
                       is a table sets several keys together (its `label`, if any, names it)
     [[cells]]         per-cell overrides: match = {key = value, ...}, set = {...}
     [[exclude]]       match = {key = value, ...}: grid points not to run (e.g. PAAC under a
-                      bonus-only axis)
+                      bonus-only axis); `scales = [...]` limits it to those scales
     [scales.<name>]   per scale (smoke, cpu, paper): `presets` (names of tables in
                       studies/presets.toml, applied in order), `overrides` of the config,
                       `seeds` (replaces the seed axis), `grid` (narrows other axes)
@@ -39,6 +39,15 @@ TOP_KEYS = {"title", "thesis_section", "experiment", "description", "base", "gri
             "exclude", "scales", "report", "thesis"}
 SCALE_KEYS = {"seeds", "description", "overrides", "grid", "presets"}
 CELL_KEYS = {"match", "set", "scales"}
+# What a study's [report] may ask for, per experiment (the report builds these and no others)
+REPORT_SECTIONS = {
+    "atari": ("runs", "curves", "auc", "scores", "aggregate", "ddm", "reconstructions",
+              "timing"),
+    "regression": ("uncertainty", "claims", "figures"),
+}
+REPORT_KEYS = {"sections", "smoothing_episodes"}
+THESIS_KEYS = {"atari": {"auc_ratio", "final_score", "slowdown_mean", "du_vs_dl"},
+               "regression": set()}
 PRESETS_FILE = "presets.toml"  # shared override tables, written once (not a study)
 
 
@@ -129,6 +138,24 @@ def load_presets(directory: Path = STUDIES_DIR) -> dict[str, dict]:
         raise StudyError(path, "toml", f"not valid TOML: {e}") from None
 
 
+def _check_report(path, study: "Study") -> None:
+    """[report] and [thesis] are checked like every other table: unknown keys are refused."""
+    report, thesis = study.data.get("report", {}), study.data.get("thesis", {})
+    for key in report:
+        if key not in REPORT_KEYS:
+            raise StudyError(path, f"report.{key}", f"unknown key; allowed: "
+                             f"{', '.join(sorted(REPORT_KEYS))}")
+    allowed = REPORT_SECTIONS[study.experiment]
+    for name in report.get("sections", []):
+        if name not in allowed:
+            raise StudyError(path, "report.sections", f"unknown section {name!r}; allowed: "
+                             f"{', '.join(allowed)}")
+    for key in thesis:
+        if key not in THESIS_KEYS[study.experiment]:
+            raise StudyError(path, f"thesis.{key}", "unknown key; allowed: "
+                             f"{', '.join(sorted(THESIS_KEYS[study.experiment])) or 'none'}")
+
+
 def _check_match_tables(path, name: str, tables, allowed: set[str], scales: list[str]) -> None:
     if not isinstance(tables, list):
         raise StudyError(path, name, "expected an array of tables ([[...]])")
@@ -139,7 +166,10 @@ def _check_match_tables(path, name: str, tables, allowed: set[str], scales: list
                                  f"{', '.join(sorted(allowed))}")
         if not isinstance(table.get("match"), dict) or not table["match"]:
             raise StudyError(path, f"{name}[{i}].match", "a non-empty table of key = value")
-        for scale in table.get("scales", {}):
+        listed = table.get("scales", [] if name == "exclude" else {})
+        if name == "exclude" and not isinstance(listed, list):
+            raise StudyError(path, f"{name}[{i}].scales", "a list of scale names")
+        for scale in listed:
             if scale not in scales:
                 raise StudyError(path, f"{name}[{i}].scales.{scale}",
                                  f"unknown scale; allowed: {', '.join(scales)}")
@@ -155,13 +185,15 @@ def load_study(name_or_path: str) -> Study:
         if key not in TOP_KEYS:
             raise StudyError(path, key, f"unknown top-level key; allowed: {', '.join(sorted(TOP_KEYS))}")
     study = Study(path.stem, path, data)
-    if study.experiment not in experiments():
+    if study.experiment not in REPORT_SECTIONS:  # == the experiments() registry's keys
         raise StudyError(path, "experiment", f"{study.experiment!r}; allowed: "
                          f"{', '.join(experiments())}")
     if not study.scales:
         raise StudyError(path, "scales", "a study needs at least one scale (smoke, cpu, paper)")
+    _check_report(path, study)
     _check_match_tables(path, "cells", data.get("cells", []), CELL_KEYS, study.scales)
-    _check_match_tables(path, "exclude", data.get("exclude", []), {"match"}, study.scales)
+    _check_match_tables(path, "exclude", data.get("exclude", []), {"match", "scales"},
+                        study.scales)
     return study
 
 
@@ -222,7 +254,8 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
         scale_over.update(presets[name])
     scale_over.update(sc.get("overrides", {}))
     cells = data.get("cells", [])
-    excluded = [e["match"] for e in data.get("exclude", [])]
+    excluded = [e["match"] for e in data.get("exclude", [])
+                if scale in e.get("scales", study.scales)]  # all scales unless it names some
     known = set(resolve({}))
     for name, tables in (("cells", cells), ("exclude", data.get("exclude", []))):
         for i, table in enumerate(tables):

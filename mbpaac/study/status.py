@@ -35,3 +35,15 @@ def run_status(run_dir: Path) -> tuple[str, str | None]:
             return "CORRUPT", (f"{run_dir}/metrics.json: unreadable ({e.__class__.__name__}); "
                                "the run's curves are lost: delete the run directory to redo it")
     return status, None
+
+
+def run_progress(run_dir: Path) -> tuple[int, float | None]:
+    """(step reached, recent agent steps/s) from a run's metrics record (0, None if none)."""
+    try:
+        sps = json.loads((Path(run_dir) / "metrics.json").read_text())["perf/sps"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0, None
+    if not sps.get("steps"):
+        return 0, None
+    recent = sps["values"][-3:]
+    return int(sps["steps"][-1]), len(recent) / sum(1.0 / v for v in recent)
