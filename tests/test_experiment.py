@@ -134,6 +134,7 @@ def test_config_errors_name_allowed_values():
         C.resolve({"n_envs": "32"})
 
 
+@pytest.mark.slow
 def test_periodic_evaluation_logs_with_the_final_protocol_and_leaves_training_alone(tmp_path, tiny):
     cfg = {**tiny, "eval_episodes": 2, "eval_max_frames": 400}
     run_training({**cfg, "eval_every": 200}, tmp_path / "with")

@@ -260,6 +260,7 @@ def test_ctrl_c_stops_runs_in_flight_starts_no_queued_run_and_exits_130(tmp_path
 
 
 # --- 7. corrupt records ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_zeroed_checkpoint_is_one_clear_error_and_a_study_falls_back_to_the_previous(tmp_path, tiny):
     d = tmp_path / "run"
     cfg = {**tiny, "total_steps": 400, "checkpoint_every": 100, "eval_episodes": 0}
@@ -294,6 +295,7 @@ def test_damaged_records_are_corrupt_with_a_hint_not_a_crash(tmp_path, damage):
     assert status == "CORRUPT" and "delete the run directory" in problem
 
 
+@pytest.mark.slow
 def test_tensorboard_after_a_kill_and_resume_holds_each_step_once(tmp_path, tiny):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

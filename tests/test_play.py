@@ -10,6 +10,7 @@ from mbpaac.experiment import run_training
 from mbpaac.play import play
 
 CLI = [sys.executable, "-m", "mbpaac.cli", "play"]
+pytestmark = pytest.mark.slow  # trains a run first; the fast tier stays under 2 minutes
 
 
 @pytest.fixture(scope="module")
