@@ -7,6 +7,7 @@ from pathlib import Path
 import pandas as pd
 
 from mbpaac.config import RUNTIME_KEYS
+from mbpaac.rundir import config_differences
 from mbpaac.study.spec import Study, expand
 from mbpaac.study.status import run_status
 
@@ -30,9 +31,7 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
         elif status != "COMPLETED":
             problems.append(f"{run_dir}: status {status}, not counted")
         else:
-            stored = json.loads((run_dir / "config.json").read_text())
-            diff = sorted(k for k, v in spec.config.items()
-                          if stored.get(k, v) != v and k not in RUNTIME_KEYS)
+            diff = config_differences(run_dir, spec.config, ignore=RUNTIME_KEYS)
             if diff:
                 problems.append(f"{run_dir}: stored config differs from the study's in "
                                 f"{', '.join(diff)}; not counted")
