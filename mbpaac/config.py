@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from mbpaac import registry as R
+
 
 class ConfigError(ValueError):
     """A bad configuration value. `key` names the offending key."""
@@ -50,11 +52,13 @@ RANDOM_SCORES = {"Pong": -20.7, "Breakout": 1.7, "Seaquest": 68.4, "Qbert": 163.
 # (perf/frac_<phase>; `other` = logs, checkpoints). The report reads them from here.
 PHASES = ("act", "env", "bonus", "learn", "ddm", "other")
 
-NETWORKS = ("nips", "nature")
-AE_ARCHS = ("fc", "cmp", "cd", "vcd")
-BONUSES = ("none", "al", "dl", "du", "bdu")
+# Allowed values of the swappable parts come from their registries (mbpaac/registry.py)
+NETWORKS = R.NETWORKS.names()
+AE_ARCHS = R.AUTOENCODERS.names()
+BONUSES = ("none",) + R.BONUSES.names()
+DDM_BONUSES = R.BONUSES.tagged("ddm")         # the parts bonus = "mix" can combine
 PRECISIONS = ("auto", "fp32", "bf16")
-OPTIMIZERS = ("rmsprop_tf", "rmsprop_torch")  # keys of mbpaac.optim.OPTIMIZERS
+OPTIMIZERS = R.OPTIMIZERS.names()
 
 SCHEMA: dict[str, Key] = {
     # --- environment (thesis 5.2, Appendix A; SPEC "Environment") ---
@@ -98,7 +102,11 @@ SCHEMA: dict[str, Key] = {
     "eval_every": Key(0, "periodic evaluation interval [agent steps], the final evaluation's "
                       "protocol; 0 = off (the thesis: final evaluation only)", neutral=0),
     # --- deep dynamics model (thesis 4.1, 5.3, 5.4; SPEC "Deep dynamics model") ---
-    "bonus": Key("none", "curiosity bonus: none (plain PAAC), al, dl, du, bdu", BONUSES),
+    "bonus": Key("none", "intrinsic reward: none (plain PAAC); the DDM's al, dl, du, bdu, or mix "
+                 "(a weighted sum, bonus_mix); the field's icm, rnd, disagreement; plugins "
+                 "(mbpaac/registry.py)", BONUSES),
+    "bonus_mix": Key("", "bonus = mix: 'part=weight,...' of DDM bonuses, e.g. 'dl=1.0,du=0.5'; "
+                     "each part normalised as when alone (7.3.3)", neutral=""),
     "extrinsic": Key(True, "learn from the game reward (False: intrinsic reward only, 6.4.3)"),
     "ae_arch": Key("cd", "autoencoder architecture", AE_ARCHS),
     "latent_dim": Key(256, "autoencoder latent size |z|"),
@@ -127,6 +135,22 @@ SCHEMA: dict[str, Key] = {
                         "thesis code max(1e-4, 0.1 - step/40e6) = horizon 3_996_000)"),
     "bonus_clip": Key(0.1, "clip of beta*bonus to [-c, c] (thesis code)"),
     "sample_every": Key(250_000, "interval of AE/DDM image samples [agent steps]"),
+    "ddm_replay": Key("uniform", "DDM replay sampling: uniform (the thesis) or prioritised by "
+                      "each transition's last TPM loss (Schaul et al. 2015; 7.3.1)",
+                      ("uniform", "prioritised"), neutral="uniform"),
+    "replay_alpha": Key(0.6, "prioritised replay: priority exponent alpha (Schaul's 0.6)",
+                        neutral=0.6),
+    # --- the field's baselines (bonus = icm, rnd, disagreement); trained once per rollout ---
+    "icm_lr": Key(1e-3, "ICM Adam learning rate (Pathak et al. 2017)", neutral=1e-3),
+    "icm_forward_weight": Key(0.2, "ICM beta: loss = (1 - beta) L_inverse + beta L_forward",
+                              neutral=0.2),
+    "rnd_lr": Key(1e-4, "RND predictor Adam learning rate (Burda et al. 2018)", neutral=1e-4),
+    "rnd_update_fraction": Key(0.25, "RND: fraction of each rollout the predictor trains on",
+                               neutral=0.25),
+    "rnd_gamma": Key(0.99, "RND: discount of the intrinsic return whose std normalises the "
+                     "bonus", neutral=0.99),
+    "ensemble_size": Key(5, "disagreement: forward models k (Pathak et al. 2019)", neutral=5),
+    "disagreement_lr": Key(1e-4, "disagreement Adam learning rate", neutral=1e-4),
 }
 
 DEFAULTS: dict[str, Any] = {k: v.default for k, v in SCHEMA.items()}
@@ -141,7 +165,11 @@ _RANGES = (("gamma", 0.0, 1.0, "["), ("lr", 0.0, None, "("), ("ddm_lr", 0.0, Non
            ("entropy_coef", 0.0, None, "["), ("value_coef", 0.0, None, "["),
            ("clip_norm", 0.0, None, "("), ("beta_start", 0.0, None, "["),
            ("beta_end", 0.0, None, "["), ("bonus_clip", 0.0, None, "("),
-           ("attention_mu", 0.0, None, "("), ("du_scale", 0.0, None, "("))
+           ("attention_mu", 0.0, None, "("), ("du_scale", 0.0, None, "("),
+           ("replay_alpha", 0.0, None, "("), ("icm_lr", 0.0, None, "("),
+           ("icm_forward_weight", 0.0, 1.0, "["), ("rnd_lr", 0.0, None, "("),
+           ("rnd_update_fraction", 0.0, 1.0, "("), ("rnd_gamma", 0.0, 1.0, "["),
+           ("disagreement_lr", 0.0, None, "("))
 _NONNEG_INT = ("noop_max", "env_threads", "torch_threads", "eval_episodes", "eval_every",
                "ddm_warmup",
                "beta_horizon", "seed")
@@ -222,19 +250,58 @@ def validate(cfg: dict) -> None:
         raise ConfigError("tpm_dropout", f"must lie in [0, 1), got {cfg['tpm_dropout']}")
     if not 0.0 <= cfg["repeat_action_probability"] < 1.0:
         raise ConfigError("repeat_action_probability", "must lie in [0, 1)")
-    if cfg["bonus"] in ("du", "bdu") and cfg["mc_passes"] < 2:
-        raise ConfigError("mc_passes", f"DU/BDU need T >= 2 MC passes, got {cfg['mc_passes']}")
-    if cfg["heads"] > 1 and cfg["bonus"] != "bdu":
+    _check_mix(cfg)
+    parts = mix_parts(cfg)
+    if cfg["heads"] > 1 and "bdu" not in parts:
         raise ConfigError("heads", f"heads={cfg['heads']} needs bonus='bdu' (bonus "
                           f"{cfg['bonus']!r} has no heads); allowed: 1, or bonus=bdu")
-    if cfg["bonus"] == "bdu" and cfg["heads"] < 2:
+    if "bdu" in parts and cfg["heads"] < 2:
         raise ConfigError("heads", "bonus='bdu' needs heads >= 2 (the thesis used 10)")
+    if "du" in parts and cfg["mc_passes"] < 2 or "bdu" in parts and cfg["mc_passes"] < 2:
+        raise ConfigError("mc_passes", f"DU/BDU need T >= 2 MC passes, got {cfg['mc_passes']}")
+    if cfg["ensemble_size"] < 2:
+        raise ConfigError("ensemble_size", f"disagreement needs k >= 2 models, got "
+                          f"{cfg['ensemble_size']}")
     if not cfg["extrinsic"] and cfg["bonus"] == "none":
         raise ConfigError("extrinsic", "extrinsic=False needs a bonus other than 'none' "
                           "(there would be no reward at all)")
     dev = cfg["device"]
     if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
         raise ConfigError("device", f"{dev!r}; allowed: auto, cpu, cuda, cuda:N")
+
+
+def mix_parts(cfg: dict) -> dict[str, float]:
+    """{DDM bonus: weight} a run sums: bonus_mix's parts for bonus = "mix", else {bonus: 1}."""
+    if cfg["bonus"] != "mix":
+        return {cfg["bonus"]: 1.0}
+    parts: dict[str, float] = {}
+    for item in filter(None, (p.strip() for p in cfg["bonus_mix"].split(","))):
+        name, eq, weight = (t.strip() for t in item.partition("="))
+        try:
+            w = float(weight) if eq else float("nan")
+        except ValueError:
+            w = float("nan")
+        if not eq or not w > 0:
+            raise ConfigError("bonus_mix", f"{item!r} is not part=weight with a weight > 0 "
+                              "(e.g. 'dl=1.0,du=0.5')")
+        if name not in DDM_BONUSES:
+            raise ConfigError("bonus_mix", f"unknown part {name!r}; allowed: "
+                              f"{', '.join(DDM_BONUSES)} (bonuses of the one DDM)")
+        if name in parts:
+            raise ConfigError("bonus_mix", f"part {name!r} is listed twice")
+        parts[name] = w
+    if not parts:
+        raise ConfigError("bonus_mix", "bonus='mix' needs at least one part, e.g. 'dl=1.0,du=0.5'")
+    if "du" in parts and "bdu" in parts:
+        raise ConfigError("bonus_mix", "du and bdu share one TPM; mix at most one of them")
+    return parts
+
+
+def _check_mix(cfg: dict) -> None:
+    if cfg["bonus"] != "mix" and cfg["bonus_mix"]:
+        raise ConfigError("bonus_mix", f"is set ({cfg['bonus_mix']!r}) but bonus="
+                          f"{cfg['bonus']!r}; set bonus='mix' or leave bonus_mix empty")
+    mix_parts(cfg)
 
 
 # How a run executes, not what it computes: left out of its identity (the launcher sets them).

@@ -64,5 +64,3 @@ def nature(n_actions: int, init: str = "torch") -> PolicyValueNet:
     )
     return PolicyValueNet(torso, 512, n_actions, init)
 
-
-NETWORKS = {"nips": nips, "nature": nature}

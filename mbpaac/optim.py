@@ -44,9 +44,10 @@ class TFRMSprop(torch.optim.Optimizer):
         return loss
 
 
-OPTIMIZERS = {
-    "rmsprop_tf": lambda params, cfg: TFRMSprop(params, cfg["lr"], cfg["rms_alpha"],
-                                                cfg["rms_eps"]),
-    "rmsprop_torch": lambda params, cfg: torch.optim.RMSprop(
-        params, lr=cfg["lr"], alpha=cfg["rms_alpha"], eps=cfg["rms_eps"]),
-}
+# Registered in mbpaac/registry.py: name -> (params, cfg) -> optimiser
+def rmsprop_tf(params, cfg: dict) -> TFRMSprop:
+    return TFRMSprop(params, cfg["lr"], cfg["rms_alpha"], cfg["rms_eps"])
+
+
+def rmsprop_torch(params, cfg: dict) -> torch.optim.RMSprop:
+    return torch.optim.RMSprop(params, lr=cfg["lr"], alpha=cfg["rms_alpha"], eps=cfg["rms_eps"])

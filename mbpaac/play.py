@@ -29,7 +29,7 @@ def load_policy(run_dir: Path):
     """(net, cfg) from run_dir/policy.pt, or PlayError naming what is wrong."""
     import torch
 
-    from mbpaac.networks import NETWORKS
+    from mbpaac.registry import NETWORKS
     from mbpaac.train import POLICY
 
     run_dir = Path(run_dir)

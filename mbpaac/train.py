@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from mbpaac.config import PHASES
 from mbpaac.envs import AtariVec
-from mbpaac.networks import NETWORKS
+from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
 
 CHECKPOINT = "checkpoint.pt"
@@ -329,10 +329,8 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
     net = NETWORKS[cfg["network"]](envs.n_actions, cfg["init"]).to(device)
     learner = PAAC(net, cfg)
     bonus_model = None
-    if cfg["bonus"] != "none":
-        from mbpaac.ddm.model import CuriosityModel  # only MB-PAAC pays for the import
-
-        bonus_model = CuriosityModel(cfg, envs.n_actions, device, rng, run_dir)
+    if cfg["bonus"] != "none":  # the registry imports the bonus's module: PAAC pays nothing
+        bonus_model = BONUSES[cfg["bonus"]](cfg, envs.n_actions, device, rng, run_dir)
     episodes = EpisodeLog(cfg["max_episodes_per_log"], rng)
 
     step, ckpt_path = 0, run_dir / CHECKPOINT

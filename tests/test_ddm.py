@@ -6,7 +6,7 @@ import torch
 from mbpaac import config as C
 from mbpaac.ddm import bonuses as B
 from mbpaac.ddm.attention import attention_weights, reconstruction_loss
-from mbpaac.ddm.autoencoders import AUTOENCODERS
+from mbpaac.registry import AUTOENCODERS
 from mbpaac.ddm.model import CuriosityModel
 from mbpaac.ddm.replay import FrameReplay
 from mbpaac.ddm.tpm import TPM
@@ -165,7 +165,7 @@ def test_replay_never_straddles_an_episode_start():
         frames = torch.stack([_frame(int(ep[n] % 200)) for n in range(N)])
         row = rb.add(frames, first)
         rb.set_action(row, torch.tensor([t % 3, (t + 1) % 3]))
-    xp, x, a, xn = rb.sample(500, torch.Generator().manual_seed(0))
+    xp, x, a, xn, *_ = rb.sample(500, torch.Generator().manual_seed(0))
     assert torch.equal(xp[:, 0, 0, 0], x[:, 0, 0, 0]) and torch.equal(xn[:, 0, 0, 0], x[:, 0, 0, 0])
     assert len(rb) == rows * N
 
@@ -175,7 +175,7 @@ def test_replay_stores_each_frame_once_and_aligns_actions():
     for t in range(10):
         row = rb.add(_frame(t)[None], torch.tensor([t == 0]))
         rb.set_action(row, torch.tensor([t]))
-    xp, x, a, xn = rb.sample(200, torch.Generator().manual_seed(1))
+    xp, x, a, xn, *_ = rb.sample(200, torch.Generator().manual_seed(1))
     t = x[:, 0, 0, 0].long()
     assert torch.equal(a, t)  # the action stored with x_t is a_t
     assert torch.equal(xp[:, 0, 0, 0].long(), t - 1) and torch.equal(xn[:, 0, 0, 0].long(), t + 1)

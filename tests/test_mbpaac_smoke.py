@@ -75,3 +75,43 @@ def test_nan_bonus_never_reaches_the_policy_update(tmp_path, monkeypatch):
     with pytest.raises(Exception, match="non-finite DU bonus at step 20"):
         run_training({**SMOKE, "bonus": "du"}, tmp_path / "inf")
     assert updates == []  # failed on the first rollout, before any policy update
+
+
+@pytest.mark.slow
+def test_the_baselines_study_runs_every_bonus_at_smoke_scale_and_reports(tmp_path):
+    """The five bonuses of studies/baselines.toml train on one learner, and the report sees
+    each (issue 15's CI criterion)."""
+    from mbpaac.report import build_report
+    from mbpaac.study.launch import launch_local
+    from mbpaac.study.spec import expand, load_study
+
+    st = load_study("baselines")
+    runs = expand(st, "smoke")
+    assert sorted(r.config["bonus"] for r in runs) == sorted(
+        ["none", "du", "icm", "rnd", "disagreement"])
+    statuses = launch_local(st.experiment, runs, tmp_path / "results", workers=2)
+    assert all(s.startswith("COMPLETED") for s in statuses.values()), statuses
+    for r in runs:
+        name = r.config["bonus"]
+        if name in ("none", "du"):
+            continue
+        m = json.loads((tmp_path / "results" / "baselines" / "smoke" / r.dirname
+                        / "metrics.json").read_text())
+        assert f"{name}/bonus_mean" in m and f"{name}/loss" in m, sorted(m)
+        assert all(np.isfinite(m[f"{name}/loss"]["values"]))
+        assert max(m[f"{name}/bonus_mean"]["values"]) > 0     # a bonus that says something
+    out = build_report(st, "smoke", tmp_path / "results", tmp_path / "reports")
+    text = (out / "README.md").read_text() if out.is_dir() else out.read_text()
+    for label in ("PAAC", "DU", "ICM", "RND", "Disagreement"):
+        assert label in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("extra", [{"bonus": "mix", "bonus_mix": "dl=1.0,du=0.5"},
+                                   {"bonus": "du", "ddm_replay": "prioritised"}])
+def test_mixed_bonus_and_prioritised_replay_train(tmp_path, extra):
+    d = tmp_path / "run"
+    run = run_training({**SMOKE, **extra}, d)
+    assert run.status == "COMPLETED"
+    m = json.loads((d / "metrics.json").read_text())
+    assert all(np.isfinite(m["ddm/tpm_loss"]["values"])) and max(m["ddm/bonus_mean"]["values"]) > 0

@@ -3,9 +3,9 @@ import math
 import pytest
 import torch
 
-from mbpaac.networks import NETWORKS
+from mbpaac.registry import NETWORKS
 from mbpaac import config as C
-from mbpaac.optim import OPTIMIZERS, TFRMSprop
+from mbpaac.optim import TFRMSprop
 from mbpaac.paac import PAAC, linear_lr, n_step_returns, paac_loss
 
 
@@ -114,7 +114,6 @@ def test_tf_rmsprop_state_survives_a_checkpoint():
 def test_the_thesis_recipe_is_the_default_optimiser():
     cfg = C.resolve({})
     assert cfg["optimizer"] == "rmsprop_tf" and cfg["value_coef"] == 0.25
-    assert set(C.OPTIMIZERS) == set(OPTIMIZERS)
     learner = PAAC(NETWORKS["nips"](4), cfg)
     assert isinstance(learner.optimizer, TFRMSprop)
     torch_learner = PAAC(NETWORKS["nips"](4), C.resolve({"optimizer": "rmsprop_torch"}))

@@ -40,7 +40,7 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
     model = CuriosityModel(cfg, n_actions, torch.device("cpu"), np.random.default_rng(seed))
     model.load_state_dict(state["ddm"])
     gen = torch.Generator().manual_seed(seed)
-    xp, x, a, xn = model.replay.sample(samples, gen)
+    xp, x, a, xn, *_ = model.replay.sample(samples, gen)
     frames = [model._frames(f) for f in (xp, x, xn)]
 
     def bonuses(dtype: torch.dtype, mc_seed: int) -> dict:

@@ -151,5 +151,3 @@ class FC(AutoEncoder):
     def decode(self, z):
         return self.dec(z).view(-1, 1, 84, 84)
 
-
-AUTOENCODERS = {"fc": FC, "cmp": CMP, "cd": CD, "vcd": VCD}

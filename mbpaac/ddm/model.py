@@ -1,29 +1,33 @@
 """The DDM trained beside PAAC, and the per-rollout intrinsic reward (thesis 4.1-4.2, Alg. 1).
 
-`CuriosityModel` is what the training loop sees:
+`CuriosityModel` is what the training loop sees (the interface of curiosity.base):
     begin(obs0)                         once, with the first observations
     intrinsic_reward(roll, step, log)   (T, N) i_t for the rollout just collected
     observe(roll, step, log)            store the rollout in replay; train the DDM on schedule
+The bonus itself (AL, DL, DU, BDU or a weighted mix) is a function of `DDM_SCORES`.
 Each frame is encoded once: a rollout encodes obs[1..T] (obs[0] was the last rollout's obs[T])
 and its latents z_{T-1}, z_T are carried over as z_{-1}, z_0 of the next rollout.
 """
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch.nn import functional as F
 
+from mbpaac.curiosity.base import BonusError, IntrinsicModel
+from mbpaac.curiosity.base import check_finite as _finite
+from mbpaac.config import mix_parts
 from mbpaac.ddm import bonuses as B
-from mbpaac.ddm.autoencoders import AUTOENCODERS
+from mbpaac.registry import AUTOENCODERS
 from mbpaac.ddm.replay import FrameReplay
 from mbpaac.ddm.tpm import TPM
 
 
-class DDMError(RuntimeError):
-    """A non-finite DDM loss or bonus; the message names the quantity and the step."""
+DDMError = BonusError  # a non-finite DDM loss or bonus (the name earlier code caught)
 
 
 def bf16_supported(device: torch.device) -> bool:
@@ -41,16 +45,44 @@ def resolve_precision(name: str, device: torch.device) -> torch.dtype:
     return torch.float32
 
 
-def _finite(name: str, value: torch.Tensor, step: int) -> None:
-    if not torch.isfinite(value).all():
-        raise DDMError(f"non-finite {name} at step {step}")
+@dataclass
+class Transitions:
+    """What a DDM bonus reads for the T*N transitions of a rollout (flat, B = T*N)."""
+    z_prev: torch.Tensor          # (B, |z|) z_{t-1}
+    z: torch.Tensor               # (B, |z|) z_t
+    z_next: torch.Tensor          # (B, |z|) z_{t+1}
+    actions: torch.Tensor         # (B,)
+    ae_loss: torch.Tensor | None  # (B,) L_AE(x_t, x_{t+1}) when a part needs it
 
 
-class CuriosityModel:
+def score_al(m: "CuriosityModel", b: Transitions) -> torch.Tensor:
+    return B.al_bonus(b.ae_loss, m.norm["max_ae"])
+
+
+def score_dl(m: "CuriosityModel", b: Transitions) -> torch.Tensor:
+    m.tpm.eval()
+    dz = m.tpm.predict_one(b.z_prev, b.z, b.actions, 0).float()
+    m.tpm.train()
+    return B.dl_bonus((dz - (b.z_next - b.z)).pow(2).mean(1), m.norm["max_tpm"])
+
+
+def score_uncertainty(m: "CuriosityModel", b: Transitions) -> torch.Tensor:
+    # T MC passes x h heads in one forward (h = 1: DU, h > 1: BDU)
+    mc = m.tpm.mc_predict(b.z_prev, b.z, b.actions, m.cfg["mc_passes"])
+    return B.uncertainty_bonus(mc, m.cfg["du_scale"])
+
+
+# The DDM's bonuses: name -> (model, transitions) -> (B,) bonus. `bonus = "mix"` sums several
+# with the weights of `bonus_mix` (7.3.3), each part normalised as it is alone.
+DDM_SCORES = {"al": score_al, "dl": score_dl, "du": score_uncertainty, "bdu": score_uncertainty}
+
+
+class CuriosityModel(IntrinsicModel):
     def __init__(self, cfg: dict, n_actions: int, device: torch.device,
                  rng: np.random.Generator, run_dir: Path | None = None):
-        self.cfg, self.device, self.n_actions = cfg, device, n_actions
-        self.run_dir = Path(run_dir) if run_dir is not None else None
+        super().__init__(cfg, n_actions, device, rng, run_dir)
+        self.name = cfg["bonus"].upper()
+        self.parts = mix_parts(cfg)
         self.ae = AUTOENCODERS[cfg["ae_arch"]](cfg["latent_dim"]).to(device)
         self.tpm = TPM(cfg["latent_dim"], n_actions, cfg["tpm_width"], cfg["tpm_dropout"],
                        cfg["heads"], cfg["tpm_head_tanh"]).to(device)
@@ -60,20 +92,14 @@ class CuriosityModel:
         self.opt_tpm = torch.optim.Adam(self.tpm.parameters(), lr=cfg["ddm_lr"])
         self.replay = FrameReplay(cfg["replay_capacity"], cfg["n_envs"], device)
         self.dtype = resolve_precision(cfg["ddm_precision"], device)
-        # replay sampling and head choice, on the device the replay lives on
-        self.gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**62)))
+        # self.gen (the base's): replay sampling and head choice, on the replay's device
         # loss normalisers: max / mean of the last round's minibatch losses, 1.0 before it
         self.norm = {"max_ae": 1.0, "mean_ae": 1.0, "max_tpm": 1.0}
         self.next_train = cfg["ddm_warmup"]
         self.next_sample = 0
-        self.next_log = 0
         self.cache: dict[str, torch.Tensor] = {}
-        # done flags of the previous rollout's last step: obs[0] of this one starts an episode
-        # (all True at begin(): the envs were just reset; never restored from a checkpoint)
-        self.prev_done = torch.ones(cfg["n_envs"], dtype=torch.bool, device=device)
-        self.last: dict[str, torch.Tensor | float] = {}
-        self.need_ae_loss = cfg["bonus"] == "al" or cfg["stochastic_adjust"]
-        self.on_sample = None  # optional (tag, frames (n, 84, 84) uint8, step): live images
+        # prev_done (the base's) is all True at begin() and never restored from a checkpoint
+        self.need_ae_loss = "al" in self.parts or cfg["stochastic_adjust"]
 
     # --- helpers --------------------------------------------------------------------------
     def autocast(self):
@@ -117,16 +143,8 @@ class CuriosityModel:
     def begin(self, obs0: torch.Tensor) -> None:
         """Start (or restart after a resume, whose envs were reset): every env begins an
         episode, so no replay row or bonus straddles the restart."""
-        self.prev_done = torch.ones(self.cfg["n_envs"], dtype=torch.bool, device=self.device)
+        super().begin(obs0)
         self._remember(obs0[:, -1], obs0[:, -1])
-
-    def first_flags(self, roll) -> torch.Tensor:
-        """(T, N): obs[t] is the first observation of an episode (done at t-1)."""
-        return torch.cat([self.prev_done[None], roll.dones[:-1]])
-
-    def beta(self, step: int) -> float:
-        horizon = self.cfg["beta_horizon"] or self.cfg["total_steps"]
-        return B.beta_schedule(step, self.cfg["beta_start"], self.cfg["beta_end"], horizon)
 
     def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
         """(T, N) i_t = clip(beta * bonus_t) for the rollout, one batched pass for all T*N."""
@@ -136,41 +154,28 @@ class CuriosityModel:
         z = torch.cat([self.cache["z_prev"][None], self.cache["z"][None],
                        z_new.view(T, N, -1)])                     # z[t+1] = z_t, t = -1..T
         z_prev, z_t, z_next = z[:T], z[1:T + 1], z[2:]            # (T, N, |z|)
-        a = roll.actions
         first = self.first_flags(roll)
-        # DL/DU/BDU need x_{t-1}, x_t, x_{t+1} of one episode; AL needs x_t, x_{t+1}
-        valid = (~roll.dones if cfg["bonus"] == "al" else ~first & ~roll.dones).float()
+        ae_loss = None
         if self.need_ae_loss:  # L_AE(x_t, x_{t+1}) for t = 0..T-1 (eq. 4.1)
             x_hat = torch.cat([self.cache["x_hat"], xh_new[:(T - 1) * N]])
             ae_loss = self._ae_loss(x_hat, frames[:T].reshape(T * N, 84, 84),
-                                    frames[1:].reshape(T * N, 84, 84)).view(T, N)
-        bonus_name = cfg["bonus"]
+                                    frames[1:].reshape(T * N, 84, 84))
         flat = lambda t: t.reshape(T * N, *t.shape[2:])  # noqa: E731
+        batch = Transitions(flat(z_prev), flat(z_t), flat(z_next), flat(roll.actions), ae_loss)
+        # DL/DU/BDU need x_{t-1}, x_t, x_{t+1} of one episode; AL needs x_t, x_{t+1}
+        valid_al, valid = ~roll.dones, ~first & ~roll.dones
+        adjust = (B.stochastic_adjustment(ae_loss, self.norm["mean_ae"]).view(T, N)
+                  if cfg["stochastic_adjust"] else 1.0)  # 4.2.1, for DL/DU/BDU
+        bonus = torch.zeros(T, N, device=self.device)
         with torch.no_grad(), self.autocast():
-            if bonus_name == "al":
-                bonus = B.al_bonus(ae_loss, self.norm["max_ae"])
-            elif bonus_name == "dl":
-                self.tpm.eval()
-                dz = self.tpm.predict_one(flat(z_prev), flat(z_t), flat(a), 0).float()
-                self.tpm.train()
-                tpm_loss = (dz - flat(z_next - z_t)).pow(2).mean(1).view(T, N)
-                bonus = B.dl_bonus(tpm_loss, self.norm["max_tpm"])
-            else:  # du, bdu: T MC passes x h heads in one forward
-                mc = self.tpm.mc_predict(flat(z_prev), flat(z_t), flat(a), cfg["mc_passes"])
-                bonus = B.uncertainty_bonus(mc, cfg["du_scale"]).view(T, N)
-        bonus = bonus.float()
-        if cfg["stochastic_adjust"] and bonus_name != "al":
-            bonus = bonus * B.stochastic_adjustment(ae_loss, self.norm["mean_ae"])
-        bonus = bonus * valid
-        _finite(f"{bonus_name.upper()} bonus", bonus, step)
-        beta = self.beta(step)
-        intrinsic = B.scaled_bonus(bonus, beta, cfg["bonus_clip"])
+            for name, weight in self.parts.items():   # one part unless bonus = "mix"
+                part = DDM_SCORES[name](self, batch).float().view(T, N)
+                part = part * valid_al if name == "al" else part * adjust * valid
+                bonus = bonus + weight * part
+        intrinsic = self.finish(bonus, torch.ones_like(valid), step)
         self.cache = {"z_prev": z[T], "z": z[T + 1]}
         if self.need_ae_loss:
             self.cache["x_hat"] = xh_new[(T - 1) * N:]
-        # tensors: read back (a device sync) only when logged, not every rollout
-        self.last.update(bonus_mean=bonus.mean(), bonus_max=bonus.max(),
-                         intrinsic_mean=intrinsic.mean(), beta=beta)
         return intrinsic
 
     def observe(self, roll, step: int, log) -> None:
@@ -180,15 +185,11 @@ class CuriosityModel:
         for t in range(T):  # T = t_max rows of N frames: a copy per step, not per env
             row = self.replay.add(roll.obs[t, :, -1], first[t])
             self.replay.set_action(row, roll.actions[t])
-        self.prev_done = roll.dones[-1].clone()
         if step >= self.next_train:
             self.train_round(step, log)
             self.next_train = max(self.next_train + self.cfg["ddm_every"], step)
             self._remember(roll.obs[T - 1, :, -1], roll.obs[T, :, -1])  # re-encode: new AE
-        if step >= self.next_log:
-            for k, v in self.last.items():
-                log(f"ddm/{k}", float(v), step)
-            self.next_log += self.cfg["log_every"]
+        self.end_observe(roll, step, log, prefix="ddm")
         if self.run_dir is not None and step >= self.next_sample:
             self.save_sample(roll, step)
             self.next_sample += self.cfg["sample_every"]
@@ -201,14 +202,19 @@ class CuriosityModel:
         # each minibatch trains one random bootstrap head (drawn for the round at once)
         heads = torch.randint(self.tpm.heads.heads, (cfg["ddm_batches"],), generator=self.gen,
                               device=self.device).tolist()
+        prioritised = cfg["ddm_replay"] == "prioritised"
+        alpha = cfg["replay_alpha"] if prioritised else 0.0
+        # importance-weight exponent annealed 0.4 -> 1 over the run (Schaul et al. 2015, 3.4)
+        b = 0.4 + 0.6 * min(1.0, step / cfg["total_steps"])
         for head in heads:
-            xp, x, a, xn = self.replay.sample(cfg["ddm_batch_size"], self.gen, idx)
+            xp, x, a, xn, pick, w = self.replay.sample(cfg["ddm_batch_size"], self.gen, idx,
+                                                       alpha, b)
             xp, x, xn = self._frames(xp), self._frames(x), self._frames(xn)
             with self.autocast():  # AE first: L_MSE*(x_t, x_{t+1}) (eq. 4.1) ...
                 loss, bonus_loss, _ = self.ae.per_sample_loss(
                     x, xn if cfg["attention_loss"] else None, cfg["attention_mu"],
                     cfg["attention_signed"])
-                ae_loss = loss.float().mean()
+                ae_loss = (loss.float() * w).mean() if prioritised else loss.float().mean()
             self.opt_ae.zero_grad(set_to_none=True)
             ae_loss.backward()
             self.opt_ae.step()
@@ -216,7 +222,12 @@ class CuriosityModel:
                 zs = self.ae.encode(torch.cat([xp, x, xn])).float().chunk(3)
             with self.autocast():
                 dz = self.tpm.predict_one(zs[0], zs[1], a, head)
-                tpm_loss = F.mse_loss(dz.float(), zs[2] - zs[1])
+                if prioritised:  # priority = this sample's TPM loss, the DL bonus's quantity
+                    per_sample = (dz.float() - (zs[2] - zs[1])).pow(2).mean(1)
+                    tpm_loss = (per_sample * w).mean()
+                    self.replay.update_priority(pick, per_sample)
+                else:
+                    tpm_loss = F.mse_loss(dz.float(), zs[2] - zs[1])
             self.opt_tpm.zero_grad(set_to_none=True)
             tpm_loss.backward()
             self.opt_tpm.step()

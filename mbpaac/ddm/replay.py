@@ -4,6 +4,10 @@ Frames are stored once, step-major: a ring of S = capacity // n_envs rows of n_e
 (the newest frame of each env's observation), with the action taken there and whether the
 frame starts an episode. A sample is (x_{t-1}, x_t, a_t, x_{t+1}) of one env, never across
 an episode start.
+
+Sampling is uniform (the thesis) or prioritised by each transition's last DDM loss (Schaul et
+al. 2015, proportional variant; the thesis's 7.3.1 proposal): P(i) = p_i^alpha / sum p^alpha,
+new frames at the current maximum priority, importance weights (len * P(i))^-b / max.
 """
 from __future__ import annotations
 
@@ -18,6 +22,8 @@ class FrameReplay:
         self.actions = torch.zeros((self.rows, n_envs), dtype=torch.long, device=device)
         self.first = torch.ones((self.rows, n_envs), dtype=torch.bool, device=device)
         self.has_action = torch.zeros((self.rows, n_envs), dtype=torch.bool, device=device)
+        self.priority = torch.ones((self.rows, n_envs), device=device)
+        self.max_priority = 1.0
         self.head = 0      # next row to write
         self.count = 0     # rows written, capped at self.rows
 
@@ -30,6 +36,7 @@ class FrameReplay:
         self.frames[row] = frames
         self.first[row] = first
         self.has_action[row] = False
+        self.priority[row] = self.max_priority
         self.head = (row + 1) % self.rows
         self.count = min(self.count + 1, self.rows)
         return row
@@ -54,20 +61,36 @@ class FrameReplay:
         return idx
 
     def sample(self, batch: int, generator: torch.Generator | None = None,
-               idx: torch.Tensor | None = None):
-        """(x_prev, x, a, x_next): frames (B, 1, 84, 84) uint8 and actions (B,) long, uniform
-        over the valid samples (`idx` from valid_index(), reused across a round's batches).
-        `generator` lives on the replay's device."""
+               idx: torch.Tensor | None = None, alpha: float = 0.0, is_exponent: float = 1.0):
+        """(x_prev, x, a, x_next, pick, weight): frames (B, 1, 84, 84) uint8, actions (B,) long,
+        the flat indices drawn (B,) and their importance weights (B,) (ones when uniform).
+        Uniform over the valid samples when alpha = 0 (`idx` from valid_index(), reused across
+        a round's batches), else by priority^alpha. `generator` lives on the replay's device."""
         idx = self.valid_index() if idx is None else idx
-        pick = idx[torch.randint(len(idx), (batch,), generator=generator, device=idx.device)]
+        if alpha == 0.0:
+            pick = idx[torch.randint(len(idx), (batch,), generator=generator, device=idx.device)]
+            weight = torch.ones(batch, device=idx.device)
+        else:
+            p = self.priority.flatten()[idx].pow(alpha)
+            prob = p / p.sum()
+            j = torch.multinomial(prob, batch, replacement=True, generator=generator)
+            pick = idx[j]
+            weight = (len(idx) * prob[j]).pow(-is_exponent)
+            weight = weight / (len(idx) * prob.min()).pow(-is_exponent)  # / the largest weight
         t, n = pick // self.n_envs, pick % self.n_envs
         f = self.frames
         return (f[(t - 1) % self.rows, n][:, None], f[t, n][:, None], self.actions[t, n],
-                f[(t + 1) % self.rows, n][:, None])
+                f[(t + 1) % self.rows, n][:, None], pick, weight)
+
+    def update_priority(self, pick: torch.Tensor, loss: torch.Tensor, eps: float = 1e-6) -> None:
+        """Priorities of the drawn samples := their loss (+ eps, so none is never drawn)."""
+        p = loss.detach().float() + eps
+        self.priority.view(-1)[pick] = p
+        self.max_priority = max(self.max_priority, float(p.max()))
 
     def state_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("frames", "actions", "first", "has_action",
-                                              "head", "count")}
+                                              "priority", "max_priority", "head", "count")}
 
     def load_state_dict(self, state: dict) -> None:
         for k, v in state.items():

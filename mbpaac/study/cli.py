@@ -1,6 +1,7 @@
 """`mbpaac study list | show | run` and `mbpaac report`: thin wrappers over the study layer."""
 from __future__ import annotations
 
+import fnmatch
 import sys
 from pathlib import Path
 
@@ -149,6 +150,13 @@ def cmd_run(args) -> int:
 
     st = load_study(args.study)
     runs = expand(st, args.scale)
+    if args.only:
+        chosen = [r for r in runs if any(fnmatch.fnmatch(r.name, pat) for pat in args.only)]
+        if not chosen:
+            print(f"mbpaac: error: --only {' '.join(args.only)} matches no run of {st.name} "
+                  f"({args.scale}); runs: {', '.join(r.name for r in runs)}", file=sys.stderr)
+            return 2
+        runs = chosen
     results = Path(args.results)
     if args.gpus:
         try:
@@ -225,6 +233,8 @@ def add_study_parser(sub) -> None:
             q.add_argument("--gpus-per-run", type=float, default=0, help="ray: GPUs per run task "
                            "(fractions share a GPU)")
             q.add_argument("--no-report", action="store_true")
+            q.add_argument("--only", action="append", metavar="PATTERN", help="run only the "
+                           "runs whose name matches this glob (e.g. 'PAAC-*'); repeatable")
         q.set_defaults(func=_guard(func))
     p = sub.add_parser("tensorboard", help="serve a study's live scalars and DDM images")
     p.add_argument("study")

@@ -19,7 +19,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from mbpaac import config as C
 from mbpaac.envs import AtariVec
-from mbpaac.networks import NETWORKS
+from mbpaac.registry import NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
 from mbpaac.train import train
 
@@ -91,7 +91,8 @@ def test_P_end_to_end_paac(benchmark, tmp_path):
           f"{benchmark.extra_info.get('ratio', float('nan')):.2f}")
 
 
-@pytest.mark.parametrize("bonus", ["al", "dl", "du", "bdu"])
+# every registered bonus but "mix" (a sum of the DDM's, priced by its parts)
+@pytest.mark.parametrize("bonus", [b for b in C.BONUSES if b not in ("none", "mix")])
 def test_mbpaac_per_bonus(benchmark, tmp_path, bonus):
     kw = {"heads": 10} if bonus == "bdu" else {}
     # DDM rounds from the start, so the measured windows hold the steady 1-round-per-5120 mix

@@ -1,0 +1,1 @@
+"""Intrinsic-reward models: the interface the training loop sees, and the field's baselines."""

@@ -1,0 +1,144 @@
+"""What the training loop sees of an intrinsic-reward model, and the parts every bonus shares.
+
+The loop knows five calls (Dopamine's small agent interface):
+    model = cls(cfg, n_actions, device, rng, run_dir)
+    model.begin(obs0)                        once, and again after a resume (envs were reset)
+    model.intrinsic_reward(roll, step, log)  (T, N) i_t for the rollout just collected
+    model.observe(roll, step, log)           learn from the rollout (train, log, sample)
+    model.state_dict() / load_state_dict(s)  everything a checkpoint needs
+and two attributes: `dtype` (the compute precision, recorded in the run's result) and
+`on_sample` (an optional image sink for TensorBoard). `roll` holds obs (T+1, N, 4, 84, 84)
+uint8, actions (T, N) long and dones (T, N) bool; done at t means obs[t+1] is a reset frame.
+
+Every bonus goes through the same beta schedule and clip (`finish`), so bonuses compare like
+for like. `TransitionBonus` is the base of the field's baselines (ICM, RND, disagreement): a
+bonus of each transition (s_t, a_t, s_{t+1}) and one optimiser step per rollout, on-policy.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mbpaac.ddm import bonuses as B
+
+
+class BonusError(RuntimeError):
+    """A non-finite loss or bonus; the message names the quantity and the step."""
+
+
+def check_finite(name: str, value: torch.Tensor, step: int) -> None:
+    if not torch.isfinite(value).all():
+        raise BonusError(f"non-finite {name} at step {step}")
+
+
+class IntrinsicModel:
+    name = "bonus"
+
+    def __init__(self, cfg: dict, n_actions: int, device: torch.device,
+                 rng: np.random.Generator, run_dir: Path | None = None):
+        self.cfg, self.device, self.n_actions = cfg, device, n_actions
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**62)))
+        self.dtype = torch.float32
+        # done flags of the previous rollout's last step: obs[0] of this one starts an episode
+        self.prev_done = torch.ones(cfg["n_envs"], dtype=torch.bool, device=device)
+        self.last: dict[str, torch.Tensor | float] = {}
+        self.next_log = 0
+        self.on_sample = None  # optional (tag, frames (n, 84, 84) uint8, step)
+
+    def begin(self, obs0: torch.Tensor) -> None:
+        self.prev_done = torch.ones(self.cfg["n_envs"], dtype=torch.bool, device=self.device)
+
+    def first_flags(self, roll) -> torch.Tensor:
+        """(T, N): obs[t] is the first observation of an episode (done at t-1)."""
+        return torch.cat([self.prev_done[None], roll.dones[:-1]])
+
+    def beta(self, step: int) -> float:
+        horizon = self.cfg["beta_horizon"] or self.cfg["total_steps"]
+        return B.beta_schedule(step, self.cfg["beta_start"], self.cfg["beta_end"], horizon)
+
+    def finish(self, bonus: torch.Tensor, valid: torch.Tensor, step: int) -> torch.Tensor:
+        """(T, N) raw bonus and validity -> i_t = clip(beta * bonus) (Algorithm 1, line 17)."""
+        bonus = bonus.float() * valid.float()
+        check_finite(f"{self.name} bonus", bonus, step)
+        beta = self.beta(step)
+        intrinsic = B.scaled_bonus(bonus, beta, self.cfg["bonus_clip"])
+        # tensors: read back (a device sync) only when logged, not every rollout
+        self.last.update(bonus_mean=bonus.mean(), bonus_max=bonus.max(),
+                         intrinsic_mean=intrinsic.mean(), beta=beta)
+        return intrinsic
+
+    def end_observe(self, roll, step: int, log, prefix: str = "ddm") -> None:
+        self.prev_done = roll.dones[-1].clone()
+        if step >= self.next_log:
+            for k, v in self.last.items():
+                log(f"{prefix}/{k}", float(v), step)
+            self.next_log += self.cfg["log_every"]
+
+
+class TransitionBonus(IntrinsicModel):
+    """Bonus of (s_t, a_t, s_{t+1}) from torch modules in `self.nets`, trained by `self.opt`
+    once per rollout on its valid transitions. Subclasses define `score` and `loss`."""
+
+    def score(self, obs: torch.Tensor, actions: torch.Tensor,
+              obs_next: torch.Tensor) -> torch.Tensor:
+        """obs, obs_next (B, 4, 84, 84) uint8, actions (B,) -> (B,) raw bonus (no grad)."""
+        raise NotImplementedError
+
+    def loss(self, obs: torch.Tensor, actions: torch.Tensor, obs_next: torch.Tensor,
+             step: int, log) -> torch.Tensor:
+        """The training loss on a batch of valid transitions (scalar, with grad)."""
+        raise NotImplementedError
+
+    def before_score(self, roll) -> None:
+        """Hook: update running statistics from the rollout before it is scored."""
+
+    def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
+        T, N = roll.actions.shape
+        self.before_score(roll)
+        with torch.no_grad():
+            bonus = self.score(roll.obs[:T].flatten(0, 1), roll.actions.flatten(),
+                               roll.obs[1:].flatten(0, 1)).view(T, N)
+        return self.finish(self.shape_bonus(bonus), ~roll.dones, step)
+
+    def shape_bonus(self, bonus: torch.Tensor) -> torch.Tensor:
+        """Hook: the paper's normalisation of the (T, N) raw bonus (identity by default)."""
+        return bonus
+
+    def observe(self, roll, step: int, log) -> None:
+        keep = ~roll.dones.flatten()       # s_{t+1} of the same episode
+        T = roll.actions.shape[0]
+        obs, obs_next = roll.obs[:T].flatten(0, 1)[keep], roll.obs[1:].flatten(0, 1)[keep]
+        actions = roll.actions.flatten()[keep]
+        if len(actions):
+            loss = self.loss(obs, actions, obs_next, step, log)
+            check_finite(f"{self.name} loss", loss.detach(), step)
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.opt.step()
+            self.last["loss"] = loss.detach()
+        self.end_observe(roll, step, log, prefix=self.name)
+
+    def state_dict(self) -> dict:
+        return {"nets": self.nets.state_dict(), "opt": self.opt.state_dict(),
+                "gen": self.gen.get_state(), "next_log": self.next_log, "extra": self.extra_state()}
+
+    def load_state_dict(self, s: dict) -> None:
+        self.nets.load_state_dict(s["nets"])
+        self.opt.load_state_dict(s["opt"])
+        self.gen.set_state(s["gen"])
+        self.next_log = s["next_log"]
+        self.load_extra_state(s["extra"])
+
+    def extra_state(self) -> dict:
+        return {}
+
+    def load_extra_state(self, s: dict) -> None:
+        pass
+
+
+def frames01(obs: torch.Tensor) -> torch.Tensor:
+    """uint8 (B, C, 84, 84) -> float in [0, 1]."""
+    return obs.float().div_(255.0)

@@ -1,0 +1,103 @@
+"""One registry per kind of swappable part: name -> entry point "module:attribute".
+
+Entry points are imported on first use (gymnasium's `register(id, entry_point=...)` pattern),
+so `mbpaac.config` reads the allowed values of `network`, `ae_arch`, `optimizer` and `bonus`
+from here without importing torch. A name is registered once, here for the built-ins, or by
+another installed package through the entry-point group `mbpaac.<kind>` (pyproject.toml:
+`[project.entry-points."mbpaac.bonus"] mine = "mypkg.mine:MyBonus"`), which works in every
+worker process a study starts. README "Adding a bonus" shows both.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from importlib import metadata
+
+
+@dataclass(frozen=True)
+class Entry:
+    target: str                 # "package.module:attribute"
+    doc: str                    # one line for `--help`-style listings
+    tags: frozenset = field(default_factory=frozenset)
+
+
+class Registry:
+    def __init__(self, kind: str):
+        self.kind = kind
+        self._entries: dict[str, Entry] = {}
+        self._plugins_read = False
+
+    def register(self, name: str, target: str, doc: str = "", tags=()) -> None:
+        if name in self._entries:
+            raise ValueError(f"{self.kind} {name!r} is registered twice "
+                             f"({self._entries[name].target} and {target})")
+        if ":" not in target:
+            raise ValueError(f"{self.kind} {name!r}: entry point {target!r} is not 'module:attr'")
+        self._entries[name] = Entry(target, doc, frozenset(tags))
+
+    def _read_plugins(self) -> None:
+        if self._plugins_read:
+            return
+        self._plugins_read = True
+        for ep in metadata.entry_points(group=f"mbpaac.{self.kind}"):
+            if ep.name not in self._entries:
+                self.register(ep.name, ep.value, f"plugin from {ep.dist.name if ep.dist else '?'}")
+
+    def names(self) -> tuple[str, ...]:
+        self._read_plugins()
+        return tuple(self._entries)
+
+    def entry(self, name: str) -> Entry:
+        self._read_plugins()
+        if name not in self._entries:
+            raise KeyError(f"unknown {self.kind} {name!r}; allowed: {', '.join(self._entries)}")
+        return self._entries[name]
+
+    def tagged(self, tag: str) -> tuple[str, ...]:
+        return tuple(n for n in self.names() if tag in self._entries[n].tags)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.names()
+
+    def __iter__(self):
+        return iter(self.names())
+
+    def __getitem__(self, name: str):
+        """The registered object itself (imports its module)."""
+        module, attr = self.entry(name).target.split(":")
+        return getattr(importlib.import_module(module), attr)
+
+
+NETWORKS = Registry("network")
+NETWORKS.register("nips", "mbpaac.networks:nips", "NIPS 2013 DQN net (PAAC's default)")
+NETWORKS.register("nature", "mbpaac.networks:nature", "Nature 2015 DQN net")
+
+AUTOENCODERS = Registry("ae_arch")
+AUTOENCODERS.register("fc", "mbpaac.ddm.autoencoders:FC", "fully connected AE (5.3.1)")
+AUTOENCODERS.register("cmp", "mbpaac.ddm.autoencoders:CMP", "conv + max-pool AE")
+AUTOENCODERS.register("cd", "mbpaac.ddm.autoencoders:CD", "conv/deconv AE (the thesis's choice)")
+AUTOENCODERS.register("vcd", "mbpaac.ddm.autoencoders:VCD", "variational conv/deconv AE")
+
+OPTIMIZERS = Registry("optimizer")
+OPTIMIZERS.register("rmsprop_tf", "mbpaac.optim:rmsprop_tf",
+                    "TensorFlow's RMSProp (Appendix B): mean square starts at 1, eps in the sqrt")
+OPTIMIZERS.register("rmsprop_torch", "mbpaac.optim:rmsprop_torch", "torch.optim.RMSprop")
+
+# An intrinsic-reward model is a class built as cls(cfg, n_actions, device, rng, run_dir) with
+# the interface of mbpaac.curiosity.base.IntrinsicModel. Tags: "ddm" = scored by the thesis's
+# deep dynamics model (mixable with bonus = "mix"); "baseline" = a later method of the field.
+BONUSES = Registry("bonus")
+for _name, _doc in (("al", "autoencoder loss (eq. 4.2)"), ("dl", "dynamics loss (eq. 4.3)"),
+                    ("du", "MC-dropout dynamics uncertainty (eq. 4.4)"),
+                    ("bdu", "bootstrapped dynamics uncertainty (eq. 4.5)")):
+    BONUSES.register(_name, "mbpaac.ddm.model:CuriosityModel", _doc, tags=("ddm",))
+BONUSES.register("mix", "mbpaac.ddm.model:CuriosityModel",
+                 "weighted sum of DDM bonuses, weights in bonus_mix (7.3.3)")
+BONUSES.register("icm", "mbpaac.curiosity.icm:ICM",
+                 "ICM: forward error in inverse-dynamics features (Pathak et al. 2017)",
+                 tags=("baseline",))
+BONUSES.register("rnd", "mbpaac.curiosity.rnd:RND",
+                 "RND: predictor error against a fixed random net (Burda et al. 2018)",
+                 tags=("baseline",))
+BONUSES.register("disagreement", "mbpaac.curiosity.disagreement:Disagreement",
+                 "variance of k forward models (Pathak et al. 2019)", tags=("baseline",))
