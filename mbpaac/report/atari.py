@@ -18,12 +18,13 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from mbpaac.config import PHASES, RANDOM_SCORES  # noqa: E402
+from mbpaac.config import DDM_BONUSES, PHASES, RANDOM_SCORES  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.common import header, md_table, write_table  # noqa: E402
 from mbpaac.report.load import load_metric  # noqa: E402
 
 BASELINE = "PAAC"
+DDM_FAMILY = (*DDM_BONUSES, "mix")  # bonuses computed by the thesis's DDM (warm-up, rounds)
 
 
 def _save(fig, path: Path) -> None:
@@ -293,7 +294,7 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
             d = r["dir"]
             # steady state: drop the first window (start-up) and, with a DDM, every window
             # that does not lie wholly after its warm-up (no training rounds yet)
-            warmup = r["cfg.ddm_warmup"] if r["cfg.bonus"] != "none" else 0
+            warmup = r["cfg.ddm_warmup"] if r["cfg.bonus"] in DDM_FAMILY else 0
             start = r["cfg.log_every"] + warmup
             steady = lambda m: m[m.index > start]  # noqa: E731
             s = steady(load_metric(d, "perf/sps"))
@@ -437,9 +438,16 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
         write_table(timing, out / "timing.csv")
         text += ["## Timing (Figs. 6.10, 6.11)", ""]
         if "slowdown_vs_PAAC" in timing:
-            others = timing.drop(BASELINE, errors="ignore")["slowdown_vs_PAAC"]
-            text += [f"Mean slowdown of MB-PAAC vs PAAC here: {others.mean():.2f}x "
-                     f"(thesis, GTX 980: {thesis.get('slowdown_mean', 4.16)}x).", ""]
+            ddm = sorted(set(done.loc[done["cfg.bonus"].isin(DDM_FAMILY), "variant"]))
+            others = timing.loc[timing.index.isin(ddm), "slowdown_vs_PAAC"]
+            if len(others):
+                text += [f"Mean slowdown of MB-PAAC ({', '.join(others.index)}) vs PAAC here: "
+                         f"{others.mean():.2f}x (thesis, GTX 980: "
+                         f"{thesis.get('slowdown_mean', 4.16)}x).", ""]
+            rest = timing.drop([BASELINE, *ddm], errors="ignore")["slowdown_vs_PAAC"]
+            if len(rest):
+                text += ["Other bonuses vs PAAC here: " + ", ".join(
+                    f"{v} {x:.2f}x" for v, x in rest.items()) + ".", ""]
             if {"DU", "DL"} <= set(timing.index):
                 text += [f"DU / DL wall time here: {timing.loc['DU', 'slowdown_vs_PAAC'] / timing.loc['DL', 'slowdown_vs_PAAC']:.3f}"
                          f" (thesis: {thesis.get('du_vs_dl', 1.064)}).", ""]
