@@ -209,8 +209,14 @@ def test_guards_near_zero_denominator_one_game_one_run(tmp_path):
     out = build_report(st, "cpu", res, tmp_path / "reports")
     auc = pd.read_csv(out.parent / "auc_ratio_per_game.csv", index_col=0)
     assert auc.loc["Breakout", "DU"] == "undefined (PAAC at random level)"
-    agg = pd.read_csv(out.parent / "aggregate_iqm.csv", index_col=0)
-    assert agg.loc["DU", "iqm"].startswith("n/a (1 game, 1 run)")
+    agg = pd.read_csv(out.parent / "aggregate.csv", index_col=0)
+    for name in ("iqm", "median", "mean"):
+        assert agg.loc["DU", name].startswith("n/a (1 game, 1 run)")
+    poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
+    assert poi.loc["DU", "P(bonus > PAAC)"] == "n/a (1 vs 1 runs)"
+    (out.parent / "fig_timing.png").write_bytes(b"from an older build")
+    build_report(st, "cpu", res, tmp_path / "reports")  # rebuilt whole: no stale figure
+    assert not (out.parent / "fig_timing.png").exists()
 
 
 def test_clearly_above_by_hand():
@@ -255,3 +261,37 @@ def test_unknown_report_and_thesis_keys_are_refused(tmp_path, extra, key):
     with pytest.raises(StudyError) as e:
         load_study(str(p))
     assert e.value.key == key
+
+
+def test_probability_of_improvement_by_hand():
+    assert M.prob_greater([1.0, 3.0], [2.0, 2.0]) == 0.5      # 2 of 4 pairs
+    assert M.prob_greater([2.0], [2.0]) == 0.5                # a tie counts half
+    assert M.prob_greater([5.0, 6.0], [1.0, 7.0]) == 0.5
+    x = {"a": np.array([1.0, 3.0, 4.0]), "b": np.array([5.0, 6.0])}
+    y = {"a": np.array([2.0, 2.0]), "b": np.array([1.0, 7.0])}
+    p, lo, hi = M.probability_of_improvement(x, y, seed=0)
+    assert p == pytest.approx((4 / 6 + 0.5) / 2)              # task a: 4 of 6 pairs, b: 2 of 4
+    assert 0.0 <= lo <= p <= hi <= 1.0
+    y_only_a = {"a": y["a"]}                                  # tasks both have: a only
+    assert M.probability_of_improvement(x, y_only_a)[0] == pytest.approx(4 / 6)
+
+
+def test_performance_profile_and_aggregates_by_hand():
+    scores = {"a": np.array([0.1, 0.5]), "b": np.array([0.9, 1.2])}
+    frac, lo, hi = M.performance_profile(scores, np.array([0.0, 0.5, 1.0]))
+    assert frac.tolist() == [1.0, 0.5, 0.25]                  # strictly above tau
+    assert lo[1] == hi[1] == 0.5                              # a's runs never > .5, b's always
+    assert lo[2] == 0.0 and hi[2] == 0.5                      # b resampled: 0, 1 or 2 of 4 runs
+    assert M.aggregate_with_ci(scores, "median")[0] == pytest.approx(0.7)
+    assert M.aggregate_with_ci(scores, "mean")[0] == pytest.approx(2.7 / 4)
+    assert M.aggregate_with_ci(scores, "iqm")[0] == pytest.approx(0.7)  # middle two: .5, .9
+
+
+def test_curve_band_is_min_max_for_two_seeds_and_a_bootstrap_for_more():
+    lo, hi, what = M.curve_band(np.array([[0.0, 1.0], [2.0, 3.0]]))
+    assert lo.tolist() == [0.0, 1.0] and hi.tolist() == [2.0, 3.0] and "min..max" in what
+    ys = np.array([[0.0, 0.0], [1.0, 10.0], [2.0, 20.0], [3.0, 30.0]])
+    lo, hi, what = M.curve_band(ys, seed=0)
+    assert "bootstrap" in what and (lo <= ys.mean(0)).all() and (ys.mean(0) <= hi).all()
+    assert (lo >= ys.min(0)).all() and (hi <= ys.max(0)).all()
+    assert hi[1] - lo[1] > hi[0] - lo[0]                      # wider where the seeds spread

@@ -21,7 +21,7 @@ from scipy import stats  # noqa: E402
 from mbpaac.config import DDM_BONUSES, PHASES, RANDOM_SCORES  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.common import header, md_table, write_table  # noqa: E402
-from mbpaac.report.load import load_metric  # noqa: E402
+from mbpaac.report.load import load_metric, metric_names  # noqa: E402
 
 BASELINE = "PAAC"
 DDM_FAMILY = (*DDM_BONUSES, "mix")  # bonuses computed by the thesis's DDM (warm-up, rounds)
@@ -65,9 +65,11 @@ def _learning_curves(done, games, variants, window, out, title) -> str | None:
             hi = min(c[0].max() for c in curves)
             grid = np.linspace(0, hi, 200)
             ys = np.stack([M.on_grid(s, y, grid) for s, y in curves])
-            line, = ax.plot(grid, ys.mean(0), label=f"{v} (n={len(ys)})", lw=1.3)
+            lo, hi, band = M.curve_band(ys)
+            line, = ax.plot(grid, ys.mean(0), label=f"{v} (n={len(ys)}; band: {band})"
+                            if len(ys) > 1 else f"{v} (n=1)", lw=1.3)
             if len(ys) > 1:
-                ax.fill_between(grid, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.2)
+                ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
         if game in RANDOM_SCORES:
             ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1, label="random (thesis)")
         ax.set_title(game)
@@ -163,31 +165,90 @@ def _scores(done, runs, games, variants, thesis) -> pd.DataFrame:
     return out
 
 
-def _iqm(done, games, variants, seed=0) -> pd.DataFrame | None:
-    """IQM of PAAC-normalised final scores ((score - random) / (PAAC - random)) across games."""
+def _final_scores(done, games, v) -> dict[str, np.ndarray]:
+    """game -> (runs,) raw final evaluation means of variant v."""
+    out = {}
+    for g in games:
+        x = done[(done["game"] == g) & (done["variant"] == v)]["res.eval_mean"].dropna()
+        if len(x):
+            out[g] = x.to_numpy(float)
+    return out
+
+
+def _normalised(done, games, v) -> dict[str, np.ndarray]:
+    """game -> (runs,) PAAC-normalised final scores (score - random) / (PAAC - random)."""
+    out = {}
+    for g, x in _final_scores(done, games, v).items():
+        paac = done[(done["game"] == g) & (done["variant"] == BASELINE)]["res.eval_mean"].mean()
+        vals = [M.normalised_score(s, RANDOM_SCORES.get(g, 0.0), paac) for s in x]
+        vals = [s for s in vals if np.isfinite(s)]
+        if vals:
+            out[g] = np.array(vals)
+    return out
+
+
+def _aggregates(done, games, variants, seed=0):
+    """(IQM / median / mean of PAAC-normalised scores with stratified bootstrap CIs,
+    probability of improvement over PAAC, normalised scores per variant) or None."""
     if BASELINE not in variants:
         return None
-    rows = []
+    rows, poi, norm = [], [], {}
+    paac_raw = _final_scores(done, games, BASELINE)
     for v in variants:
-        scores = {}
-        for g in games:
-            paac = done[(done["game"] == g) & (done["variant"] == BASELINE)]["res.eval_mean"].mean()
-            x = done[(done["game"] == g) & (done["variant"] == v)]["res.eval_mean"].dropna()
-            vals = [M.normalised_score(s, RANDOM_SCORES.get(g, 0.0), paac) for s in x]
-            vals = [s for s in vals if np.isfinite(s)]
-            if vals:
-                scores[g] = np.array(vals)
-        if scores:
-            n_runs = sum(len(s) for s in scores.values())
+        scores = _normalised(done, games, v)
+        if not scores:
+            continue
+        norm[v] = scores
+        n_runs = sum(len(s) for s in scores.values())
+        row = {"variant": v, "games": len(scores), "runs": n_runs}
+        for name in M.AGGREGATES:
             if len(scores) < 2 or n_runs < 2:  # an aggregate of one is no aggregate
-                rows.append({"variant": v, "iqm": f"n/a ({len(scores)} game, {n_runs} run)",
-                             "ci_low": np.nan, "ci_high": np.nan, "games": len(scores),
-                             "runs": n_runs})
+                row[name] = f"n/a ({len(scores)} game, {n_runs} run)"
                 continue
-            m, lo, hi = M.iqm_with_ci(scores, seed=seed)
-            rows.append({"variant": v, "iqm": m, "ci_low": lo, "ci_high": hi,
-                         "games": len(scores), "runs": n_runs})
-    return pd.DataFrame(rows).set_index("variant") if rows else None
+            m, lo, hi = M.aggregate_with_ci(scores, name, seed=seed)
+            row[name] = f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"
+        rows.append(row)
+        if v == BASELINE:
+            continue
+        raw = _final_scores(done, games, v)
+        both = [g for g in raw if g in paac_raw]
+        nx, ny = sum(len(raw[g]) for g in both), sum(len(paac_raw[g]) for g in both)
+        if nx < 2 or ny < 2:  # one run against one run is a coin, not a probability
+            poi.append({"variant": v, "P(bonus > PAAC)": f"n/a ({nx} vs {ny} runs)",
+                        "games": len(both)})
+            continue
+        m, lo, hi = M.probability_of_improvement({g: raw[g] for g in both},
+                                                 {g: paac_raw[g] for g in both}, seed=seed)
+        poi.append({"variant": v, "P(bonus > PAAC)": f"{m:.2f}" + (
+            f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) else ""), "games": len(both),
+            "runs": f"{nx} vs {ny}"})
+    if not rows:
+        return None
+    return (pd.DataFrame(rows).set_index("variant"),
+            pd.DataFrame(poi).set_index("variant") if poi else None, norm)
+
+
+def _performance_profiles(norm: dict, out: Path, seed=0) -> str | None:
+    """Fig.: fraction of runs with PAAC-normalised score > tau, per variant, with a
+    stratified bootstrap band (Agarwal et al. 2021, Fig. 5)."""
+    pooled = [x for scores in norm.values() for x in scores.values()]
+    if not pooled or all(len(s) < 2 for s in norm.values() for s in [np.concatenate(
+            list(s.values()))]):
+        return None
+    allx = np.concatenate(pooled)
+    taus = np.linspace(min(0.0, allx.min()), max(2.0, allx.max()), 101)
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    for v, scores in norm.items():
+        frac, lo, hi = M.performance_profile(scores, taus, seed=seed)
+        line, = ax.plot(taus, frac, lw=1.3, label=f"{v} ({sum(map(len, scores.values()))} runs)")
+        if np.isfinite(lo).all():
+            ax.fill_between(taus, lo, hi, color=line.get_color(), alpha=0.15)
+    ax.axvline(1.0, color="grey", ls=":", lw=1)
+    ax.set_xlabel("PAAC-normalised score tau  (0 = random, 1 = PAAC)")
+    ax.set_ylabel("fraction of runs with score > tau")
+    ax.legend(fontsize=7)
+    _save(fig, out / "fig_performance_profiles.png")
+    return "fig_performance_profiles.png"
 
 
 def _ddm_losses(done, out) -> str | None:
@@ -196,8 +257,7 @@ def _ddm_losses(done, out) -> str | None:
         ae = load_metric(r["dir"], "ddm/ae_loss")
         if not ae.empty:
             heads = {}
-            m = json.loads((Path(r["dir"]) / "metrics.json").read_text())
-            for k in sorted(m):
+            for k in metric_names(r["dir"]):
                 if k.startswith("ddm/tpm_loss_head"):
                     heads[k[len("ddm/tpm_loss_"):]] = load_metric(r["dir"], k)
             series.append((r["name"], ae, load_metric(r["dir"], "ddm/tpm_loss"), heads))
@@ -380,7 +440,9 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
     if fig:
         text += ["## Learning curves (Figs. 6.6, 6.9)", "",
                  f"Moving average of the raw episode return over {window} episodes; mean over "
-                 "seeds, band = min..max of seeds; dotted = the thesis's random score.", "",
+                 "seeds; band = a 95% bootstrap interval of that mean from 3 seeds on, min..max "
+                 "with 2 seeds (a bootstrap of two values is no interval; the legend says "
+                 "which); dotted = the thesis's random score.", "",
                  f"![learning curves]({fig})", ""]
     aucs = _auc_tables(done, games, variants, window, thesis) if "auc" in sections else None
     if aucs:
@@ -411,13 +473,28 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
              "Mean raw return of each run's final evaluation (stochastic policy, no-op starts); "
              "'best' is the best seed, as the thesis reports, beside the mean over seeds with a "
              "95% t-interval.", "", md_table(scores), ""]
-    agg = _iqm(done, games, variants) if "aggregate" in sections else None
+    agg = _aggregates(done, games, variants) if "aggregate" in sections else None
     if agg is not None:
-        write_table(agg, out / "aggregate_iqm.csv")
-        text += ["## Aggregate across games (IQM)", "",
-                 "Interquartile mean of PAAC-normalised final scores, (score - random) / "
-                 "(PAAC - random), with a 95% stratified bootstrap interval (scipy, seed 0; "
-                 "Agarwal et al. 2021). The thesis has no such aggregate.", "", md_table(agg), ""]
+        table, poi, norm = agg
+        write_table(table, out / "aggregate.csv")
+        text += ["## Aggregates across games and runs (Agarwal et al. 2021)", "",
+                 "The field's aggregates, which the thesis does not report. IQM (mean of the "
+                 "middle 50% of runs), median and mean of PAAC-normalised final scores, "
+                 "(score - random) / (PAAC - random), pooled over games and runs, each with a "
+                 "95% stratified bootstrap interval (each game's runs resampled on their own; "
+                 "scipy, seed 0). An aggregate over fewer than two games or runs is n/a.", "",
+                 md_table(table), ""]
+        if poi is not None:
+            write_table(poi, out / "probability_of_improvement.csv")
+            text += ["Probability of improvement over PAAC: the chance that a run of the bonus "
+                     "scores higher than a run of PAAC on the same game (ties count half), "
+                     "averaged over games, with a 95% stratified bootstrap interval; 0.5 = no "
+                     "difference. Needs two runs of each side.", "", md_table(poi), ""]
+        fig = _performance_profiles(norm, out)
+        if fig:
+            text += ["Performance profiles: the fraction of runs whose normalised score "
+                     "exceeds tau, band = 95% stratified bootstrap interval.", "",
+                     f"![performance profiles]({fig})", ""]
     fig = _ddm_losses(done, out) if "ddm" in sections else None
     if fig:
         text += ["## DDM training losses (Fig. 6.8)", "", f"![DDM losses]({fig})", ""]

@@ -1,6 +1,7 @@
 """Load a study's runs from results/ into pandas. The report layer reads nothing else."""
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -37,12 +38,9 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
                                 f"{', '.join(diff)}; not counted")
                 row["status"] = "MISMATCH"
             else:
-                metrics = run_dir / "metrics.json"
-                try:
-                    if not json.loads(metrics.read_text() or "{}"):
-                        problems.append(f"{metrics}: empty metrics file (no curves from this run)")
-                except (OSError, json.JSONDecodeError):
-                    problems.append(f"{metrics}: missing or unreadable (no curves from this run)")
+                if run_metrics(run_dir).empty:  # parsed once, reused by every section
+                    problems.append(f"{run_dir / 'metrics.json'}: empty, missing or unreadable "
+                                    "(no curves from this run)")
                 result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
                 row.update({f"res.{k}": v for k, v in result.items()
                             if not isinstance(v, (list, dict))})
@@ -51,14 +49,57 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
     return pd.DataFrame(rows), problems
 
 
+def _stamp(path: Path) -> tuple[int, int]:
+    try:
+        st = path.stat()
+        return st.st_mtime_ns, st.st_size
+    except OSError:
+        return 0, -1
+
+
+@functools.lru_cache(maxsize=256)
+def _run_metrics(path: str, stamp: tuple[int, int]) -> pd.DataFrame:
+    """A run's metrics.json parsed once (per file version) into the long table
+    (key, step, value), sorted by key then step."""
+    try:
+        m = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        m = {}
+    parts = [pd.DataFrame({"key": k, "step": v["steps"], "value": v["values"]})
+             for k, v in m.items() if v.get("steps")]
+    if not parts:
+        return pd.DataFrame({"key": pd.Series(dtype=str), "step": pd.Series(dtype="int64"),
+                             "value": pd.Series(dtype=float)})
+    long = pd.concat(parts, ignore_index=True)
+    long["value"] = pd.to_numeric(long["value"], errors="coerce")
+    return long.sort_values(["key", "step"], kind="stable").set_index("key")
+
+
+def run_metrics(run_dir: str | Path) -> pd.DataFrame:
+    """The long metrics table (key index; step, value) of one run, read from disk only when
+    its metrics.json changed since the last read."""
+    path = Path(run_dir) / "metrics.json"
+    return _run_metrics(str(path), _stamp(path))
+
+
+def metrics_long(runs: pd.DataFrame) -> pd.DataFrame:
+    """One long table (run, key, step, value) for every run of a load_runs frame."""
+    parts = [run_metrics(d).reset_index().assign(run=name)
+             for name, d in zip(runs["run"], runs["dir"])]
+    if not parts:
+        return pd.DataFrame(columns=["run", "key", "step", "value"])
+    return pd.concat(parts, ignore_index=True)[["run", "key", "step", "value"]]
+
+
+def metric_names(run_dir: str | Path) -> list[str]:
+    return sorted(set(run_metrics(run_dir).index))
+
+
 def load_metric(run_dir: str | Path, name: str) -> pd.Series:
     """One logged scalar of a run as a Series indexed by step (empty if absent)."""
-    path = Path(run_dir) / "metrics.json"
-    try:
-        m = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+    m = run_metrics(run_dir)
+    if name not in m.index:
         return pd.Series(dtype=float, name=name)
-    if name not in m:
-        return pd.Series(dtype=float, name=name)
-    return pd.Series(m[name]["values"], index=pd.Index(m[name]["steps"], name="step"),
-                     name=name, dtype=float)
+    rows = m.loc[[name]]
+    return pd.Series(rows["value"].to_numpy(float), index=pd.Index(rows["step"].to_numpy(),
+                                                                     name="step"), name=name)

@@ -60,23 +60,114 @@ def iqm(x: np.ndarray) -> float:
     return float(stats.trim_mean(np.asarray(x, float).ravel(), 0.25))
 
 
-def iqm_with_ci(scores: dict[str, np.ndarray], seed: int = 0, n_resamples: int = 2000,
-                confidence: float = 0.95) -> tuple[float, float, float]:
-    """IQM over all runs of all tasks, with a stratified bootstrap CI (Agarwal et al. 2021):
-    scipy resamples each task's runs separately (one sample per task)."""
-    samples = [np.asarray(v, float) for v in scores.values() if len(v)]
-    point = iqm(np.concatenate(samples))
-    if sum(len(s) for s in samples) < 2 or all(len(s) < 2 for s in samples):
-        return point, float("nan"), float("nan")
-    # a one-run task has nothing to resample: it enters every resample once, as it enters the
-    # point estimate (repeating it would weigh it double in the resamples only)
-    fixed = [s for s in samples if len(s) == 1]
-    samples = [s for s in samples if len(s) > 1]
-    res = stats.bootstrap(samples, lambda *xs: iqm(np.concatenate([*xs, *fixed])),
-                          n_resamples=n_resamples,
+def _stratified_bootstrap(samples: list[np.ndarray], statistic, seed: int, n_resamples: int,
+                          confidence: float):
+    """Percentile CI of statistic(*samples) resampling each sample (a task's runs, or a
+    task's runs of one variant) on its own: the stratified bootstrap of Agarwal et al. 2021.
+    A one-run sample has nothing to resample: it enters every resample as it enters the
+    point estimate (repeating it would weigh it double in the resamples only)."""
+    free = [i for i, s in enumerate(samples) if len(s) > 1]
+    if not free:
+        return float("nan"), float("nan")
+
+    def stat(*xs):
+        full = list(samples)
+        for i, x in zip(free, xs):
+            full[i] = x
+        return statistic(*full)
+
+    res = stats.bootstrap([samples[i] for i in free], stat, n_resamples=n_resamples,
                           confidence_level=confidence, method="percentile", vectorized=False,
                           random_state=np.random.default_rng(seed))
-    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return res.confidence_interval.low, res.confidence_interval.high
+
+
+# Aggregates over all runs of all tasks (Agarwal et al. 2021); rliable's names.
+AGGREGATES = {"iqm": iqm, "median": lambda x: float(np.median(np.asarray(x, float).ravel())),
+              "mean": lambda x: float(np.mean(np.asarray(x, float).ravel()))}
+
+
+def aggregate_with_ci(scores: dict[str, np.ndarray], name: str = "iqm", seed: int = 0,
+                      n_resamples: int = 2000,
+                      confidence: float = 0.95) -> tuple[float, float, float]:
+    """scores: task -> (num_runs,). The aggregate `name` (iqm, median, mean) over all runs of
+    all tasks, with a stratified bootstrap CI (nan bounds when nothing can be resampled)."""
+    fn = AGGREGATES[name]
+    samples = [np.asarray(v, float) for v in scores.values() if len(v)]
+    point = fn(np.concatenate(samples))
+    if sum(len(s) for s in samples) < 2:
+        return point, float("nan"), float("nan")
+    lo, hi = _stratified_bootstrap(samples, lambda *xs: fn(np.concatenate(xs)), seed,
+                                   n_resamples, confidence)
+    return point, float(lo), float(hi)
+
+
+def iqm_with_ci(scores: dict[str, np.ndarray], seed: int = 0, n_resamples: int = 2000,
+                confidence: float = 0.95) -> tuple[float, float, float]:
+    """IQM over all runs of all tasks, with a stratified bootstrap CI."""
+    return aggregate_with_ci(scores, "iqm", seed, n_resamples, confidence)
+
+
+def prob_greater(x: np.ndarray, y: np.ndarray) -> float:
+    """P(X > Y) + P(X = Y) / 2 over all pairs of a run of X and a run of Y (the
+    Mann-Whitney U statistic over |X||Y|): rliable's per-task probability of improvement."""
+    x, y = np.asarray(x, float)[:, None], np.asarray(y, float)[None, :]
+    return float(np.mean((x > y) + 0.5 * (x == y)))
+
+
+def probability_of_improvement(x: dict[str, np.ndarray], y: dict[str, np.ndarray],
+                               seed: int = 0, n_resamples: int = 2000,
+                               confidence: float = 0.95) -> tuple[float, float, float]:
+    """x, y: task -> (num_runs,) scores of two algorithms. P(X > Y) averaged over the tasks
+    both have, with a stratified bootstrap CI (each task's runs of each algorithm resampled
+    on their own)."""
+    tasks = [t for t in x if t in y and len(x[t]) and len(y[t])]
+    if not tasks:
+        return float("nan"), float("nan"), float("nan")
+    samples = [np.asarray(d[t], float) for t in tasks for d in (x, y)]
+
+    def stat(*s):
+        return float(np.mean([prob_greater(s[2 * i], s[2 * i + 1]) for i in range(len(tasks))]))
+
+    point = stat(*samples)
+    lo, hi = _stratified_bootstrap(samples, stat, seed, n_resamples, confidence)
+    return point, float(lo), float(hi)
+
+
+def performance_profile(scores: dict[str, np.ndarray], taus: np.ndarray, seed: int = 0,
+                        n_resamples: int = 500, confidence: float = 0.95):
+    """Fraction of runs (all tasks pooled) whose score exceeds each tau (K,), with a
+    stratified bootstrap band: -> (fraction (K,), low (K,), high (K,))."""
+    taus = np.asarray(taus, float)
+    samples = [np.asarray(v, float) for v in scores.values() if len(v)]
+
+    def stat(*xs):
+        return (np.concatenate(xs)[:, None] > taus[None, :]).mean(0)
+
+    point = stat(*samples)
+    free = [i for i, s in enumerate(samples) if len(s) > 1]
+    if not free:
+        nan = np.full_like(point, np.nan)
+        return point, nan, nan
+    lo, hi = _stratified_bootstrap(samples, stat, seed, n_resamples, confidence)
+    return point, np.asarray(lo), np.asarray(hi)
+
+
+def curve_band(ys: np.ndarray, seed: int = 0, n_resamples: int = 1000,
+               confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, str]:
+    """ys (num_seeds, K) curves on one grid -> (low (K,), high (K,), what the band is):
+    a bootstrap CI of the mean over seeds from 3 seeds on, the min..max of 2 (a bootstrap of
+    two values is no interval), nothing for one."""
+    ys = np.asarray(ys, float)
+    if len(ys) < 2:
+        return ys[0], ys[0], "none (1 seed)"
+    if len(ys) == 2:
+        return ys.min(0), ys.max(0), "min..max of 2 seeds"
+    res = stats.bootstrap((ys,), np.mean, axis=0, n_resamples=n_resamples,
+                          confidence_level=confidence, method="percentile",
+                          random_state=np.random.default_rng(seed))
+    return (np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high),
+            f"{confidence:.0%} bootstrap CI of the mean over {len(ys)} seeds")
 
 
 def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:

@@ -192,11 +192,24 @@ def cmd_run(args) -> int:
 
 
 def cmd_report(args) -> int:
+    import time
+
     from mbpaac.report import build_report
 
-    st = load_study(args.study)
-    out = build_report(st, args.scale, Path(args.results), Path(args.reports))
-    print(f"report: {out}")
+    if args.study != "all":
+        st = load_study(args.study)
+        out = build_report(st, args.scale, Path(args.results), Path(args.reports))
+        print(f"report: {out}")
+        return 0
+    t0, n = time.perf_counter(), 0
+    for name in list_studies():
+        st = load_study(name)
+        for scale in st.scales:
+            if (Path(args.results) / st.name / scale).is_dir():
+                out = build_report(st, scale, Path(args.results), Path(args.reports))
+                n += 1
+                print(f"report: {out}")
+    print(f"{n} reports rebuilt in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -242,9 +255,10 @@ def add_study_parser(sub) -> None:
     p.add_argument("--results", default="results")
     p.add_argument("--port", type=int, default=6006)
     p.set_defaults(func=_guard(cmd_tensorboard))
-    p = sub.add_parser("report", help="build a study's report from results/")
-    p.add_argument("study")
-    p.add_argument("--scale", default="smoke")
+    p = sub.add_parser("report", help="build a study's report from results/ ('all': every "
+                       "study and scale that has results)")
+    p.add_argument("study", help="a study name or path, or 'all'")
+    p.add_argument("--scale", default="smoke", help="ignored with 'all'")
     p.add_argument("--results", default="results")
     p.add_argument("--reports", default="reports")
     p.set_defaults(func=_guard(cmd_report))
