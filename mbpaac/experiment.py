@@ -29,6 +29,11 @@ SETTINGS.CAPTURE_MODE = "sys"
 SETTINGS.DISCOVER_SOURCES = "none"
 SETTINGS.DISCOVER_DEPENDENCIES = "none"
 SETTINGS.CONFIG.READ_ONLY_CONFIG = False
+# No heartbeat thread: the training loop flushes the record itself (every log window and before
+# every checkpoint). Sacred drops a falsy `--beat-interval 0` option silently (`if value:`),
+# so the default interval is what turns its timer off; a timer thread writing metrics.json
+# beside the loop's own flushes corrupted a record in December.
+SETTINGS.DEFAULT_BEAT_INTERVAL = 0.0
 
 ex = Experiment("mbpaac", save_git_info=False)
 ex.captured_out_filter = apply_backspaces_and_linefeeds
@@ -119,6 +124,6 @@ def run_training(updates: dict | None, run_dir: str | os.PathLike):
             return AlreadyCompleted(run_dir)
         ex.observers = [RunDirObserver(run_dir)]
         try:
-            return ex.run(config_updates=cfg, options={"--beat-interval": 0})
+            return ex.run(config_updates=cfg)
         finally:
             ex.observers = []

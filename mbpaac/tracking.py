@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
+import threading
 import warnings
 from pathlib import Path
 
@@ -25,15 +27,28 @@ class RunDirObserver(FileStorageObserver):
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.dir = str(self.run_dir)
 
+    _write_lock = threading.RLock()  # one writer at a time, whichever thread calls
+
+    def log_metrics(self, metrics_by_name, info):
+        with self._write_lock:  # read-append-write of metrics.json is one step
+            super().log_metrics(metrics_by_name, info)
+
     def save_json(self, obj, filename):
         from sacred.serializer import flatten
 
         path = os.path.join(self.dir, filename)
-        with open(path + ".tmp", "w") as f:
-            if filename == "metrics.json":  # the big one: compact
-                json.dump(flatten(obj), f, sort_keys=True, separators=(",", ":"))
-            else:
-                json.dump(flatten(obj), f, sort_keys=True, indent=2)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(path + ".tmp", path)
+        with self._write_lock:
+            fd, tmp = tempfile.mkstemp(prefix=f".{filename}.", suffix=".tmp", dir=self.dir)
+            try:
+                with os.fdopen(fd, "w") as f:
+                    if filename == "metrics.json":  # the big one: compact
+                        json.dump(flatten(obj), f, sort_keys=True, separators=(",", ":"))
+                    else:
+                        json.dump(flatten(obj), f, sort_keys=True, indent=2)
+                    f.flush()
+                    os.fsync(f.fileno())
+                os.chmod(tmp, 0o644)
+                os.replace(tmp, path)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise

@@ -313,3 +313,46 @@ def test_tensorboard_after_a_kill_and_resume_holds_each_step_once(tmp_path, tiny
     steps = [e.step for e in acc.Scalars("losses/policy_loss")]
     assert steps == sorted(set(steps))  # no duplicated or orphaned point
     assert steps == _metric_steps(d, "losses/policy_loss")
+
+
+def test_no_sacred_heartbeat_thread_writes_beside_the_training_loop(tmp_path, tiny, monkeypatch):
+    """The loop flushes the record itself; a second writer (sacred's timer thread, which a
+    falsy --beat-interval 0 option never turned off) corrupted a metrics.json in December."""
+    import threading
+
+    from sacred.utils import IntervalTimer
+
+    from mbpaac import train as T
+
+    seen = []
+    monkeypatch.setattr(T, "CHECKPOINT_HOOKS", [lambda d: seen.append(
+        [type(t).__name__ for t in threading.enumerate() if isinstance(t, IntervalTimer)])])
+    run = run_training({**tiny, "total_steps": 400, "checkpoint_every": 200}, tmp_path / "r")
+    assert run.status == "COMPLETED" and seen and all(timers == [] for timers in seen), seen
+
+
+def test_concurrent_record_writes_never_leave_a_torn_file(tmp_path):
+    import threading
+
+    from mbpaac.tracking import RunDirObserver
+
+    obs = RunDirObserver(tmp_path / "run")
+    obs._make_run_dir(None)
+    big = {f"k{i}": {"values": list(range(2000)), "steps": list(range(2000))} for i in range(20)}
+    errors = []
+
+    def writer():
+        try:
+            for _ in range(15):
+                obs.save_json(big, "metrics.json")
+        except Exception as e:  # the old fixed-name .tmp: FileNotFoundError on the rename
+            errors.append(e)
+
+    threads = [threading.Thread(target=writer) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text()) == big
+    assert not list((tmp_path / "run").glob("*.tmp"))

@@ -543,5 +543,31 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                  + " are taken over the log windows after start-up and after the DDM's warm-up.",
                  "",
                  md_table(timing), "", f"![timing]({fig})", ""]
+    if "claims" in sections:
+        text += _claims_section(cfg.get("claims", []), done, aucs, out)
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"
+
+
+def _claims_section(names, done, aucs, out) -> list[str]:
+    from mbpaac.report import claims as C
+
+    eval_returns = {}
+    for _, r in done.iterrows():
+        try:
+            res = json.loads((Path(r["dir"]) / "run.json").read_text()).get("result") or {}
+            eval_returns[r["name"]] = res.get("eval_returns") or []
+        except (OSError, ValueError):
+            pass
+    per_run = aucs[2].reset_index() if aucs else None
+    objects = _breakout_objects(done)
+    table = C.check(names, C.Evidence(done, per_run, objects, eval_returns))
+    write_table(table.set_index("claim"), out / "claims.csv")
+    counts = table["verdict"].value_counts()
+    return ["## The thesis's claims, checked", "",
+            "Each claim of the thesis's section for this experiment, checked against these runs: "
+            f"{C.SUPPORTED}, {C.NOT_SUPPORTED}, or {C.UNTESTABLE} (and why). "
+            "An object counts as reconstructed once its contrast exceeds "
+            f"{C.VISIBLE} (breakout_objects.csv).", "",
+            md_table(table.set_index("claim")), "",
+            "Verdicts: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", ""]

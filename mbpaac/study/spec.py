@@ -42,10 +42,13 @@ CELL_KEYS = {"match", "set", "scales"}
 # What a study's [report] may ask for, per experiment (the report builds these and no others)
 REPORT_SECTIONS = {
     "atari": ("runs", "curves", "auc", "scores", "aggregate", "ddm", "reconstructions",
-              "timing"),
+              "timing", "claims"),
     "regression": ("uncertainty", "claims", "figures"),
 }
-REPORT_KEYS = {"sections", "smoothing_episodes"}
+REPORT_KEYS = {"sections", "smoothing_episodes", "claims"}
+# The thesis claims an Atari report can check (mbpaac.report.claims.CLAIMS has one function each)
+ATARI_CLAIMS = ("bonus_matches_paac", "du_best", "beats_random", "paddle_by_200k", "cd_best",
+                "ball_earlier_with_attention", "sharper_with_attention")
 THESIS_KEYS = {"atari": {"auc_ratio", "final_score", "slowdown_mean", "du_vs_dl"},
                "regression": set()}
 PRESETS_FILE = "presets.toml"  # shared override tables, written once (not a study)
@@ -150,6 +153,13 @@ def _check_report(path, study: "Study") -> None:
         if name not in allowed:
             raise StudyError(path, "report.sections", f"unknown section {name!r}; allowed: "
                              f"{', '.join(allowed)}")
+    claims = report.get("claims", [])
+    if claims and (study.experiment != "atari" or not isinstance(claims, list)):
+        raise StudyError(path, "report.claims", "a list of claim names, for atari studies")
+    for name in claims:
+        if name not in ATARI_CLAIMS:
+            raise StudyError(path, "report.claims", f"unknown claim {name!r}; allowed: "
+                             f"{', '.join(ATARI_CLAIMS)}")
     for key in thesis:
         if key not in THESIS_KEYS[study.experiment]:
             raise StudyError(path, f"thesis.{key}", "unknown key; allowed: "

@@ -1,0 +1,95 @@
+"""The thesis's Atari claims as checks, on fabricated tables small enough to read."""
+import numpy as np
+import pandas as pd
+import pytest
+
+from mbpaac.report import claims as C
+from mbpaac.study.spec import ATARI_CLAIMS
+
+
+def test_every_claim_name_the_study_layer_allows_has_a_check():
+    assert tuple(C.CLAIMS) == ATARI_CLAIMS
+
+
+def _auc(rows):
+    return pd.DataFrame(rows, columns=["game", "variant", "seed", "auc_ratio_random_shifted"])
+
+
+def _verdicts(df):
+    return dict(zip(df["claim"], df["verdict"]))
+
+
+def test_bonus_ratios_decide_matches_paac_and_du_best():
+    auc = _auc([("Breakout", "DU", 0, 1.3), ("Breakout", "DU", 1, 1.1),
+                ("Breakout", "DL", 0, 0.8), ("Breakout", "AL", 0, 0.9),
+                ("Breakout", "AL", 1, 1.2)])
+    ev = C.Evidence(pd.DataFrame(), auc)
+    v = _verdicts(C.check(["bonus_matches_paac", "du_best"], ev))
+    assert v["6.4: DU's AUC at least matches PAAC's (ratio >= 1)"] == C.SUPPORTED
+    assert v["6.4: DL's AUC at least matches PAAC's (ratio >= 1)"] == C.NOT_SUPPORTED
+    assert v["6.4: AL's AUC at least matches PAAC's (ratio >= 1)"] == C.UNTESTABLE  # seeds split
+    assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.SUPPORTED
+    auc.loc[0, "auc_ratio_random_shifted"] = np.nan                 # PAAC at random level
+    v = _verdicts(C.check(["du_best"], C.Evidence(pd.DataFrame(), auc)))
+    assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.UNTESTABLE
+
+
+def test_beats_random_needs_the_interval_above_the_random_score():
+    done = pd.DataFrame({"name": ["a", "b", "c"], "variant": ["DU", "DL", "DU"],
+                         "game": ["Breakout"] * 3})
+    returns = {"a": [3.0, 4.0, 5.0, 4.0], "b": [0.0, 4.0, 1.0, 3.0], "c": [9.0]}
+    rows = C.check(["beats_random"], C.Evidence(done, eval_returns=returns))
+    assert rows["verdict"].tolist() == [C.SUPPORTED, C.NOT_SUPPORTED, C.UNTESTABLE]
+    assert "random 1.7" in rows["evidence"][0]
+
+
+def _objects(series):
+    rows = [(run, step, p, b) for run, pts in series.items() for step, p, b in pts]
+    return pd.DataFrame(rows, columns=["run", "step", "paddle", "ball"]).set_index(["run", "step"])
+
+
+def test_paddle_by_200k_and_cd_best_read_the_contrast_over_steps():
+    done = pd.DataFrame({"name": ["cd-s0", "fc-s0"], "cfg.ae_arch": ["cd", "fc"]})
+    objects = _objects({"cd-s0": [(100_000, 0.2, 0.0), (200_000, 0.7, 0.1), (300_000, 0.8, 0.3)],
+                        "fc-s0": [(100_000, 0.1, 0.0), (200_000, 0.2, 0.0), (300_000, 0.3, 0.1)]})
+    v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=objects))
+    assert v["verdict"].tolist() == [C.SUPPORTED, C.SUPPORTED]
+    assert "first at 200,000" in v["evidence"][0] and "cd 0.55" in v["evidence"][1]
+    late = _objects({"cd-s0": [(100_000, 0.2, 0.0), (250_000, 0.6, 0.0)],
+                     "fc-s0": [(100_000, 0.1, 0.0), (250_000, 0.9, 0.9)]})
+    v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=late))
+    assert v["verdict"].tolist() == [C.NOT_SUPPORTED, C.NOT_SUPPORTED]
+    short = _objects({"cd-s0": [(960, 0.0, 0.0)], "fc-s0": [(960, 0.0, 0.0)]})
+    v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=short))
+    assert v["verdict"].tolist() == [C.UNTESTABLE, C.UNTESTABLE]
+
+
+@pytest.mark.parametrize("att,mse,verdict", [
+    ([(200_000, 0.5, 0.2), (400_000, 0.5, 0.6)], [(200_000, 0.5, 0.1), (400_000, 0.5, 0.2)],
+     C.SUPPORTED),                                   # attention shows the ball, MSE never
+    ([(200_000, 0.5, 0.1), (400_000, 0.5, 0.6)], [(200_000, 0.5, 0.7), (400_000, 0.5, 0.8)],
+     C.NOT_SUPPORTED),                               # MSE first
+    ([(200_000, 0.5, 0.1)], [(200_000, 0.5, 0.1)], C.UNTESTABLE),   # neither yet
+])
+def test_ball_earlier_with_attention(att, mse, verdict):
+    done = pd.DataFrame({"name": ["attention-s0", "mse-s0"], "cfg.attention_loss": [True, False]})
+    ev = C.Evidence(done, objects=_objects({"attention-s0": att, "mse-s0": mse}))
+    assert C.check(["ball_earlier_with_attention"], ev)["verdict"][0] == verdict
+
+
+def test_sharper_with_attention_compares_the_sample_nearest_205k():
+    done = pd.DataFrame({"name": ["attention-s0", "mse-s0"], "cfg.attention_loss": [True, False]})
+    objects = _objects({"attention-s0": [(50_000, 0.0, 0.0), (200_000, 0.8, 0.4)],
+                        "mse-s0": [(50_000, 0.9, 0.9), (200_000, 0.6, 0.2)]})
+    row = C.check(["sharper_with_attention"], C.Evidence(done, objects=objects)).iloc[0]
+    assert row["verdict"] == C.SUPPORTED and "attention 0.60" in row["evidence"]
+
+
+def test_an_unknown_claim_in_a_study_file_names_the_key(tmp_path):
+    from mbpaac.study.spec import StudyError, load_study
+
+    p = tmp_path / "s.toml"
+    p.write_text('title = "t"\nexperiment = "atari"\n[grid]\nseed = [0]\n[scales.smoke]\n'
+                 '[report]\nsections = ["claims"]\nclaims = ["paddle_by_100k"]\n')
+    with pytest.raises(StudyError, match="report.claims.*unknown claim 'paddle_by_100k'"):
+        load_study(str(p))
