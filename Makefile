@@ -45,7 +45,9 @@ STUDY ?= foundation
 tensorboard: setup
 	$(VENV)/bin/mbpaac tensorboard $(STUDY) --scale $(SCALE)
 
+# The report, after filming each game's best run where its policy.pt exists (agent.png)
 report-%: setup
+	$(VENV)/bin/mbpaac study agent $(subst -,_,$*) --scale $(SCALE)
 	$(VENV)/bin/mbpaac report $(subst -,_,$*) --scale $(SCALE)
 
 clean-venv:

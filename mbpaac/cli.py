@@ -67,11 +67,13 @@ def cmd_play(args: argparse.Namespace) -> int:
     from mbpaac.play import PlayError, play
 
     try:
-        play(args.run_dir, args.episodes, args.video, args.greedy, args.seed)
+        play(args.run_dir, args.episodes, args.video, args.greedy, args.seed, args.filmstrip)
     except PlayError as e:
         return _fail(str(e))
     if args.video:
         print(f"video: {args.video}")
+    if args.filmstrip:
+        print(f"filmstrip: {args.filmstrip}")
     return 0
 
 
@@ -94,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run_dir", type=Path)
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--video", type=Path, default=None, help="write an MP4 here")
+    p.add_argument("--filmstrip", type=Path, default=None,
+                   help="write a PNG of 8 screens of the first episode here")
     p.add_argument("--greedy", action="store_true", help="argmax actions (default: sampled)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_play)

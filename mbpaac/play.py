@@ -69,19 +69,41 @@ def _strip(height: int, lines: list[str]) -> np.ndarray:
     return np.asarray(img)
 
 
+def filmstrip(shots: list[tuple[np.ndarray, int, float]], n: int = 8) -> np.ndarray:
+    """(RGB screen (210, 160, 3), step, score) of one episode -> n evenly spaced screens side
+    by side, each captioned with its step and running score: (210 + 24, n * 160, 3) uint8."""
+    from PIL import Image, ImageDraw
+
+    pick = np.linspace(0, len(shots) - 1, min(n, len(shots))).round().astype(int)
+    tiles = []
+    for i in pick:
+        frame, step, score = shots[i]
+        img = Image.new("RGB", (frame.shape[1], frame.shape[0] + 24), (20, 20, 20))
+        img.paste(Image.fromarray(frame), (0, 0))
+        ImageDraw.Draw(img).text((6, frame.shape[0] + 6), f"step {step}  score {score:g}",
+                                 fill=(235, 235, 235))
+        tiles.append(np.asarray(img))
+    return np.concatenate(tiles, 1)
+
+
 def play(run_dir: Path, episodes: int = 1, video: Path | None = None, greedy: bool = False,
-         seed: int = 0) -> dict:
+         seed: int = 0, strip: Path | None = None) -> dict:
+    """Play `episodes` episodes; `video`: an MP4 of all of them; `strip`: a PNG filmstrip of
+    the first (8 screens from its start to its end)."""
     import torch
     from ale_py.vector_env import AtariVectorEnv
 
     from mbpaac.envs import AtariVec, env_settings
 
     net, cfg, blob = load_policy(run_dir)
+    torch.manual_seed(seed)  # sampled actions: the same seed plays the same game
     cfg = {**cfg, "env_threads": 1}
     env = AtariVec(cfg, n_envs=1, seed=seed, max_frames=cfg["eval_max_frames"])
     obs = env.reset()
     screen = writer = None
-    if video is not None:
+    shots: list[tuple[np.ndarray, int, float]] = []   # the first episode's screens, thinned
+    every = 1
+    if video is not None or strip is not None:
         import imageio.v2 as imageio
 
         rgb = env_settings(cfg)
@@ -89,10 +111,11 @@ def play(run_dir: Path, episodes: int = 1, video: Path | None = None, greedy: bo
                    max_num_frames_per_episode=cfg["eval_max_frames"])
         screen = AtariVectorEnv(rgb.pop("game"), 1, num_threads=1, **rgb)
         frame = screen.reset(seed=seed)[0][0, -1]
+    if video is not None:
         Path(video).parent.mkdir(parents=True, exist_ok=True)
         writer = imageio.get_writer(str(video), fps=FPS, codec="libx264", quality=7,
                                     macro_block_size=1)
-    returns, steps, frames, score = [], 0, 0, 0.0
+    returns, steps, frames, score, frame = [], 0, 0, 0.0, None
     try:
         with torch.no_grad():
             while len(returns) < episodes:
@@ -102,9 +125,16 @@ def play(run_dir: Path, episodes: int = 1, video: Path | None = None, greedy: bo
                 obs, _, done = env.step(action)
                 steps += 1
                 score = float(env.returns[0]) if not done[0] else score
+                before = frame
                 if screen is not None:
                     frame = screen.step(action.astype(np.int32))[0][0, -1]
                 finished = env.pop_finished()
+                if strip is not None and not returns and (finished or steps % every == 0):
+                    # an episode's last screen is the one before the env's auto-reset
+                    shots.append(((before if finished else frame).copy(), steps,
+                                  finished[0][1] if finished else score))
+                    if len(shots) > 512:  # bounded memory on long episodes: keep every other
+                        shots, every = shots[::2], every * 2
                 if finished:
                     score = finished[0][1]
                     returns.append(score)
@@ -124,6 +154,11 @@ def play(run_dir: Path, episodes: int = 1, video: Path | None = None, greedy: bo
             screen.close()
         if writer is not None:
             writer.close()
+    if strip is not None and shots:
+        import imageio.v2 as imageio
+
+        Path(strip).parent.mkdir(parents=True, exist_ok=True)
+        imageio.imwrite(str(strip), filmstrip(shots))
     print(f"mean return over {episodes} episodes: {np.mean(returns):g}")
     return {"returns": returns, "mean": float(np.mean(returns)), "steps": steps,
             "frames": frames, "policy_step": blob["step"]}

@@ -61,3 +61,45 @@ def test_unplayable_run_dirs_are_one_line_and_exit_2(finished_run, tmp_path, dam
     out = subprocess.run([*CLI, str(d)], capture_output=True, text=True, timeout=120)
     lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
     assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
+
+
+def test_filmstrip_shows_one_episode_start_to_end(finished_run, tmp_path):
+    png = tmp_path / "agent.png"
+    res = play(finished_run, episodes=1, seed=0, strip=png)
+    img = imageio.imread(png)
+    assert img.shape == (210 + 24, 8 * 160, 3)        # 8 captioned screens side by side
+    assert img[:210].std() > 0                        # screens, not an empty canvas
+    assert len(res["returns"]) == 1
+
+
+def test_make_report_films_the_best_run_and_the_report_shows_it(tmp_path):
+    import textwrap
+
+    from mbpaac.report import build_report
+    from mbpaac.study.spec import load_study
+
+    study = tmp_path / "agent_study.toml"
+    study.write_text(textwrap.dedent("""
+        title = "agent"
+        experiment = "atari"
+        [base]
+        game = "Breakout"
+        [grid]
+        seed = [0, 1]
+        [scales.smoke]
+        overrides = { total_steps = 320, n_envs = 4, log_every = 160, eval_episodes = 1, eval_max_frames = 800, torch_threads = 1, env_threads = 1 }
+        [report]
+        sections = ["runs", "agent"]
+        """))
+    res, rep = tmp_path / "results", tmp_path / "reports"
+    base = ["--scale", "smoke", "--results", str(res)]
+    subprocess.run(CLI[:-1] + ["study", "run", str(study), "--workers", "1", "--no-report", *base],
+                   check=True, capture_output=True)
+    out = subprocess.run(CLI[:-1] + ["study", "agent", str(study), *base], check=True,
+                         capture_output=True, text=True)
+    assert "Breakout:" in out.stdout and "agent.png" in out.stdout
+    strips = list(res.glob("agent_study/smoke/*/agent.png"))
+    assert len(strips) == 1                            # the best run only
+    text = build_report(load_study(str(study)), "smoke", res, rep).read_text()
+    assert "![Breakout agent](agent_Breakout.png)" in text
+    assert (rep / "agent_study" / "smoke" / "agent_Breakout.png").exists()

@@ -543,10 +543,34 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                  + " are taken over the log windows after start-up and after the DDM's warm-up.",
                  "",
                  md_table(timing), "", f"![timing]({fig})", ""]
+    if "agent" in sections:
+        text += _agent_section(study, scale, runs, out)
     if "claims" in sections:
         text += _claims_section(cfg.get("claims", []), done, aucs, out)
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"
+
+
+def _agent_section(study, scale, runs, out) -> list[str]:
+    """Each game's best run, as a person sees it: the filmstrip `mbpaac study agent` made."""
+    import shutil
+
+    from mbpaac.report.load import AGENT_FILMSTRIP, best_runs
+
+    text = ["## The agent (best run per game)", ""]
+    for game, row in best_runs(runs).items():
+        strip = Path(row["dir"]) / AGENT_FILMSTRIP
+        head = (f"{game}: {row['run']} (final evaluation {row['res.eval_mean']:.1f}); replay it "
+                f"with `mbpaac play {row['dir']} --video {row['run']}.mp4`.")
+        if strip.exists():
+            name = f"agent_{game}.png"
+            shutil.copyfile(strip, out / name)
+            text += [head + " One episode of its policy, sampled actions, seed 0, 8 screens "
+                     "from start to end:", "", f"![{game} agent]({name})", ""]
+        else:
+            text += [head + f" No filmstrip yet: `make report-{study.name.replace('_', '-')} "
+                     f"SCALE={scale}` films it when the run's policy.pt is present.", ""]
+    return text if len(text) > 2 else text + ["No COMPLETED run with a final evaluation.", ""]
 
 
 def _claims_section(names, done, aucs, out) -> list[str]:

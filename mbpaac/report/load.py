@@ -103,3 +103,15 @@ def load_metric(run_dir: str | Path, name: str) -> pd.Series:
     rows = m.loc[[name]]
     return pd.Series(rows["value"].to_numpy(float), index=pd.Index(rows["step"].to_numpy(),
                                                                      name="step"), name=name)
+
+
+AGENT_FILMSTRIP = "agent.png"  # in a run dir: 8 screens of one episode of its policy (play)
+
+
+def best_runs(runs: pd.DataFrame) -> dict[str, pd.Series]:
+    """game -> the COMPLETED run with the highest final evaluation (a load_runs frame)."""
+    done = runs[runs["status"] == "COMPLETED"]
+    if "res.eval_mean" not in done or done.empty:
+        return {}
+    done = done.dropna(subset=["res.eval_mean"])
+    return {game: g.loc[g["res.eval_mean"].idxmax()] for game, g in done.groupby("cfg.game")}

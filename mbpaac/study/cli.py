@@ -129,6 +129,33 @@ def cmd_status(args) -> int:
     return 0
 
 
+def cmd_agent(args) -> int:
+    """Film each game's best run (highest final evaluation) that has a policy: agent.png in its
+    run dir, which the report shows (make report-<name> calls this)."""
+    from mbpaac.play import PlayError, play
+    from mbpaac.report.load import AGENT_FILMSTRIP, best_runs, load_runs
+
+    st = load_study(args.study)
+    if st.experiment != "atari":
+        return 0
+    runs, _ = load_runs(st, args.scale, Path(args.results))
+    for game, row in best_runs(runs).items():
+        run_dir = Path(row["dir"])
+        out = run_dir / AGENT_FILMSTRIP
+        if not (run_dir / "policy.pt").exists():
+            print(f"{game}: best run {row['run']} has no policy.pt; no filmstrip", file=sys.stderr)
+            continue
+        if out.exists() and out.stat().st_mtime >= (run_dir / "policy.pt").stat().st_mtime:
+            print(f"{game}: {out} is up to date")
+            continue
+        try:
+            play(run_dir, episodes=1, seed=0, strip=out)
+            print(f"{game}: {out}")
+        except PlayError as e:
+            print(f"{game}: {e}", file=sys.stderr)
+    return 0
+
+
 def cmd_tensorboard(args) -> int:
     """Serve a study's runs (each run's tb/ directory) in TensorBoard, on loopback only."""
     import subprocess
@@ -230,7 +257,9 @@ def add_study_parser(sub) -> None:
     q.set_defaults(func=_guard(cmd_list))
     for name, func, hlp in (("show", cmd_show, "the expanded runs and their estimated cost"),
                             ("status", cmd_status, "each run's status, step, steps/s and ETA"),
-                            ("run", cmd_run, "run the study (skips COMPLETED runs), then its report")):
+                            ("run", cmd_run, "run the study (skips COMPLETED runs), then its report"),
+                            ("agent", cmd_agent, "film each game's best run (agent.png, shown "
+                             "in the report) from its policy.pt")):
         q = ssub.add_parser(name, help=hlp)
         q.add_argument("study", help="a study name under studies/ or a path to a .toml file")
         q.add_argument("--scale", default="smoke")

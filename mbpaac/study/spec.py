@@ -42,7 +42,7 @@ CELL_KEYS = {"match", "set", "scales"}
 # What a study's [report] may ask for, per experiment (the report builds these and no others)
 REPORT_SECTIONS = {
     "atari": ("runs", "curves", "auc", "scores", "aggregate", "ddm", "reconstructions",
-              "timing", "claims"),
+              "timing", "agent", "claims"),
     "regression": ("uncertainty", "claims", "figures"),
 }
 REPORT_KEYS = {"sections", "smoothing_episodes", "claims"}
