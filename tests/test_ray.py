@@ -77,12 +77,20 @@ seed = [0]
 """)
     res = tmp_path / "results"
     ckpt = run_dir_of(expand(load_study(str(toml)), "smoke")[0], res) / "checkpoint.pt"
-    cmd = (f"ip link set lo up && {sys.executable} -m mbpaac.cli study run {toml} --scale smoke "
+    # `ip ...; python ... &` (not `ip ... && python ... &`): $! is then the driver itself
+    cmd = (f"ip link set lo up; {sys.executable} -m mbpaac.cli study run {toml} --scale smoke "
            f"--launcher ray --no-report --results {res} & DRIVER=$!; "
-           f"for i in $(seq 600); do [ -f {ckpt} ] && break; sleep 0.2; done; "
-           f"kill -9 $DRIVER; wait $DRIVER; sleep 1; "
+           f"for i in $(seq 900); do [ -f {ckpt} ] && break; sleep 0.2; done; "
+           f"kill -9 $DRIVER; wait $DRIVER; "
+           # the reaper, not `ray stop`, must take Ray's processes down with the driver
+           # ([r]aylet: the pattern must not match this very command line)
+           f"for i in $(seq 60); do pgrep -f '[r]aylet|[g]cs_server|[r]ay::' >/dev/null || break; "
+           f"sleep 0.5; done; pgrep -af '[r]aylet|[g]cs_server|[r]ay::' > {tmp_path}/left.txt; "
            f"{os.path.join(os.path.dirname(sys.executable), 'ray')} stop --force >/dev/null 2>&1; true")
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
-    subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True, text=True,
-                   timeout=300, env={**env, "MBPAAC_PROGRESS": "0"})
-    assert ckpt.exists(), "no checkpoint reached results/ before the driver died"
+    proc = subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True,
+                          text=True, timeout=400, env={**env, "MBPAAC_PROGRESS": "0"})
+    assert ckpt.exists(), ("no checkpoint reached results/ before the driver died:\n"
+                           + proc.stdout[-2000:] + proc.stderr[-3000:])
+    left = (tmp_path / "left.txt").read_text() if (tmp_path / "left.txt").exists() else "?"
+    assert left.strip() == "", f"Ray processes outlived the SIGKILLed driver:\n{left}"

@@ -92,6 +92,10 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
         address = os.environ.get("RAY_ADDRESS")
         ray.init(address=address, include_dashboard=False, log_to_driver=False,
                  **({} if address else {"num_cpus": os.cpu_count()}))
+        if not address:  # a local cluster of ours: stopped even if this driver is SIGKILLed
+            from mbpaac.study import ray_reaper
+
+            ray_reaper.start(os.getpid())
     # SIGTERM (a scheduler's stop) becomes KeyboardInterrupt: the finally below shuts the
     # cluster this driver started down on every exit it can catch
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
