@@ -354,6 +354,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
     log = live.wrap(log)
     if bonus_model is not None:
         bonus_model.on_sample = live.images
+        bonus_model.stop_requested = lambda: stop.signal is not None  # a DDM round stops early
 
     def flush() -> None:
         record_flush()

@@ -275,3 +275,38 @@ def test_a_prioritised_ddm_round_updates_the_sampled_priorities():
     m.train_round(0, lambda *a: None)
     changed = m.replay.priority != before
     assert changed.any() and (m.replay.priority[changed] != 1.0).all()
+
+
+def test_a_stop_request_cuts_a_ddm_round_between_minibatches_and_the_resume_finishes_it():
+    """SIGTERM mid-round (a round is ~70 s on an AVX2 CPU): the run stops after the current
+    minibatch, and the resumed run trains only the round's remaining minibatches."""
+    from mbpaac.ddm.model import CuriosityModel
+    from mbpaac.train import Rollout
+
+    cfg = C.resolve({"n_envs": 4, "device": "cpu", "bonus": "du", "ddm_batches": 10,
+                     "ddm_batch_size": 4, "replay_capacity": 64, "mc_passes": 2})
+    m = CuriosityModel(cfg, 4, CPU, np.random.default_rng(0))
+    roll = Rollout(5, 4, CPU)
+    roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(0))
+    m.begin(roll.obs[0])
+    for _ in range(3):
+        m.replay.add(roll.obs[0, :, -1], torch.zeros(4, dtype=torch.bool))
+        m.replay.set_action(m.replay.head - 1, roll.actions[0])
+    calls = []
+    m.stop_requested = lambda: len(calls) >= 3                # a signal after 3 minibatches
+    real_step = m.opt_ae.step
+    m.opt_ae.step = lambda *a, **k: calls.append(1) or real_step(*a, **k)
+    logged = []
+    assert m.train_round(0, lambda k, v, s: logged.append(k)) is False
+    assert len(calls) == 3 and logged == []                   # no round logged, norm untouched
+    assert m.norm == {"max_ae": 1.0, "mean_ae": 1.0, "max_tpm": 1.0}
+
+    resumed = CuriosityModel(cfg, 4, CPU, np.random.default_rng(1))
+    resumed.load_state_dict(m.state_dict())
+    more = []
+    real = resumed.opt_ae.step
+    resumed.opt_ae.step = lambda *a, **k: more.append(1) or real(*a, **k)
+    assert resumed.train_round(0, lambda k, v, s: logged.append(k)) is True
+    assert len(more) == 7                                     # 3 + 7 = ddm_batches
+    assert "ddm/ae_loss" in logged and resumed.round is None
+    assert resumed.norm["max_ae"] != 1.0                      # normalisers from all 10 batches

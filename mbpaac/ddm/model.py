@@ -100,6 +100,10 @@ class CuriosityModel(IntrinsicModel):
         self.cache: dict[str, torch.Tensor] = {}
         # prev_done (the base's) is all True at begin() and never restored from a checkpoint
         self.need_ae_loss = "al" in self.parts or cfg["stochastic_adjust"]
+        # a round interrupted by a stop request (SIGTERM, Ctrl-C) between minibatches: its
+        # losses and heads so far, checkpointed, so the resumed run finishes the same round
+        self.stop_requested = lambda: False
+        self.round: dict | None = None
 
     # --- helpers --------------------------------------------------------------------------
     def autocast(self):
@@ -186,8 +190,8 @@ class CuriosityModel(IntrinsicModel):
             row = self.replay.add(roll.obs[t, :, -1], first[t])
             self.replay.set_action(row, roll.actions[t])
         if step >= self.next_train:
-            self.train_round(step, log)
-            self.next_train = max(self.next_train + self.cfg["ddm_every"], step)
+            if self.train_round(step, log):
+                self.next_train = max(self.next_train + self.cfg["ddm_every"], step)
             self._remember(roll.obs[T - 1, :, -1], roll.obs[T, :, -1])  # re-encode: new AE
         self.end_observe(roll, step, log, prefix="ddm")
         if self.run_dir is not None and step >= self.next_sample:
@@ -195,18 +199,26 @@ class CuriosityModel(IntrinsicModel):
             self.next_sample += self.cfg["sample_every"]
 
     # --- DDM training (Algorithm 1, lines 20-25) ------------------------------------------
-    def train_round(self, step: int, log) -> None:
+    def train_round(self, step: int, log) -> bool:
+        """One round of ddm_batches minibatches; False if a stop request cut it short (the
+        rest of the round then runs first thing after the resume)."""
         cfg = self.cfg
-        ae_losses, bonus_losses, tpm_losses = [], [], []
+        r = self.round or {"ae": [], "bonus": [], "tpm": [], "heads": []}
         idx = self.replay.valid_index()
         # each minibatch trains one random bootstrap head (drawn for the round at once)
-        heads = torch.randint(self.tpm.heads.heads, (cfg["ddm_batches"],), generator=self.gen,
-                              device=self.device).tolist()
+        heads = torch.randint(self.tpm.heads.heads, (cfg["ddm_batches"] - len(r["heads"]),),
+                              generator=self.gen, device=self.device).tolist()
+        ae_losses, bonus_losses, tpm_losses = r["ae"], r["bonus"], r["tpm"]
         prioritised = cfg["ddm_replay"] == "prioritised"
         alpha = cfg["replay_alpha"] if prioritised else 0.0
         # importance-weight exponent annealed 0.4 -> 1 over the run (Schaul et al. 2015, 3.4)
         b = 0.4 + 0.6 * min(1.0, step / cfg["total_steps"])
         for head in heads:
+            if self.stop_requested():  # stop between minibatches, not after the whole round
+                self.round = {"ae": ae_losses, "bonus": bonus_losses, "tpm": tpm_losses,
+                              "heads": r["heads"]}
+                return False
+            r["heads"].append(head)
             xp, x, a, xn, pick, w = self.replay.sample(cfg["ddm_batch_size"], self.gen, idx,
                                                        alpha, b)
             xp, x, xn = self._frames(xp), self._frames(x), self._frames(xn)
@@ -234,6 +246,7 @@ class CuriosityModel(IntrinsicModel):
             ae_losses.append(ae_loss.detach())
             bonus_losses.append(bonus_loss.float().mean())  # normalisers: L_AE as AL sees it
             tpm_losses.append(tpm_loss.detach())
+        self.round, heads = None, r["heads"]
         # one read-back per round; a non-finite loss fails the run naming the quantity
         _finite("AE loss", torch.stack(ae_losses), step)
         _finite("TPM loss", torch.stack(tpm_losses), step)
@@ -248,6 +261,7 @@ class CuriosityModel(IntrinsicModel):
             heads = np.array(heads)
             for k in np.unique(heads):
                 log(f"ddm/tpm_loss_head{k}", float(tpm_l[heads == k].mean()), step)
+        return True
 
     # --- samples for the report's Figs. 6.1-6.5 -------------------------------------------
     @torch.no_grad()
@@ -280,7 +294,7 @@ class CuriosityModel(IntrinsicModel):
         return {"ae": self.ae.state_dict(), "tpm": self.tpm.state_dict(),
                 "opt_ae": self.opt_ae.state_dict(), "opt_tpm": self.opt_tpm.state_dict(),
                 "replay": self.replay.state_dict(), "norm": self.norm, "gen": self.gen.get_state(),
-                "next": (self.next_train, self.next_sample, self.next_log)}
+                "next": (self.next_train, self.next_sample, self.next_log), "round": self.round}
 
     def load_state_dict(self, s: dict) -> None:
         self.ae.load_state_dict(s["ae"])
@@ -291,3 +305,4 @@ class CuriosityModel(IntrinsicModel):
         self.norm = s["norm"]
         self.gen.set_state(s["gen"])
         self.next_train, self.next_sample, self.next_log = s["next"]
+        self.round = s.get("round")
