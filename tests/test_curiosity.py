@@ -259,16 +259,22 @@ def test_priorities_take_the_last_loss_and_new_frames_the_maximum():
     assert rb.priority[row].item() == pytest.approx(3.0, abs=1e-5)
 
 
-def test_a_prioritised_ddm_round_updates_the_sampled_priorities():
+def _ddm_and_rollout(**updates):
+    """A CPU DDM on 4 envs and one random rollout it has begun with."""
     from mbpaac.ddm.model import CuriosityModel
     from mbpaac.train import Rollout
 
-    cfg = C.resolve({"n_envs": 4, "device": "cpu", "bonus": "dl", "ddm_replay": "prioritised",
-                     "ddm_batches": 3, "ddm_batch_size": 8, "replay_capacity": 64})
+    cfg = C.resolve({"n_envs": 4, "device": "cpu", **updates})
     m = CuriosityModel(cfg, 4, CPU, np.random.default_rng(0))
     roll = Rollout(5, 4, CPU)
     roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(0))
     m.begin(roll.obs[0])
+    return m, roll, cfg
+
+
+def test_a_prioritised_ddm_round_updates_the_sampled_priorities():
+    m, roll, _ = _ddm_and_rollout(bonus="dl", ddm_replay="prioritised", ddm_batches=3,
+                                  ddm_batch_size=8, replay_capacity=64)
     for _ in range(3):
         m.observe(roll, 0, lambda *a: None)
     before = m.replay.priority.clone()
@@ -277,25 +283,25 @@ def test_a_prioritised_ddm_round_updates_the_sampled_priorities():
     assert changed.any() and (m.replay.priority[changed] != 1.0).all()
 
 
+def _count_steps(opt) -> list:
+    """A list that grows by one at each step of `opt` (a spy on the optimiser)."""
+    calls, real = [], opt.step
+    opt.step = lambda *a, **k: calls.append(1) or real(*a, **k)
+    return calls
+
+
 def test_a_stop_request_cuts_a_ddm_round_between_minibatches_and_the_resume_finishes_it():
     """SIGTERM mid-round (a round is ~70 s on an AVX2 CPU): the run stops after the current
     minibatch, and the resumed run trains only the round's remaining minibatches."""
     from mbpaac.ddm.model import CuriosityModel
-    from mbpaac.train import Rollout
 
-    cfg = C.resolve({"n_envs": 4, "device": "cpu", "bonus": "du", "ddm_batches": 10,
-                     "ddm_batch_size": 4, "replay_capacity": 64, "mc_passes": 2})
-    m = CuriosityModel(cfg, 4, CPU, np.random.default_rng(0))
-    roll = Rollout(5, 4, CPU)
-    roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(0))
-    m.begin(roll.obs[0])
+    m, roll, cfg = _ddm_and_rollout(bonus="du", ddm_batches=10, ddm_batch_size=4,
+                                    replay_capacity=64, mc_passes=2)
     for _ in range(3):
         m.replay.add(roll.obs[0, :, -1], torch.zeros(4, dtype=torch.bool))
         m.replay.set_action(m.replay.head - 1, roll.actions[0])
-    calls = []
+    calls = _count_steps(m.opt_ae)
     m.stop_requested = lambda: len(calls) >= 3                # a signal after 3 minibatches
-    real_step = m.opt_ae.step
-    m.opt_ae.step = lambda *a, **k: calls.append(1) or real_step(*a, **k)
     logged = []
     assert m.train_round(0, lambda k, v, s: logged.append(k)) is False
     assert len(calls) == 3 and logged == []                   # no round logged, norm untouched
@@ -303,9 +309,7 @@ def test_a_stop_request_cuts_a_ddm_round_between_minibatches_and_the_resume_fini
 
     resumed = CuriosityModel(cfg, 4, CPU, np.random.default_rng(1))
     resumed.load_state_dict(m.state_dict())
-    more = []
-    real = resumed.opt_ae.step
-    resumed.opt_ae.step = lambda *a, **k: more.append(1) or real(*a, **k)
+    more = _count_steps(resumed.opt_ae)
     assert resumed.train_round(0, lambda k, v, s: logged.append(k)) is True
     assert len(more) == 7                                     # 3 + 7 = ddm_batches
     assert "ddm/ae_loss" in logged and resumed.round is None
