@@ -11,7 +11,8 @@ def test_reduced_device_check_trains_every_setting_and_resumes_a_killed_run(tmp_
     out = tmp_path / "check.json"
     assert main(["--reduced", "--steps", "960", "--device", "cpu", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert [r["setting"] for r in report["rows"]] == ["PAAC", "AL", "DL", "DU", "BDU"]
+    assert [r["setting"] for r in report["rows"]] == ["PAAC", "AL", "DL", "DU", "BDU", "ICM",
+                                                           "RND", "Disagreement"]
     assert all(r["steps"] == 960 and r["steps_per_s"] > 0 for r in report["rows"])
     assert report["rows"][0]["slowdown_vs_paac"] == pytest.approx(1.0)
     assert report["kill_resume"]["ok"]

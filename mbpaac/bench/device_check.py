@@ -24,7 +24,10 @@ import time
 from pathlib import Path
 
 SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus": "dl"}),
-            ("DU", {"bonus": "du"}), ("BDU", {"bonus": "bdu", "heads": 10})]
+            ("DU", {"bonus": "du"}), ("BDU", {"bonus": "bdu", "heads": 10}),
+            # the field's baselines (studies/baselines.toml), priced on the same device
+            ("ICM", {"bonus": "icm"}), ("RND", {"bonus": "rnd"}),
+            ("Disagreement", {"bonus": "disagreement"})]
 
 
 def base_config(steps: int, reduced: bool, device: str) -> dict:
