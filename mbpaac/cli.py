@@ -45,7 +45,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(str(e))
     run_dir = args.run_dir or Path("results/adhoc") / (
         f"{cfg['game']}-{cfg['bonus']}-s{cfg['seed']}-{C.run_key(cfg)}")
-    from mbpaac.ddm.model import DDMError
+    from mbpaac.curiosity.base import BonusError
     from mbpaac.experiment import run_training
     from mbpaac.rundir import RunDirError
     from mbpaac.train import TrainingError
@@ -57,7 +57,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(str(e))
     except KeyboardInterrupt as e:  # SIGTERM / Ctrl-C: checkpointed, INTERRUPTED
         return _fail(f"interrupted ({e}); rerun the same command to resume", 130)
-    except (TrainingError, DDMError) as e:  # the run is FAILED; its trace is in run.json
+    except (TrainingError, BonusError) as e:  # the run is FAILED; its trace is in run.json
         return _fail(f"{e} (run FAILED; trace in {Path(run_dir) / 'run.json'})", 1)
     print(f"status {run.status}; result: {run.result}")
     return 0 if run.status == "COMPLETED" else 1

@@ -257,7 +257,7 @@ def validate(cfg: dict) -> None:
                           f"{cfg['bonus']!r} has no heads); allowed: 1, or bonus=bdu")
     if "bdu" in parts and cfg["heads"] < 2:
         raise ConfigError("heads", "bonus='bdu' needs heads >= 2 (the thesis used 10)")
-    if "du" in parts and cfg["mc_passes"] < 2 or "bdu" in parts and cfg["mc_passes"] < 2:
+    if {"du", "bdu"} & set(parts) and cfg["mc_passes"] < 2:
         raise ConfigError("mc_passes", f"DU/BDU need T >= 2 MC passes, got {cfg['mc_passes']}")
     if cfg["ensemble_size"] < 2:
         raise ConfigError("ensemble_size", f"disagreement needs k >= 2 models, got "

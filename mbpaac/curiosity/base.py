@@ -12,7 +12,8 @@ uint8, actions (T, N) long and dones (T, N) bool; done at t means obs[t+1] is a 
 
 Every bonus goes through the same beta schedule and clip (`finish`), so bonuses compare like
 for like. `TransitionBonus` is the base of the field's baselines (ICM, RND, disagreement): a
-bonus of each transition (s_t, a_t, s_{t+1}) and one optimiser step per rollout, on-policy.
+bonus of each transition (s_t, a_t, s_{t+1}) and one optimiser step per rollout, on-policy,
+both from one forward pass over the rollout.
 """
 from __future__ import annotations
 
@@ -80,45 +81,49 @@ class IntrinsicModel:
 
 class TransitionBonus(IntrinsicModel):
     """Bonus of (s_t, a_t, s_{t+1}) from torch modules in `self.nets`, trained by `self.opt`
-    once per rollout on its valid transitions. Subclasses define `score` and `loss`."""
+    once per rollout on its valid transitions. Subclasses define `forward`: one pass over the
+    rollout gives both the bonus and the training loss (the nets do not change in between)."""
 
-    def score(self, obs: torch.Tensor, actions: torch.Tensor,
-              obs_next: torch.Tensor) -> torch.Tensor:
-        """obs, obs_next (B, 4, 84, 84) uint8, actions (B,) -> (B,) raw bonus (no grad)."""
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor, obs_next: torch.Tensor,
+                log) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs, obs_next (B, 4, 84, 84) uint8, actions (B,) -> ((B,) raw bonus, (B,) training
+        loss per transition, with grad)."""
         raise NotImplementedError
 
-    def loss(self, obs: torch.Tensor, actions: torch.Tensor, obs_next: torch.Tensor,
-             step: int, log) -> torch.Tensor:
-        """The training loss on a batch of valid transitions (scalar, with grad)."""
-        raise NotImplementedError
+    def score(self, obs, actions, obs_next) -> torch.Tensor:
+        """(B,) raw bonus, no grad."""
+        with torch.no_grad():
+            return self.forward(obs, actions, obs_next, None)[0]
+
+    def loss(self, obs, actions, obs_next, step, log) -> torch.Tensor:
+        """The mean training loss over a batch of valid transitions (scalar, with grad)."""
+        return self.forward(obs, actions, obs_next, log)[1].mean()
 
     def before_score(self, roll) -> None:
         """Hook: update running statistics from the rollout before it is scored."""
-
-    def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
-        T, N = roll.actions.shape
-        self.before_score(roll)
-        with torch.no_grad():
-            bonus = self.score(roll.obs[:T].flatten(0, 1), roll.actions.flatten(),
-                               roll.obs[1:].flatten(0, 1)).view(T, N)
-        return self.finish(self.shape_bonus(bonus), ~roll.dones, step)
 
     def shape_bonus(self, bonus: torch.Tensor) -> torch.Tensor:
         """Hook: the paper's normalisation of the (T, N) raw bonus (identity by default)."""
         return bonus
 
+    def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
+        T, N = roll.actions.shape
+        self.before_score(roll)
+        bonus, per_sample = self.forward(roll.obs[:T].flatten(0, 1), roll.actions.flatten(),
+                                         roll.obs[1:].flatten(0, 1), log)
+        valid = ~roll.dones                  # s_{t+1} of the same episode
+        keep = valid.flatten().float()
+        # the loss observe() trains on: this same pass, valid transitions only
+        self._loss = (per_sample * keep).sum() / keep.sum().clamp_min(1)
+        return self.finish(self.shape_bonus(bonus.detach().view(T, N)), valid, step)
+
     def observe(self, roll, step: int, log) -> None:
-        keep = ~roll.dones.flatten()       # s_{t+1} of the same episode
-        T = roll.actions.shape[0]
-        obs, obs_next = roll.obs[:T].flatten(0, 1)[keep], roll.obs[1:].flatten(0, 1)[keep]
-        actions = roll.actions.flatten()[keep]
-        if len(actions):
-            loss = self.loss(obs, actions, obs_next, step, log)
-            check_finite(f"{self.name} loss", loss.detach(), step)
-            self.opt.zero_grad(set_to_none=True)
-            loss.backward()
-            self.opt.step()
-            self.last["loss"] = loss.detach()
+        loss, self._loss = self._loss, None
+        check_finite(f"{self.name} loss", loss.detach(), step)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        self.last["loss"] = loss.detach()
         self.end_observe(roll, step, log, prefix=self.name)
 
     def state_dict(self) -> dict:

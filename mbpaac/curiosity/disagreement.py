@@ -64,11 +64,7 @@ class Disagreement(TransitionBonus):
         self.nets = DisagreementNets(n_actions, cfg["ensemble_size"]).to(device)
         self.opt = torch.optim.Adam(self.nets.models.parameters(), lr=cfg["disagreement_lr"])
 
-    def score(self, obs, actions, obs_next):
-        preds, _ = self.nets(obs, actions, obs_next)
-        return disagreement(preds)
-
-    def loss(self, obs, actions, obs_next, step, log):
+    def forward(self, obs, actions, obs_next, log):
         preds, phi_next = self.nets(obs, actions, obs_next)
         # each model's own MSE, summed over the k models (their gradients do not mix)
-        return (preds - phi_next).pow(2).mean(dim=(1, 2)).sum()
+        return disagreement(preds.detach()), (preds - phi_next).pow(2).mean(2).sum(0)

@@ -59,16 +59,12 @@ class ICM(TransitionBonus):
         self.nets = ICMNets(n_actions).to(device)
         self.opt = torch.optim.Adam(self.nets.parameters(), lr=cfg["icm_lr"])
 
-    def score(self, obs, actions, obs_next):
-        _, phi_hat, phi_next = self.nets(obs, actions, obs_next)
-        return forward_error(phi_hat, phi_next)
-
-    def loss(self, obs, actions, obs_next, step, log):
-        # ICM eq. 7: (1 - beta) L_I + beta L_F; the features learn from both (as the code)
+    def forward(self, obs, actions, obs_next, log):
         logits, phi_hat, phi_next = self.nets(obs, actions, obs_next)
-        inverse = F.cross_entropy(logits, actions)
-        fwd = forward_error(phi_hat, phi_next).mean()
+        fwd = forward_error(phi_hat, phi_next)
+        inverse = F.cross_entropy(logits, actions, reduction="none")
         w = self.cfg["icm_forward_weight"]
-        self.last.update(inverse_loss=inverse.detach(), forward_loss=fwd.detach(),
+        self.last.update(inverse_loss=inverse.detach().mean(), forward_loss=fwd.detach().mean(),
                          inverse_accuracy=(logits.argmax(1) == actions).float().mean())
-        return (1 - w) * inverse + w * fwd
+        # ICM eq. 7: (1 - beta) L_I + beta L_F; the features learn from both (as the code)
+        return fwd.detach(), (1 - w) * inverse + w * fwd

@@ -78,8 +78,13 @@ class RND(TransitionBonus):
         # the observation statistics see each frame once, before it is scored
         self.nets.obs_rms.update(roll.obs[1:, :, -1].flatten(0, 1)[:, None].float())
 
-    def score(self, obs, actions, obs_next):
-        return self.nets.error(obs_next[:, -1])      # the bonus of reaching s_{t+1}
+    def forward(self, obs, actions, obs_next, log):
+        err = self.nets.error(obs_next[:, -1])      # the bonus of reaching s_{t+1}
+        # the predictor learns from a random fraction of the rollout (RND A.4: fewer envs' worth)
+        keep = torch.rand(len(err), generator=self.gen, device=self.device)
+        keep = (keep < self.cfg["rnd_update_fraction"]).float()
+        self.last["predictor_loss"] = err.detach().mean()
+        return err.detach(), err * keep / self.cfg["rnd_update_fraction"]
 
     def shape_bonus(self, bonus: torch.Tensor) -> torch.Tensor:
         """(T, N): divided by the running std of the discounted intrinsic return (RND A.3)."""
@@ -89,16 +94,6 @@ class RND(TransitionBonus):
             rets.append(self.ret)
         self.nets.ret_rms.update(torch.stack(rets).flatten())
         return bonus / self.nets.ret_rms.var.sqrt().clamp_min(1e-8)
-
-    def loss(self, obs, actions, obs_next, step, log):
-        # the predictor sees a random fraction of the rollout (RND A.4: fewer envs' worth)
-        keep = torch.rand(len(obs_next), generator=self.gen, device=self.device)
-        keep = keep < self.cfg["rnd_update_fraction"]
-        if not keep.any():
-            keep[0] = True
-        loss = self.nets.error(obs_next[keep, -1]).mean()
-        self.last["predictor_loss"] = loss.detach()
-        return loss
 
     def extra_state(self) -> dict:
         return {"ret": self.ret}

@@ -18,16 +18,13 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from mbpaac.curiosity.base import BonusError, IntrinsicModel
+from mbpaac.curiosity.base import IntrinsicModel
 from mbpaac.curiosity.base import check_finite as _finite
 from mbpaac.config import mix_parts
 from mbpaac.ddm import bonuses as B
 from mbpaac.registry import AUTOENCODERS
 from mbpaac.ddm.replay import FrameReplay
 from mbpaac.ddm.tpm import TPM
-
-
-DDMError = BonusError  # a non-finite DDM loss or bonus (the name earlier code caught)
 
 
 def bf16_supported(device: torch.device) -> bool:

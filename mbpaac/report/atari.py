@@ -231,11 +231,10 @@ def _aggregates(done, games, variants, seed=0):
 def _performance_profiles(norm: dict, out: Path, seed=0) -> str | None:
     """Fig.: fraction of runs with PAAC-normalised score > tau, per variant, with a
     stratified bootstrap band (Agarwal et al. 2021, Fig. 5)."""
-    pooled = [x for scores in norm.values() for x in scores.values()]
-    if not pooled or all(len(s) < 2 for s in norm.values() for s in [np.concatenate(
-            list(s.values()))]):
+    runs = {v: sum(map(len, scores.values())) for v, scores in norm.items()}
+    if not runs or max(runs.values()) < 2:  # a profile of one run per variant says nothing
         return None
-    allx = np.concatenate(pooled)
+    allx = np.concatenate([x for scores in norm.values() for x in scores.values()])
     taus = np.linspace(min(0.0, allx.min()), max(2.0, allx.max()), 101)
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     for v, scores in norm.items():
