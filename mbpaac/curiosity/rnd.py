@@ -79,12 +79,16 @@ class RND(TransitionBonus):
         self.nets.obs_rms.update(roll.obs[1:, :, -1].flatten(0, 1)[:, None].float())
 
     def forward(self, obs, actions, obs_next, log):
-        err = self.nets.error(obs_next[:, -1])      # the bonus of reaching s_{t+1}
-        # the predictor learns from a random fraction of the rollout (RND A.4: fewer envs' worth)
+        with torch.no_grad():
+            err = self.nets.error(obs_next[:, -1])  # the bonus of reaching s_{t+1}
+        # the predictor learns from a random fraction of the rollout (RND A.4: fewer envs'
+        # worth): only that fraction is run with grad, so the backward pass costs 25%
         keep = torch.rand(len(err), generator=self.gen, device=self.device)
-        keep = (keep < self.cfg["rnd_update_fraction"]).float()
-        self.last["predictor_loss"] = err.detach().mean()
-        return err.detach(), err * keep / self.cfg["rnd_update_fraction"]
+        idx = torch.nonzero(keep < self.cfg["rnd_update_fraction"]).squeeze(1)
+        per_sample = torch.zeros(len(err), device=self.device).index_put(
+            (idx,), self.nets.error(obs_next[idx, -1])) / self.cfg["rnd_update_fraction"]
+        self.last["predictor_loss"] = err.mean()
+        return err, per_sample
 
     def shape_bonus(self, bonus: torch.Tensor) -> torch.Tensor:
         """(T, N): divided by the running std of the discounted intrinsic return (RND A.3)."""

@@ -10,8 +10,8 @@ from mbpaac.study.spec import StudyError, expand, list_studies, load_study
 # Fallback agent steps/s per bonus when no measured rate is found (the 2-core dev CPU's
 # timing study of December: PAAC 1,020, AL 161, DL 215, DU 184, BDU 160).
 FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
-                # the baselines, first timed on the AVX2 EPYC (PAAC 823 there): Dec. 14
-                "icm": 356, "rnd": 466, "disagreement": 375}
+                # the baselines, first timed on the AVX2 EPYC (PAAC 823 there), one pass per rollout: Dec. 14
+                "icm": 434, "rnd": 465, "disagreement": 474}
 
 
 def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float], str]:
