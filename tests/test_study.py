@@ -299,3 +299,41 @@ def test_studies_dir_falls_back_to_the_installed_copy(monkeypatch, tmp_path):
     monkeypatch.setattr(spec, "__file__", str(fake_pkg))
     monkeypatch.setattr(sys, "prefix", str(tmp_path / "prefix"))
     assert spec._studies_dir() == tmp_path / "prefix" / "share" / "mbpaac" / "studies"
+
+
+def test_a_completed_run_of_the_same_config_in_another_study_is_reused(tmp_path,
+                                                                        tiny_regression_study):
+    from mbpaac.study.reuse import reuse_completed
+
+    res = tmp_path / "results"
+    first = expand(load_study(str(tiny_regression_study)), "smoke")
+    launch_local("regression", first, res, workers=1)
+    relu = run_dir_of(first[0], res)
+    (relu / "checkpoint.pt").write_bytes(b"not to be copied")
+    # a second study: the same relu run, the boot run with another seed (a new config)
+    other = tiny_regression_study.read_text().replace("seed = [0]", "seed = [0]\n"
+                                                       "[[cells]]\nmatch = { name = \"boot2\" }\n"
+                                                       "set = { seed = 7 }")
+    path = tmp_path / "other.toml"
+    path.write_text(other)
+    runs = expand(load_study(str(path)), "smoke")
+    assert runs[0].key == first[0].key and runs[1].key != first[1].key
+    filled = reuse_completed(runs, res)
+    assert [(s.name, src) for s, src in filled] == [(runs[0].name, relu)]
+    mine = run_dir_of(runs[0], res)
+    assert run_status(mine) == ("COMPLETED", None)
+    assert json.loads((mine / "info.json").read_text())["reused_from"] == str(relu.relative_to(res))
+    for name in ("run.json", "config.json", "samples.npz"):
+        assert (mine / name).read_bytes() == (relu / name).read_bytes(), name
+    assert not (mine / "checkpoint.pt").exists()
+    assert not run_dir_of(runs[1], res).exists()          # no run of its config anywhere
+    assert reuse_completed(runs, res) == []               # filled once; never overwritten
+    # an unfinished run is not a result to reuse
+    d = run_dir_of(first[1], res)
+    run = json.loads((d / "run.json").read_text())
+    (d / "run.json").write_text(json.dumps({**run, "status": "INTERRUPTED"}))
+    again = expand(load_study(str(tiny_regression_study)), "smoke")
+    third = tmp_path / "third.toml"
+    third.write_text(tiny_regression_study.read_text())
+    assert [s.name for s, _ in reuse_completed(expand(load_study(str(third)), "smoke"), res)] \
+        == [again[0].name]

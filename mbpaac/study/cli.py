@@ -114,7 +114,12 @@ def cmd_status(args) -> int:
         if status == "RUNNING" and pid is None:
             status = "STOPPED"  # RUNNING on disk, but no live process owns it (killed)
         counts[status] = counts.get(status, 0) + 1
-        if status == "COMPLETED":
+        reuse = None
+        if status == "MISSING":
+            from mbpaac.study.reuse import source_of
+
+            reuse = source_of(r, results)
+        if status == "COMPLETED" or reuse:
             eta = 0.0
         elif sps and pid is not None:
             eta = (total - step) / sps
@@ -124,7 +129,9 @@ def cmd_status(args) -> int:
         rate = f"{sps:7,.0f}/s" if sps and status != "COMPLETED" else " " * 9
         own = f" pid {pid}" if pid else ""
         print(f"  {r.dirname:44s} {status:11s} {step:>12,}/{total:<12,} {rate}  "
-              f"eta {_fmt(eta) if eta else '-':>7s}{own}" + (f"  ({problem})" if problem else ""))
+              f"eta {_fmt(eta) if eta else '-':>7s}{own}" + (f"  ({problem})" if problem else "")
+              + (f"  (COMPLETED in {reuse.relative_to(results)}: `study run` reuses it)"
+                 if reuse else ""))
     summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
     print(f"{len(runs)} runs: {summary}; about {_fmt(left)} of work left, one run at a time "
           f"(running runs at their own rate, others at rates from {source})")
@@ -194,6 +201,12 @@ def cmd_run(args) -> int:
             print(f"mbpaac: error: {e}", file=sys.stderr)
             return 2
     print(f"results: {results.resolve() / st.name / args.scale}", file=sys.stderr)
+    if not args.no_reuse:
+        from mbpaac.study.reuse import reuse_completed
+
+        for spec, src in reuse_completed(runs, results):
+            print(f"{spec.name}: reused the COMPLETED run {src} (same config, key {spec.key}); "
+                  "--no-reuse trains it again", file=sys.stderr)
     try:
         if args.launcher == "ray":
             from mbpaac.study.ray_launcher import launch_ray
@@ -277,6 +290,9 @@ def add_study_parser(sub) -> None:
             q.add_argument("--gpus-per-run", type=float, default=0, help="ray: GPUs per run task "
                            "(fractions share a GPU)")
             q.add_argument("--no-report", action="store_true")
+            q.add_argument("--no-reuse", action="store_true",
+                           help="train even where another study holds a COMPLETED run of "
+                                "the same config (by default its record is copied in)")
             q.add_argument("--only", action="append", metavar="PATTERN", help="run only the "
                            "runs whose name matches this glob (e.g. 'PAAC-*'); repeatable")
         q.set_defaults(func=_guard(func))

@@ -1,0 +1,76 @@
+"""One config, one run: a study reuses a COMPLETED run of the same key from another study.
+
+Studies overlap (bonus_comparison's cpu PAAC and DU seed 0 are baselines' and foundation's
+runs too). A run key is the hash of the whole resolved config (`config.run_key`), so a
+COMPLETED run under results/<other study>/<scale>/<name>-<key> is the run this study would
+make: its compact record (config, run, metrics, info, samples, policy) is copied in instead
+of training again, and its info.json says where from (`reused_from`). Only a run directory
+that does not exist yet is filled this way; checkpoints, TensorBoard logs and sacred's
+console copy stay behind.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from mbpaac import config as C
+from mbpaac.rundir import owner
+from mbpaac.study.spec import RunSpec
+from mbpaac.study.status import run_status
+
+LEFT_BEHIND = ("checkpoint.pt", "checkpoint.prev.pt", "cout.txt", "tb", "_sources", ".lock",
+               "*.tmp", "*.corrupt")
+
+
+def same_config(run_dir: Path, spec: RunSpec) -> bool:
+    """Does run_dir's config.json hash to spec.key? (Keys added since it ran take their value
+    from spec: a key added later is neutral, or it would have changed every run key.)"""
+    try:
+        cfg = json.loads((run_dir / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return C.run_key({k: cfg.get(k, v) for k, v in spec.config.items()}) == spec.key
+
+
+def source_of(spec: RunSpec, results: Path) -> Path | None:
+    """A COMPLETED, idle run of spec's config elsewhere under results/, or None."""
+    here = Path(results) / spec.study / spec.scale / spec.dirname
+    for cand in sorted(Path(results).glob(f"*/*/*-{spec.key}")):
+        if cand.resolve() == here.resolve() or not cand.is_dir():
+            continue
+        status, problem = run_status(cand)
+        if status == "COMPLETED" and problem is None and owner(cand) is None \
+                and same_config(cand, spec):
+            return cand
+    return None
+
+
+def reuse_completed(runs: list[RunSpec], results: Path) -> list[tuple[RunSpec, Path]]:
+    """Fill each missing run directory of `runs` from a COMPLETED run of the same key;
+    returns (spec, source) for each one filled."""
+    filled = []
+    for spec in runs:
+        target = Path(results) / spec.study / spec.scale / spec.dirname
+        if target.exists():
+            continue
+        src = source_of(spec, results)
+        if src is None:
+            continue
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{spec.dirname}.", dir=target.parent))
+        shutil.copytree(src, tmp, ignore=shutil.ignore_patterns(*LEFT_BEHIND), dirs_exist_ok=True)
+        info_path = tmp / "info.json"
+        info = json.loads(info_path.read_text()) if info_path.exists() else {}
+        info["reused_from"] = str(src.relative_to(results))
+        info_path.write_text(json.dumps(info, indent=2))
+        tmp.chmod(0o755)        # mkdtemp's 0700 is not a run directory's mode
+        try:
+            os.rename(tmp, target)  # atomic: a reader sees no half-copied run
+        except OSError:             # another process made the directory meanwhile
+            shutil.rmtree(tmp, ignore_errors=True)
+            continue
+        filled.append((spec, src))
+    return filled
