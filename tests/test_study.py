@@ -337,3 +337,16 @@ def test_a_completed_run_of_the_same_config_in_another_study_is_reused(tmp_path,
     third.write_text(tiny_regression_study.read_text())
     assert [s.name for s, _ in reuse_completed(expand(load_study(str(third)), "smoke"), res)] \
         == [again[0].name]
+
+
+def test_status_all_counts_a_run_shared_by_studies_once(tmp_path):
+    res = tmp_path / "results"
+    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "status", "all",
+                          "--scale", "cpu", "--results", str(res)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    keys = [r.key for name in list_studies() if "cpu" in load_study(name).scales
+            for r in expand(load_study(name), "cpu")]
+    assert len(keys) > len(set(keys))  # cpu PAAC and DU seed 0 sit in several studies
+    assert f"all studies at scale=cpu: {len(set(keys))} distinct runs, {len(set(keys))} to do" \
+        in out.stdout

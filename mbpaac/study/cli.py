@@ -93,16 +93,36 @@ def cmd_show(args) -> int:
 
 
 def cmd_status(args) -> int:
-    from mbpaac.rundir import owner
-    from mbpaac.study.launch import run_dir_of
-    from mbpaac.study.status import run_progress, run_status
-
-    st = load_study(args.study)
-    runs = expand(st, args.scale)
+    """One study's runs, or with `all` every study having that scale and the campaign's total
+    (a run shared by several studies, one key, counted once)."""
     results = Path(args.results)
     rates, source = measured_rates(results)
-    print(f"{st.title}  scale={args.scale}  ({results / st.name / args.scale})")
-    left, counts = 0.0, {}
+    names = list_studies() if args.study == "all" else [args.study]
+    left: dict[str, float] = {}
+    for name in names:
+        st = load_study(name)
+        if args.study == "all" and args.scale not in st.scales:
+            continue
+        left.update(_status_one(st, args.scale, results, rates, source))
+        if args.study == "all":
+            print()
+    if args.study == "all":
+        todo = {k: v for k, v in left.items() if v > 0}
+        print(f"all studies at scale={args.scale}: {len(left)} distinct runs, {len(todo)} to do; "
+              f"about {_fmt(sum(todo.values()))} of work left one run at a time")
+    return 0
+
+
+def _status_one(st, scale: str, results: Path, rates, source) -> dict[str, float]:
+    """Print one study's table; returns run key -> seconds of work left."""
+    from mbpaac.rundir import owner
+    from mbpaac.study.launch import run_dir_of
+    from mbpaac.study.reuse import source_of
+    from mbpaac.study.status import run_progress, run_status
+
+    runs = expand(st, scale)
+    print(f"{st.title}  scale={scale}  ({results / st.name / scale})")
+    left, counts, by_key = 0.0, {}, {}
     for r in runs:
         d = run_dir_of(r, results)
         status, problem = run_status(d)
@@ -114,11 +134,7 @@ def cmd_status(args) -> int:
         if status == "RUNNING" and pid is None:
             status = "STOPPED"  # RUNNING on disk, but no live process owns it (killed)
         counts[status] = counts.get(status, 0) + 1
-        reuse = None
-        if status == "MISSING":
-            from mbpaac.study.reuse import source_of
-
-            reuse = source_of(r, results)
+        reuse = source_of(r, results) if status == "MISSING" else None
         if status == "COMPLETED" or reuse:
             eta = 0.0
         elif sps and pid is not None:
@@ -126,6 +142,7 @@ def cmd_status(args) -> int:
         else:
             eta = estimate_seconds(st.experiment, r.config, rates) * (1 - step / max(total, 1))
         left += eta
+        by_key[r.key] = eta
         rate = f"{sps:7,.0f}/s" if sps and status != "COMPLETED" else " " * 9
         own = f" pid {pid}" if pid else ""
         print(f"  {r.dirname:44s} {status:11s} {step:>12,}/{total:<12,} {rate}  "
@@ -135,7 +152,7 @@ def cmd_status(args) -> int:
     summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
     print(f"{len(runs)} runs: {summary}; about {_fmt(left)} of work left, one run at a time "
           f"(running runs at their own rate, others at rates from {source})")
-    return 0
+    return by_key
 
 
 def cmd_agent(args) -> int:
@@ -271,7 +288,8 @@ def add_study_parser(sub) -> None:
     q = ssub.add_parser("list", help="the studies under studies/")
     q.set_defaults(func=_guard(cmd_list))
     for name, func, hlp in (("show", cmd_show, "the expanded runs and their estimated cost"),
-                            ("status", cmd_status, "each run's status, step, steps/s and ETA"),
+                            ("status", cmd_status, "each run's status, step, steps/s and ETA ('all': "
+                            "every study at the scale, and the campaign's total)"),
                             ("run", cmd_run, "run the study (skips COMPLETED runs), then its report"),
                             ("agent", cmd_agent, "film each game's best run (agent.png, shown "
                              "in the report) from its policy.pt")):
