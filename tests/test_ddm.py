@@ -7,7 +7,7 @@ from mbpaac import config as C
 from mbpaac.ddm import bonuses as B
 from mbpaac.ddm.attention import attention_weights, reconstruction_loss
 from mbpaac.registry import AUTOENCODERS
-from mbpaac.ddm.model import CuriosityModel
+from mbpaac.ddm.model import CuriosityModel, Transitions
 from mbpaac.ddm.replay import FrameReplay
 from mbpaac.ddm.tpm import TPM
 from mbpaac.train import Rollout
@@ -370,3 +370,55 @@ def test_ddm_runs_in_either_precision_on_any_cpu(precision, bonus):
         model.observe(roll, step, lambda *a: None)
     assert bonus_t.dtype == torch.float32 and torch.isfinite(bonus_t).all()
     assert np.isfinite(model.norm["max_ae"]) and np.isfinite(model.norm["max_tpm"])
+
+
+def _moving_patch_frames(n=16, seed=0):
+    """Frames x_t and x_{t+1}: a noisy background with a 2x4 'ball' moved by one pixel, so the
+    latent change z_{t+1} - z_t is small against the latents themselves (Breakout's case)."""
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.randint(0, 60, (n, 84, 84), generator=gen, dtype=torch.uint8)
+    x_next = x.clone()
+    x[:, 40:42, 30:34] = 255
+    x_next[:, 41:43, 30:34] = 255
+    return x, x_next
+
+
+@pytest.mark.parametrize("arch", ["cd", "vcd", "cmp", "fc"])
+def test_bf16_keeps_the_latents_fp32_so_a_small_latent_change_survives(arch):
+    """DL's target z_{t+1} - z_t: in bf16 latents (8-bit mantissa) its error was ~70% of it on
+    a trained DDM (README "bf16 vs fp32"); the latent projection now runs in fp32."""
+    cfg = C.resolve(dict(bonus="dl", ae_arch=arch, n_envs=2, device="cpu", ddm_precision="bf16"))
+    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    x, x_next = _moving_patch_frames()
+    z16, zn16 = (model._encode(f)[0] for f in (x, x_next))
+    model.dtype = torch.float32
+    z32, zn32 = (model._encode(f)[0] for f in (x, x_next))
+    # fp32 latents, not bf16 ones widened: most nonzero latents are not bf16 numbers
+    nz = z16[z16 != 0]
+    assert z16.dtype == torch.float32 and len(nz) > 0
+    assert (nz.bfloat16().float() == nz).float().mean() < 0.5
+    target32, target16 = zn32 - z32, zn16 - z16
+    assert target32.norm() > 0
+    assert (target16 - target32).norm() / target32.norm() < 0.05
+
+
+def test_the_tpm_scores_in_fp32_whatever_the_ddm_precision():
+    cfg = C.resolve(dict(bonus="mix", bonus_mix="dl=1.0,du=1.0", n_envs=2, latent_dim=32,
+                         device="cpu", ddm_precision="bf16", mc_passes=4))
+    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    gen = torch.Generator().manual_seed(0)
+    z_prev, z = torch.rand(2, 64, 32, generator=gen)
+    a = torch.randint(0, 3, (64,), generator=gen)
+    with torch.no_grad():
+        model.tpm.eval()
+        pred = model.tpm.predict_one(z_prev, z, a, 0)
+    # the TPM nearly right: DL is a small residual, which bf16 inputs and outputs would swamp
+    z_next = z + pred + 1e-3 * torch.randn(64, 32, generator=gen)
+    batch = Transitions(z_prev, z, z_next, a, None)
+    torch.manual_seed(1)
+    in_bf16 = model.score(batch)
+    model.dtype = torch.float32
+    torch.manual_seed(1)
+    in_fp32 = model.score(batch)
+    for name in ("dl", "du"):
+        assert torch.allclose(in_bf16[name], in_fp32[name], rtol=1e-6, atol=0), name

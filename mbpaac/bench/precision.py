@@ -24,8 +24,7 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
     import torch
 
     from mbpaac import config as C
-    from mbpaac.ddm import bonuses as B
-    from mbpaac.ddm.model import CuriosityModel
+    from mbpaac.ddm.model import CuriosityModel, Transitions
     from mbpaac.train import load_checkpoint
 
     state = load_checkpoint(Path(run_dir), torch.device("cpu"))
@@ -41,20 +40,16 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
     model.load_state_dict(state["ddm"])
     gen = torch.Generator().manual_seed(seed)
     xp, x, a, xn, *_ = model.replay.sample(samples, gen)
-    frames = [model._frames(f) for f in (xp, x, xn)]
+    model.tpm.eval()
 
     def bonuses(dtype: torch.dtype, mc_seed: int) -> dict:
-        ctx = (torch.autocast("cpu", dtype=dtype) if dtype != torch.float32
-               else torch.autocast("cpu", enabled=False))
-        with torch.no_grad(), ctx:
-            zp, z, zn = (model.ae.encode(f).float() for f in frames)
-            model.tpm.eval()
-            dz = model.tpm.predict_one(zp, z, a, 0).float()
-            dl = (dz - (zn - z)).pow(2).mean(1)
-            torch.manual_seed(mc_seed)
-            mc = model.tpm.mc_predict(zp, z, a, cfg["mc_passes"])
-            du = B.uncertainty_bonus(mc, cfg["du_scale"])
-        return {"dl": dl.float(), "du": du.float()}
+        """DL and DU through the model's own code path (`_encode`, `score`), in dtype."""
+        model.dtype = dtype
+        zp, z, zn = (model._encode(f)[0] for f in (xp, x, xn))
+        batch = Transitions(zp, z, zn, a, None)
+        torch.manual_seed(mc_seed)
+        model.parts = {"dl": 1.0, "du": 1.0}
+        return model.score(batch)
 
     fp32, bf16 = bonuses(torch.float32, 1), bonuses(torch.bfloat16, 1)
     fp32_other_seed = bonuses(torch.float32, 2)

@@ -15,6 +15,14 @@ from torch.nn import functional as F
 from mbpaac.ddm.attention import reconstruction_loss
 
 
+def fp32(layer, h: torch.Tensor) -> torch.Tensor:
+    """`layer(h)` in fp32 even under bf16 autocast: the latent projection. DL's target is
+    z_{t+1} - z_t, a small difference of two latents of size ~1; bf16's 8-bit mantissa rounds
+    each latent by ~0.4%, which swamped that difference (README "bf16 vs fp32 bonuses")."""
+    with torch.autocast(h.device.type, enabled=False):
+        return layer(h.float())
+
+
 def same_pad(k: int) -> nn.ZeroPad2d:
     """TensorFlow 'same' padding for stride 1 and an even or odd kernel k."""
     left = (k - 1) // 2
@@ -66,7 +74,7 @@ class CD(AutoEncoder):
             nn.ConvTranspose2d(64, 1, 6, stride=2))                         # 40 -> 84 (valid)
 
     def encode(self, x):
-        return self.fc(self.conv(x))
+        return fp32(self.fc, self.conv(x))
 
     def decode(self, z):
         out = self.deconv(self.dec_fc(z).view(-1, 64, 10, 10))
@@ -88,11 +96,11 @@ class VCD(CD):
         self.logvar = nn.Linear(512, latent)
 
     def encode(self, x):
-        return self.mean(self.fc(self.conv(x)))
+        return fp32(lambda h: self.mean(self.fc(h)), self.conv(x))
 
     def per_sample_loss(self, x, x_next, mu=4.0, signed=False):
-        h = self.fc(self.conv(x))
-        z_mean, z_logvar = self.mean(h), self.logvar(h)
+        h = fp32(self.fc, self.conv(x))
+        z_mean, z_logvar = fp32(self.mean, h), fp32(self.logvar, h)
         z = z_mean + torch.exp(0.5 * z_logvar) * torch.randn_like(z_mean)
         logits = self.deconv(self.dec_fc(z).view(-1, 64, 10, 10)).float()
         bce = F.binary_cross_entropy_with_logits(logits, x.float(), reduction="none")
@@ -123,7 +131,7 @@ class CMP(AutoEncoder):
             same_pad(4), nn.Conv2d(48, 1, 4), nn.Sigmoid())
 
     def encode(self, x):
-        return self.enc(x)
+        return fp32(self.enc[-2:], self.enc[:-2](x))  # the last Linear + ReLU in fp32
 
     def decode(self, z):
         return self.dec(self.dec_fc(z).view(-1, 16, 14, 14))
@@ -146,7 +154,7 @@ class FC(AutoEncoder):
                                  nn.Sigmoid())
 
     def encode(self, x):
-        return self.enc(x)
+        return fp32(self.enc[-2:], self.enc[:-2](x))  # the last Linear + ReLU in fp32
 
     def decode(self, z):
         return self.dec(z).view(-1, 1, 84, 84)

@@ -131,6 +131,13 @@ class CuriosityModel(IntrinsicModel):
             return self.ae.bonus_loss(x_hat, self._frames(frames), x_next, cfg["attention_mu"],
                                       cfg["attention_signed"]).float()
 
+    @torch.no_grad()
+    def score(self, batch: Transitions) -> dict[str, torch.Tensor]:
+        """Each bonus part's (B,) raw score. No autocast: the TPM runs in fp32, as the AE's
+        latent projection does (`autoencoders.fp32`), because DL's target z_{t+1} - z_t is a
+        small difference of latents that bf16 rounding swamps (README "bf16 vs fp32")."""
+        return {name: DDM_SCORES[name](self, batch).float() for name in self.parts}
+
     def _remember(self, frame_prev: torch.Tensor, frame: torch.Tensor) -> None:
         """Cache z_{-1}, z_0 (and x_0's reconstruction) of the next rollout, encoded by the
         current AE: called at the start and after every DDM round (no stale encoder)."""
@@ -168,11 +175,10 @@ class CuriosityModel(IntrinsicModel):
         adjust = (B.stochastic_adjustment(ae_loss, self.norm["mean_ae"]).view(T, N)
                   if cfg["stochastic_adjust"] else 1.0)  # 4.2.1, for DL/DU/BDU
         bonus = torch.zeros(T, N, device=self.device)
-        with torch.no_grad(), self.autocast():
-            for name, weight in self.parts.items():   # one part unless bonus = "mix"
-                part = DDM_SCORES[name](self, batch).float().view(T, N)
-                part = part * valid_al if name == "al" else part * adjust * valid
-                bonus = bonus + weight * part
+        for name, part in self.score(batch).items():   # one part unless bonus = "mix"
+            part = part.view(T, N)
+            part = part * valid_al if name == "al" else part * adjust * valid
+            bonus = bonus + self.parts[name] * part
         intrinsic = self.finish(bonus, torch.ones_like(valid), step)
         self.cache = {"z_prev": z[T], "z": z[T + 1]}
         if self.need_ae_loss:
@@ -229,14 +235,14 @@ class CuriosityModel(IntrinsicModel):
             self.opt_ae.step()
             with torch.no_grad(), self.autocast():  # ... then the TPM on re-encoded latents
                 zs = self.ae.encode(torch.cat([xp, x, xn])).float().chunk(3)
-            with self.autocast():
-                dz = self.tpm.predict_one(zs[0], zs[1], a, head)
-                if prioritised:  # priority = this sample's TPM loss, the DL bonus's quantity
-                    per_sample = (dz.float() - (zs[2] - zs[1])).pow(2).mean(1)
-                    tpm_loss = (per_sample * w).mean()
-                    self.replay.update_priority(pick, per_sample)
-                else:
-                    tpm_loss = F.mse_loss(dz.float(), zs[2] - zs[1])
+            # the TPM in fp32 (a small MLP; its target is a small difference of latents)
+            dz = self.tpm.predict_one(zs[0], zs[1], a, head)
+            if prioritised:  # priority = this sample's TPM loss, the DL bonus's quantity
+                per_sample = (dz - (zs[2] - zs[1])).pow(2).mean(1)
+                tpm_loss = (per_sample * w).mean()
+                self.replay.update_priority(pick, per_sample)
+            else:
+                tpm_loss = F.mse_loss(dz, zs[2] - zs[1])
             self.opt_tpm.zero_grad(set_to_none=True)
             tpm_loss.backward()
             self.opt_tpm.step()
