@@ -350,3 +350,25 @@ def test_status_all_counts_a_run_shared_by_studies_once(tmp_path):
     assert len(keys) > len(set(keys))  # cpu PAAC and DU seed 0 sit in several studies
     assert f"all studies at scale=cpu: {len(set(keys))} distinct runs, {len(set(keys))} to do" \
         in out.stdout
+
+
+def test_a_config_training_for_another_study_is_skipped_not_trained_twice(tmp_path,
+                                                                            tiny_regression_study):
+    from mbpaac.rundir import RunLock
+
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    d = run_dir_of(runs[0], res)
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps(runs[0].config))
+    (d / "run.json").write_text(json.dumps({"status": "RUNNING"}))
+    other = tmp_path / "other.toml"
+    other.write_text(tiny_regression_study.read_text())
+    with RunLock(d):  # "another process" trains relu under tiny_regression
+        out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "run", str(other),
+                              "--results", str(res), "--no-report", "--workers", "1"],
+                             capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert f"{runs[0].name}: skipped, the same config is training in {d}" in out.stderr
+    assert not (res / "other" / "smoke" / runs[0].dirname).exists()
+    assert run_status(res / "other" / "smoke" / runs[1].dirname)[0] == "COMPLETED"

@@ -219,11 +219,22 @@ def cmd_run(args) -> int:
             return 2
     print(f"results: {results.resolve() / st.name / args.scale}", file=sys.stderr)
     if not args.no_reuse:
-        from mbpaac.study.reuse import reuse_completed
+        from mbpaac.study.launch import run_dir_of
+        from mbpaac.study.reuse import reuse_completed, trained_elsewhere
 
         for spec, src in reuse_completed(runs, results):
             print(f"{spec.name}: reused the COMPLETED run {src} (same config, key {spec.key}); "
                   "--no-reuse trains it again", file=sys.stderr)
+        busy = {}
+        for spec in runs:
+            if not run_dir_of(spec, results).exists():
+                busy[spec.name] = trained_elsewhere(spec, results)
+        for name, where in busy.items():
+            if where:
+                print(f"{name}: skipped, the same config is training in {where[0]} (PID "
+                      f"{where[1]}); rerun when it is done to reuse it (--no-reuse trains a "
+                      "second copy)", file=sys.stderr)
+        runs = [r for r in runs if not busy.get(r.name)]
     try:
         if args.launcher == "ray":
             from mbpaac.study.ray_launcher import launch_ray

@@ -35,16 +35,28 @@ def same_config(run_dir: Path, spec: RunSpec) -> bool:
     return C.run_key({k: cfg.get(k, v) for k, v in spec.config.items()}) == spec.key
 
 
+def _others(spec: RunSpec, results: Path):
+    here = (Path(results) / spec.study / spec.scale / spec.dirname).resolve()
+    for cand in sorted(Path(results).glob(f"*/*/*-{spec.key}")):
+        if cand.is_dir() and cand.resolve() != here and same_config(cand, spec):
+            yield cand
+
+
 def source_of(spec: RunSpec, results: Path) -> Path | None:
     """A COMPLETED, idle run of spec's config elsewhere under results/, or None."""
-    here = Path(results) / spec.study / spec.scale / spec.dirname
-    for cand in sorted(Path(results).glob(f"*/*/*-{spec.key}")):
-        if cand.resolve() == here.resolve() or not cand.is_dir():
-            continue
+    for cand in _others(spec, results):
         status, problem = run_status(cand)
-        if status == "COMPLETED" and problem is None and owner(cand) is None \
-                and same_config(cand, spec):
+        if status == "COMPLETED" and problem is None and owner(cand) is None:
             return cand
+    return None
+
+
+def trained_elsewhere(spec: RunSpec, results: Path) -> tuple[Path, int] | None:
+    """(run dir, PID) where a live process is training spec's config for another study."""
+    for cand in _others(spec, results):
+        pid = owner(cand)
+        if pid is not None:
+            return cand, pid
     return None
 
 
