@@ -327,6 +327,10 @@ def test_a_completed_run_of_the_same_config_in_another_study_is_reused(tmp_path,
         assert (mine / name).read_bytes() == (relu / name).read_bytes(), name
     assert not (mine / "checkpoint.pt").exists()
     assert not run_dir_of(runs[1], res).exists()          # no run of its config anywhere
+    from mbpaac.report import build_report
+
+    report = build_report(load_study(str(path)), "smoke", res, tmp_path / "reports")
+    assert f"`{runs[0].dirname}` from `results/{relu.relative_to(res)}`" in report.read_text()
     assert reuse_completed(runs, res) == []               # filled once; never overwritten
     # an unfinished run is not a result to reuse
     d = run_dir_of(first[1], res)

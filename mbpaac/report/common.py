@@ -16,11 +16,14 @@ SCALE_NOTE = {
 
 def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str) -> str:
     done = int((runs["status"] == "COMPLETED").sum()) if len(runs) else 0
-    machines = set()
-    for info in runs.get("info", pd.Series(dtype=object)).dropna():
+    machines, reused = set(), []
+    for name, info in runs.get("info", pd.Series(dtype=object)).dropna().items():
         try:
-            prov = json.loads(Path(info).read_text()).get("provenance", {})
+            record = json.loads(Path(info).read_text())
+            prov = record.get("provenance", {})
             machines.add(f"{prov.get('cpu_count')} CPUs" + (f", {prov['gpu']}" if prov.get("gpu") else ""))
+            if record.get("reused_from"):
+                reused.append(f"`{Path(info).parent.name}` from `results/{record['reused_from']}`")
         except (OSError, json.JSONDecodeError):
             pass
     devices = sorted(set(runs.get("res.device", pd.Series(dtype=object)).dropna()))
@@ -33,6 +36,9 @@ def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_not
              + (f"; device: {', '.join(devices)}" if devices else "")]
     if SCALE_NOTE.get(scale):
         lines += ["", f"> **Warning.** {SCALE_NOTE[scale]}"]
+    if reused:
+        lines += ["", "Runs of the same config shared with another study (copied, not rerun): "
+                  + ", ".join(sorted(reused)) + "."]
     if problems:
         lines += ["", "Runs not counted:", *[f"- {p}" for p in problems]]
     return "\n".join(lines) + "\n"
