@@ -17,7 +17,7 @@ SCALE_NOTE = {
 def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str) -> str:
     done = int((runs["status"] == "COMPLETED").sum()) if len(runs) else 0
     machines, reused = set(), []
-    for name, info in runs.get("info", pd.Series(dtype=object)).dropna().items():
+    for info in runs.get("info", pd.Series(dtype=object)).dropna():
         try:
             record = json.loads(Path(info).read_text())
             prov = record.get("provenance", {})
