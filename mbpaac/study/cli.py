@@ -103,7 +103,8 @@ def cmd_status(args) -> int:
         st = load_study(name)
         if args.study == "all" and args.scale not in st.scales:
             continue
-        left.update(_status_one(st, args.scale, results, rates, source))
+        for key, eta in _status_one(st, args.scale, results, rates, source).items():
+            left[key] = min(eta, left.get(key, eta))  # a shared run: its furthest copy
         if args.study == "all":
             print()
     if args.study == "all":
