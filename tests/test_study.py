@@ -376,3 +376,42 @@ def test_a_config_training_for_another_study_is_skipped_not_trained_twice(tmp_pa
     assert f"{runs[0].name}: skipped, the same config is training in {d}" in out.stderr
     assert not (res / "other" / "smoke" / runs[0].dirname).exists()
     assert run_status(res / "other" / "smoke" / runs[1].dirname)[0] == "COMPLETED"
+
+
+def test_study_run_all_runs_every_unfinished_study_least_work_first(tmp_path, monkeypatch, capsys,
+                                                                    tiny_regression_study):
+    from mbpaac import cli
+    from mbpaac.study import spec
+
+    studies = tmp_path / "studies"
+    studies.mkdir()
+    # "small": the relu run alone; "big": relu (the same config) and boot; "paper_only": no
+    # smoke scale, so not part of a smoke campaign
+    text = tiny_regression_study.read_text()
+    (studies / "small.toml").write_text(text.replace(
+        ', { label = "boot", name = "boot2", heads = 2, passes = 1, dropout = 0.0 }', ""))
+    (studies / "big.toml").write_text(text)
+    (studies / "paper_only.toml").write_text(text.replace("[scales.smoke]", "[scales.paper]"))
+    monkeypatch.setattr(spec, "STUDIES_DIR", studies)
+    res, reports = tmp_path / "results", tmp_path / "reports"
+    argv = ["study", "run", "all", "--scale", "smoke", "--results", str(res), "--reports",
+            str(reports), "--workers", "1"]
+    assert cli.main(argv) == 0
+    assert "studies, in this order: small, big\n" in capsys.readouterr().err
+    small, big = expand(load_study("small"), "smoke"), expand(load_study("big"), "smoke")
+    assert small[0].key == big[0].key
+    # small ran first (less work left), so big reused its relu run instead of training it
+    relu = run_dir_of(big[0], res)
+    assert json.loads((relu / "info.json").read_text())["reused_from"] == \
+        str(run_dir_of(small[0], res).relative_to(res))
+    assert run_status(run_dir_of(big[1], res))[0] == "COMPLETED"
+    assert sorted(p.name for p in reports.iterdir()) == ["big", "small"]
+    assert not (res / "paper_only").exists()
+    # a second call finds nothing to do: no study is run or reported again
+    stamp = (reports / "small" / "smoke" / "README.md").stat().st_mtime_ns
+    assert cli.main(argv) == 0
+    assert (reports / "small" / "smoke" / "README.md").stat().st_mtime_ns == stamp
+    # explicit names: in the order given; --only that matches nothing anywhere is an error
+    assert cli.main(argv[:2] + ["big", "small"] + argv[3:] + ["--only", "relu*"]) == 0
+    assert "studies, in this order: big, small\n" in capsys.readouterr().err
+    assert cli.main(argv[:2] + ["big", "small"] + argv[3:] + ["--only", "nothing*"]) == 2

@@ -99,11 +99,14 @@ def cmd_status(args) -> int:
     rates, source = measured_rates(results)
     names = list_studies() if args.study == "all" else [args.study]
     left: dict[str, float] = {}
+    per_study: dict[str, float] = {}
     for name in names:
         st = load_study(name)
         if args.study == "all" and args.scale not in st.scales:
             continue
-        for key, eta in _status_one(st, args.scale, results, rates, source).items():
+        etas = _status_one(st, args.scale, results, rates, source)
+        per_study[st.name] = sum(etas.values())
+        for key, eta in etas.items():
             left[key] = min(eta, left.get(key, eta))  # a shared run: its furthest copy
         if args.study == "all":
             print()
@@ -111,20 +114,23 @@ def cmd_status(args) -> int:
         todo = {k: v for k, v in left.items() if v > 0}
         print(f"all studies at scale={args.scale}: {len(left)} distinct runs, {len(todo)} to do; "
               f"about {_fmt(sum(todo.values()))} of work left one run at a time")
+        order = [n for n in sorted(per_study, key=per_study.get) if per_study[n] > 0]
+        if order:  # the order of _studies_to_run
+            print(f"`mbpaac study run all --scale {args.scale}` runs them in this order: "
+                  f"{', '.join(order)}")
     return 0
 
 
-def _status_one(st, scale: str, results: Path, rates, source) -> dict[str, float]:
-    """Print one study's table; returns run key -> seconds of work left."""
+def _rows(st, scale: str, results: Path, rates) -> list[dict]:
+    """Each run of the study at the scale: status, step, rate, owner, reuse source and the
+    seconds of work left (0 for COMPLETED runs and those `study run` would reuse)."""
     from mbpaac.rundir import owner
     from mbpaac.study.launch import run_dir_of
     from mbpaac.study.reuse import source_of
     from mbpaac.study.status import run_progress, run_status
 
-    runs = expand(st, scale)
-    print(f"{st.title}  scale={scale}  ({results / st.name / scale})")
-    left, counts, by_key = 0.0, {}, {}
-    for r in runs:
+    rows = []
+    for r in expand(st, scale):
         d = run_dir_of(r, results)
         status, problem = run_status(d)
         total = r.config.get("total_steps", r.config.get("steps", 0))
@@ -134,7 +140,6 @@ def _status_one(st, scale: str, results: Path, rates, source) -> dict[str, float
         pid = owner(d) if d.exists() else None
         if status == "RUNNING" and pid is None:
             status = "STOPPED"  # RUNNING on disk, but no live process owns it (killed)
-        counts[status] = counts.get(status, 0) + 1
         reuse = source_of(r, results) if status == "MISSING" else None
         if status == "COMPLETED" or reuse:
             eta = 0.0
@@ -142,18 +147,31 @@ def _status_one(st, scale: str, results: Path, rates, source) -> dict[str, float
             eta = (total - step) / sps
         else:
             eta = estimate_seconds(st.experiment, r.config, rates) * (1 - step / max(total, 1))
-        left += eta
-        by_key[r.key] = eta
-        rate = f"{sps:7,.0f}/s" if sps and status != "COMPLETED" else " " * 9
+        rows.append(dict(spec=r, status=status, problem=problem, step=step, total=total,
+                         sps=sps, pid=pid, reuse=reuse, eta=eta))
+    return rows
+
+
+def _status_one(st, scale: str, results: Path, rates, source) -> dict[str, float]:
+    """Print one study's table; returns run key -> seconds of work left."""
+    rows = _rows(st, scale, results, rates)
+    print(f"{st.title}  scale={scale}  ({results / st.name / scale})")
+    counts = {}
+    for w in rows:
+        counts[w["status"]] = counts.get(w["status"], 0) + 1
+        sps, eta, pid, reuse, problem = w["sps"], w["eta"], w["pid"], w["reuse"], w["problem"]
+        rate = f"{sps:7,.0f}/s" if sps and w["status"] != "COMPLETED" else " " * 9
         own = f" pid {pid}" if pid else ""
-        print(f"  {r.dirname:44s} {status:11s} {step:>12,}/{total:<12,} {rate}  "
-              f"eta {_fmt(eta) if eta else '-':>7s}{own}" + (f"  ({problem})" if problem else "")
+        print(f"  {w['spec'].dirname:44s} {w['status']:11s} {w['step']:>12,}/{w['total']:<12,} "
+              f"{rate}  eta {_fmt(eta) if eta else '-':>7s}{own}"
+              + (f"  ({problem})" if problem else "")
               + (f"  (COMPLETED in {reuse.relative_to(results)}: `study run` reuses it)"
                  if reuse else ""))
     summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
-    print(f"{len(runs)} runs: {summary}; about {_fmt(left)} of work left, one run at a time "
-          f"(running runs at their own rate, others at rates from {source})")
-    return by_key
+    print(f"{len(rows)} runs: {summary}; about {_fmt(sum(w['eta'] for w in rows))} of work "
+          f"left, one run at a time (running runs at their own rate, others at rates from "
+          f"{source})")
+    return {w["spec"].key: w["eta"] for w in rows}
 
 
 def cmd_agent(args) -> int:
@@ -197,27 +215,61 @@ def cmd_tensorboard(args) -> int:
         return 0
 
 
-def cmd_run(args) -> int:
-    from mbpaac.study.launch import launch_local
+def _studies_to_run(args, results: Path) -> list:
+    """The studies `study run` names, in order; `all`: every study with the scale, least work
+    left first (runs a bigger study shares with it are then reused, not trained again)."""
+    if args.study != ["all"]:
+        return [load_study(name) for name in args.study]
+    rates, _ = measured_rates(results)
+    todo = []
+    for st in map(load_study, list_studies()):
+        rows = _rows(st, args.scale, results, rates) if args.scale in st.scales else []
+        if any(w["status"] != "COMPLETED" for w in rows):  # a done study is left as it is
+            todo.append((sum(w["eta"] for w in rows), st))
+    return [st for _, st in sorted(todo, key=lambda t: t[0])]
 
+
+def cmd_run(args) -> int:
+    """Run one study, several in the order given, or `all` (a whole campaign at a scale, one
+    command; rerunning it resumes where it stopped)."""
     from mbpaac.study.launch import gpu_slots
 
-    st = load_study(args.study)
-    runs = expand(st, args.scale)
-    if args.only:
-        chosen = [r for r in runs if any(fnmatch.fnmatch(r.name, pat) for pat in args.only)]
-        if not chosen:
-            print(f"mbpaac: error: --only {' '.join(args.only)} matches no run of {st.name} "
-                  f"({args.scale}); runs: {', '.join(r.name for r in runs)}", file=sys.stderr)
-            return 2
-        runs = chosen
     results = Path(args.results)
+    studies = _studies_to_run(args, results)
+    if args.only:
+        names = [r.name for st in studies for r in expand(st, args.scale)]
+        if not any(fnmatch.fnmatch(n, pat) for n in names for pat in args.only):
+            print(f"mbpaac: error: --only {' '.join(args.only)} matches no run of "
+                  f"{', '.join(st.name for st in studies)} ({args.scale}); runs: "
+                  f"{', '.join(names)}", file=sys.stderr)
+            return 2
     if args.gpus:
         try:
             gpu_slots(args.gpus.split(","), args.runs_per_gpu)
         except ValueError as e:
             print(f"mbpaac: error: {e}", file=sys.stderr)
             return 2
+    if len(studies) > 1:
+        print(f"studies, in this order: {', '.join(st.name for st in studies)}", file=sys.stderr)
+    rc = 0
+    for st in studies:
+        try:
+            rc = max(rc, _run_study(st, args, results))
+        except KeyboardInterrupt:
+            print("interrupted: runs in flight checkpointed (INTERRUPTED), queued runs not "
+                  "started; rerun the same command to resume", file=sys.stderr)
+            return 130
+    return rc
+
+
+def _run_study(st, args, results: Path) -> int:
+    from mbpaac.study.launch import launch_local
+
+    runs = expand(st, args.scale)
+    if args.only:
+        runs = [r for r in runs if any(fnmatch.fnmatch(r.name, pat) for pat in args.only)]
+        if not runs:
+            return 0
     print(f"results: {results.resolve() / st.name / args.scale}", file=sys.stderr)
     if not args.no_reuse:
         from mbpaac.study.launch import run_dir_of
@@ -236,20 +288,15 @@ def cmd_run(args) -> int:
                       f"{where[1]}); rerun when it is done to reuse it (--no-reuse trains a "
                       "second copy)", file=sys.stderr)
         runs = [r for r in runs if not busy.get(r.name)]
-    try:
-        if args.launcher == "ray":
-            from mbpaac.study.ray_launcher import launch_ray
+    if args.launcher == "ray":
+        from mbpaac.study.ray_launcher import launch_ray
 
-            statuses = launch_ray(st.experiment, runs, results, cpus_per_run=args.cpus_per_run,
-                                  gpus_per_run=args.gpus_per_run)
-        else:
-            gpus = args.gpus.split(",") if args.gpus else None
-            statuses = launch_local(st.experiment, runs, results, workers=args.workers,
-                                    gpus=gpus, runs_per_gpu=args.runs_per_gpu)
-    except KeyboardInterrupt:
-        print("interrupted: runs in flight checkpointed (INTERRUPTED), queued runs not "
-              "started; rerun the same command to resume", file=sys.stderr)
-        return 130
+        statuses = launch_ray(st.experiment, runs, results, cpus_per_run=args.cpus_per_run,
+                              gpus_per_run=args.gpus_per_run)
+    else:
+        gpus = args.gpus.split(",") if args.gpus else None
+        statuses = launch_local(st.experiment, runs, results, workers=args.workers,
+                                gpus=gpus, runs_per_gpu=args.runs_per_gpu)
     failed = {n: s for n, s in statuses.items() if not s.startswith("COMPLETED")}
     for n, s in failed.items():
         print(f"run {n}: {s}", file=sys.stderr)
@@ -306,7 +353,11 @@ def add_study_parser(sub) -> None:
                             ("agent", cmd_agent, "film each game's best run (agent.png, shown "
                              "in the report) from its policy.pt")):
         q = ssub.add_parser(name, help=hlp)
-        q.add_argument("study", help="a study name under studies/ or a path to a .toml file")
+        if name == "run":
+            q.add_argument("study", nargs="+", help="study names or paths, run in this order; "
+                           "'all': every study with the scale, least work left first")
+        else:
+            q.add_argument("study", help="a study name under studies/ or a path to a .toml file")
         q.add_argument("--scale", default="smoke")
         q.add_argument("--results", default="results")
         q.add_argument("--reports", default="reports")
