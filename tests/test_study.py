@@ -1,6 +1,7 @@
 """The study layer: parsing, grid expansion, per-cell overrides, run keys, bad study files."""
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -396,6 +397,12 @@ def test_study_run_all_runs_every_unfinished_study_least_work_first(tmp_path, mo
     res, reports = tmp_path / "results", tmp_path / "reports"
     argv = ["study", "run", "all", "--scale", "smoke", "--results", str(res), "--reports",
             str(reports), "--workers", "1"]
+    # status all names the studies and the order run all takes: least work left first
+    assert cli.main(["study", "status", "all", "--scale", "smoke", "--results", str(res)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^  big +0/2 +COMPLETED", out, re.M), out
+    assert re.search(r"^  small +0/1 +COMPLETED", out, re.M), out
+    assert "runs them in this order: small, big\n" in out and "paper_only" not in out
     assert cli.main(argv) == 0
     assert "studies, in this order: small, big\n" in capsys.readouterr().err
     small, big = expand(load_study("small"), "smoke"), expand(load_study("big"), "smoke")

@@ -98,27 +98,52 @@ def cmd_status(args) -> int:
     results = Path(args.results)
     rates, source = measured_rates(results)
     names = list_studies() if args.study == "all" else [args.study]
-    left: dict[str, float] = {}
-    per_study: dict[str, float] = {}
+    per_study: dict[str, list[dict]] = {}
     for name in names:
         st = load_study(name)
         if args.study == "all" and args.scale not in st.scales:
             continue
-        etas = _status_one(st, args.scale, results, rates, source)
-        per_study[st.name] = sum(etas.values())
-        for key, eta in etas.items():
-            left[key] = min(eta, left.get(key, eta))  # a shared run: its furthest copy
+        per_study[st.name] = _status_one(st, args.scale, results, rates, source)
         if args.study == "all":
             print()
     if args.study == "all":
+        study_left = _work_left(per_study)
+        for name, rows in per_study.items():
+            done = sum(w["status"] == "COMPLETED" for w in rows)
+            print(f"  {name:20s} {done:3d}/{len(rows):<3d} COMPLETED   "
+                  f"{_fmt(study_left[name]) if done < len(rows) else '-':>7s} left")
+        left = _key_etas(per_study)
         todo = {k: v for k, v in left.items() if v > 0}
         print(f"all studies at scale={args.scale}: {len(left)} distinct runs, {len(todo)} to do; "
               f"about {_fmt(sum(todo.values()))} of work left one run at a time")
-        order = [n for n in sorted(per_study, key=per_study.get) if per_study[n] > 0]
-        if order:  # the order of _studies_to_run
+        order = _campaign_order(per_study)
+        if order:
             print(f"`mbpaac study run all --scale {args.scale}` runs them in this order: "
                   f"{', '.join(order)}")
     return 0
+
+
+def _key_etas(per_study: dict[str, list[dict]]) -> dict[str, float]:
+    """Run key -> seconds of work left; a run shared by studies at its furthest copy's ETA."""
+    eta: dict[str, float] = {}
+    for rows in per_study.values():
+        for w in rows:
+            eta[w["spec"].key] = min(w["eta"], eta.get(w["spec"].key, w["eta"]))
+    return eta
+
+
+def _work_left(per_study: dict[str, list[dict]]) -> dict[str, float]:
+    """Seconds of work left per study (shared runs as in `_key_etas`)."""
+    eta = _key_etas(per_study)
+    return {n: sum(eta[w["spec"].key] for w in rows) for n, rows in per_study.items()}
+
+
+def _campaign_order(per_study: dict[str, list[dict]]) -> list[str]:
+    """The studies `study run all` runs: those with a run not COMPLETED (one it would reuse
+    counts: it is copied in), least work left first."""
+    left = _work_left(per_study)
+    todo = [n for n, rows in per_study.items() if any(w["status"] != "COMPLETED" for w in rows)]
+    return sorted(todo, key=left.get)
 
 
 def _rows(st, scale: str, results: Path, rates) -> list[dict]:
@@ -152,8 +177,8 @@ def _rows(st, scale: str, results: Path, rates) -> list[dict]:
     return rows
 
 
-def _status_one(st, scale: str, results: Path, rates, source) -> dict[str, float]:
-    """Print one study's table; returns run key -> seconds of work left."""
+def _status_one(st, scale: str, results: Path, rates, source) -> list[dict]:
+    """Print one study's table; returns its rows (`_rows`)."""
     rows = _rows(st, scale, results, rates)
     print(f"{st.title}  scale={scale}  ({results / st.name / scale})")
     counts = {}
@@ -171,7 +196,7 @@ def _status_one(st, scale: str, results: Path, rates, source) -> dict[str, float
     print(f"{len(rows)} runs: {summary}; about {_fmt(sum(w['eta'] for w in rows))} of work "
           f"left, one run at a time (running runs at their own rate, others at rates from "
           f"{source})")
-    return {w["spec"].key: w["eta"] for w in rows}
+    return rows
 
 
 def cmd_agent(args) -> int:
@@ -221,12 +246,9 @@ def _studies_to_run(args, results: Path) -> list:
     if args.study != ["all"]:
         return [load_study(name) for name in args.study]
     rates, _ = measured_rates(results)
-    todo = []
-    for st in map(load_study, list_studies()):
-        rows = _rows(st, args.scale, results, rates) if args.scale in st.scales else []
-        if any(w["status"] != "COMPLETED" for w in rows):  # a done study is left as it is
-            todo.append((sum(w["eta"] for w in rows), st))
-    return [st for _, st in sorted(todo, key=lambda t: t[0])]
+    studies = {st.name: st for st in map(load_study, list_studies()) if args.scale in st.scales}
+    per_study = {n: _rows(st, args.scale, results, rates) for n, st in studies.items()}
+    return [studies[n] for n in _campaign_order(per_study)]
 
 
 def cmd_run(args) -> int:
