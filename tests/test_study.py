@@ -422,3 +422,22 @@ def test_study_run_all_runs_every_unfinished_study_least_work_first(tmp_path, mo
     assert cli.main(argv[:2] + ["big", "small"] + argv[3:] + ["--only", "relu*"]) == 0
     assert "studies, in this order: big, small\n" in capsys.readouterr().err
     assert cli.main(argv[:2] + ["big", "small"] + argv[3:] + ["--only", "nothing*"]) == 2
+
+
+def test_an_interrupt_stops_a_multi_study_run_before_the_next_study(tmp_path, monkeypatch,
+                                                                    tiny_regression_study):
+    from mbpaac import cli
+    from mbpaac.study import launch
+
+    other = tmp_path / "other.toml"
+    other.write_text(tiny_regression_study.read_text().replace("seed = [0]", "seed = [5]"))
+    launched = []
+
+    def interrupted(experiment, runs, results, **kw):  # SIGTERM / Ctrl-C in the first study
+        launched.append([r.name for r in runs])
+        raise KeyboardInterrupt("study interrupted")
+
+    monkeypatch.setattr(launch, "launch_local", interrupted)
+    rc = cli.main(["study", "run", str(tiny_regression_study), str(other), "--results",
+                   str(tmp_path / "results"), "--no-report"])
+    assert rc == 130 and len(launched) == 1
