@@ -381,7 +381,8 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
     if bonus_model is not None:
         bonus_model.begin(roll.obs[0])
     proc = psutil.Process()
-    proc.cpu_percent()
+    proc.cpu_percent(), psutil.cpu_percent()  # prime both: each call measures since the last
+    all_cores = 100.0 * (psutil.cpu_count() or 1)
     next_log = (step // cfg["log_every"] + 1) * cfg["log_every"]
     next_ckpt = (step // cfg["checkpoint_every"] + 1) * cfg["checkpoint_every"]
     every_eval = cfg["eval_every"] if cfg["eval_episodes"] else 0
@@ -429,7 +430,11 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
                 for k in ("policy_loss", "value_loss", "entropy", "lr", "grad_norm"):
                     log(f"losses/{k}" if "loss" in k else f"charts/{k}", stats[k], step)
                 log("perf/sps", sps, step)
-                log("perf/cpu_percent", proc.cpu_percent(), step)
+                own = proc.cpu_percent()  # this process, all its threads; 100 = one core
+                log("perf/cpu_percent", own, step)
+                # everything else on the machine in the same window (same units): > 0 = not quiet
+                others = psutil.cpu_percent() / 100 * all_cores - own
+                log("perf/others_cpu_percent", max(0.0, others), step)
                 for k, v in _gpu_stats(device).items():
                     log(k, v, step)
                 episodes.flush(log, step)

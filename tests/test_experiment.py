@@ -49,6 +49,9 @@ def test_run_directory_is_a_sacred_run(tmp_path, tiny):
     m = json.loads((d / "metrics.json").read_text())
     assert m["perf/frac_bonus"]["values"][0] == m["perf/frac_ddm"]["values"][0] == 0.0  # PAAC
     assert m["perf/frac_env"]["values"][0] > 0 and m["perf/frac_learn"]["values"][0] > 0
+    # the machine's other load beside the run, per window, in the units of its own CPU use
+    assert len(m["perf/others_cpu_percent"]["values"]) == len(m["perf/cpu_percent"]["values"])
+    assert all(v >= 0 for v in m["perf/others_cpu_percent"]["values"])
 
 
 @pytest.mark.slow

@@ -94,6 +94,38 @@ def fabricate(tmp_path, skip=()):
     return st, res
 
 
+def test_compute_table_sums_the_log_windows_and_says_who_had_the_machine(tmp_path):
+    st, res = fabricate(tmp_path)
+    steps = list(range(100, 1001, 100))
+    dirs = sorted((res / st.name / "cpu").iterdir())
+    for i, d in enumerate(dirs):
+        log = lambda vals: {"values": vals, "steps": steps, "timestamps": [""] * len(steps)}  # noqa: E731
+        m = json.loads((d / "metrics.json").read_text())
+        m["perf/sps"] = log([50.0] * 5 + [25.0] * 5)         # 5 windows of 2 s, 5 of 4 s: 30 s
+        m["perf/cpu_percent"] = log([180.0] * 10)
+        if i == 0:  # a run from before others' load was logged
+            pass
+        else:  # one window with another process on 0.5 of 2 cores in run 1, none elsewhere
+            m["perf/others_cpu_percent"] = log([100.0 if (i == 1 and k == 3) else 0.0 for k in range(10)])
+        (d / "metrics.json").write_text(json.dumps(m))
+        (d / "info.json").write_text(json.dumps({"provenance": {"cpu_count": 2, "gpu": None}}))
+        run = json.loads((d / "run.json").read_text())
+        (d / "run.json").write_text(json.dumps({**run, "host": {"cpu": "Some CPU"}}))
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    import pandas as pd
+    c = pd.read_csv(out.parent / "compute.csv", index_col=0)
+    assert len(c) == 8 and set(c["machine"]) == {"Some CPU, 2 CPUs"}
+    assert c["train_wall_min"].tolist() == pytest.approx([0.5] * 8)      # 30 s
+    assert c["steps_per_s"].tolist() == pytest.approx([1000 / 30] * 8, rel=1e-3)  # not mean(50, 25)
+    assert c["own_cpu_%"].tolist() == pytest.approx([90.0] * 8)          # 180% of 200%
+    quiet = [c.loc[d.name.rsplit("-", 1)[0], "quiet"] for d in dirs]  # dir = run name-key
+    assert quiet[0].startswith("not logged") and "90%" in quiet[0]
+    assert quiet[1] == "no: 1 of 10 windows, others up to 50% of all cores"
+    assert quiet[2:] == ["yes"] * 6
+    assert c.loc[dirs[1].name.rsplit("-", 1)[0], "others_cpu_%"] == pytest.approx(5.0)  # 1 core, 1 in 10
+    assert "| run | machine | device | train_wall_min |" in out.read_text()
+
+
 def test_report_from_a_fabricated_tree_has_the_expected_cells(tmp_path):
     st, res = fabricate(tmp_path)
     out = build_report(st, "cpu", res, tmp_path / "reports")

@@ -345,6 +345,61 @@ def _cores(done) -> int | None:
     return None
 
 
+QUIET_OTHERS = 0.10  # share of all cores that other processes may use in a window of a quiet run
+
+
+def _windows(run_dir) -> pd.DataFrame:
+    """A run's log windows (index: the step each ends at): steps/s, seconds, its own CPU and
+    everything else's on the machine (perf/others_cpu_percent; NaN in runs from before it was
+    logged), both in % of one core."""
+    sps = load_metric(run_dir, "perf/sps")
+    w = pd.DataFrame({"sps": sps, "own": load_metric(run_dir, "perf/cpu_percent"),
+                      "others": load_metric(run_dir, "perf/others_cpu_percent")}).reindex(sps.index)
+    steps = np.diff(w.index.to_numpy(), prepend=0)  # a resumed window is counted whole
+    return w.assign(seconds=steps / w["sps"].to_numpy())
+
+
+def _quiet(w: pd.DataFrame, cores: int) -> str:
+    """Did the run have the machine to itself? From the other processes' CPU in its windows."""
+    others = w["others"].dropna()
+    if others.empty:
+        own = w["own"].dropna()
+        return "not logged" + (f" (own CPU, lowest window {own.min() / cores:.0f}%)" if len(own) else "")
+    busy = others > QUIET_OTHERS * 100 * cores
+    if not busy.any():
+        return "yes"
+    return (f"no: {int(busy.sum())} of {len(others)} windows, others up to "
+            f"{others.max() / cores:.0f}% of all cores")
+
+
+def _compute(done) -> pd.DataFrame | None:
+    """Per run: where it ran, how long its training took, and whether the machine was quiet."""
+    rows = []
+    for _, r in done.iterrows():
+        w = _windows(r["dir"])
+        if w.empty:
+            continue
+        try:
+            prov = json.loads(Path(r["info"]).read_text())["provenance"]
+        except (OSError, ValueError, KeyError, TypeError):
+            prov = {}
+        try:
+            cpu = json.loads((Path(r["dir"]) / "run.json").read_text())["host"]["cpu"]
+        except (OSError, ValueError, KeyError):
+            cpu = prov.get("cpu", "?")
+        cores = int(prov.get("cpu_count") or 1)
+        seconds = w["seconds"].sum()
+        rows.append({"run": r["name"],
+                     "machine": f"{cpu}, {cores} CPUs" + (f", {prov['gpu']}" if prov.get("gpu") else ""),
+                     "device": r.get("res.device", "-"),
+                     "train_wall_min": seconds / 60,
+                     "steps_per_s": w.index[-1] / seconds if seconds > 0 else np.nan,
+                     "own_cpu_%": w["own"].mean() / cores,
+                     "others_cpu_%": w["others"].mean() / cores,
+                     "quiet": _quiet(w, cores)})
+    return pd.DataFrame(rows).set_index("run") if rows else None
+
+
 def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
     rows = []
     for v in variants:
@@ -433,6 +488,17 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
     write_table(listing, out / "runs.csv")
     if "runs" in sections:
         text += ["## Runs", "", md_table(listing), ""]
+        compute = _compute(done)
+        if compute is not None:
+            write_table(compute, out / "compute.csv")
+            text += ["Where each run trained and for how long, from its log windows (training "
+                     "and periodic evaluations; the final evaluation not included). CPU columns "
+                     "are the mean share of all the machine's cores used by the run itself and "
+                     "by every other process in the same windows; `quiet` = no window where "
+                     f"others used more than {QUIET_OTHERS:.0%} of the cores (runs from before "
+                     "that was logged: not logged). A run that was not quiet trained slower "
+                     "than it would alone; its learning is unaffected.", "",
+                     md_table(compute), ""]
 
     fig = _learning_curves(done, games, variants, window, out, study.title) if (
         "curves" in sections) else None
@@ -527,15 +593,19 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
             if {"DU", "DL"} <= set(timing.index):
                 text += [f"DU / DL wall time here: {timing.loc['DU', 'slowdown_vs_PAAC'] / timing.loc['DL', 'slowdown_vs_PAAC']:.3f}"
                          f" (thesis: {thesis.get('du_vs_dl', 1.064)}).", ""]
-        cores = 100 * (_cores(done) or 1)
-        shared = timing[timing["cpu_percent_min"] < 0.95 * cores] if "cpu_percent_min" in timing else []
-        text += [f"Quiet machine? Each run's own CPU use in its measured windows is in "
-                 f"`cpu_percent` (mean) and `cpu_percent_min` (lowest window), out of {cores:.0f}% "
-                 "(all cores): "
-                 + ("every run had the machine to itself in every window (>= 95% of all "
-                    "cores)." if not len(shared) else
-                    f"{', '.join(shared.index)} had less than 95% of the cores in some window "
-                    "(something else ran then; its rate is understated)."), ""]
+        cores = _cores(done) or 1
+        verdicts = {n: _quiet(_windows(d), cores) for n, d in zip(done["name"], done["dir"])}
+        loud = [f"{n} ({v})" for n, v in verdicts.items() if v.startswith("no:")]
+        unknown = [n for n, v in verdicts.items() if v.startswith("not logged")]
+        text += [("Quiet machine? `cpu_percent` is each run's own CPU use in its measured windows "
+                 f"(mean; `cpu_percent_min`: its lowest window), out of {100 * cores}% (all "
+                 "cores); the `quiet` column of the compute table under Runs says whether other "
+                 "processes ran beside it. "
+                 + (f"Not quiet (its rate is understated): {'; '.join(loud)}. " if loud else "")
+                 + (f"Not logged (runs from before that was): {', '.join(unknown)}. "
+                    if unknown else "")
+                 + ("Every run had the machine to itself." if not loud and not unknown else "")).rstrip(),
+                 ""]
         text += ["Steps/s (total steps over total time)" + (" and the share of wall time per "
                  "phase (`_%` columns: policy forward, env step, bonus, PAAC update, replay + "
                  "DDM training, logging)" if any(c.endswith("_%") for c in timing) else "")
