@@ -20,7 +20,7 @@ from scipy import stats  # noqa: E402
 
 from mbpaac.config import DDM_BONUSES, PHASES, RANDOM_SCORES  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
-from mbpaac.report.common import header, md_table, write_table  # noqa: E402
+from mbpaac.report.common import cpu_model, header, md_table, write_table  # noqa: E402
 from mbpaac.report.load import load_metric, metric_names  # noqa: E402
 
 BASELINE = "PAAC"
@@ -383,14 +383,11 @@ def _compute(done) -> pd.DataFrame | None:
             prov = json.loads(Path(r["info"]).read_text())["provenance"]
         except (OSError, ValueError, KeyError, TypeError):
             prov = {}
-        try:
-            cpu = json.loads((Path(r["dir"]) / "run.json").read_text())["host"]["cpu"]
-        except (OSError, ValueError, KeyError):
-            cpu = prov.get("cpu", "?")
         cores = int(prov.get("cpu_count") or 1)
         seconds = w["seconds"].sum()
         rows.append({"run": r["name"],
-                     "machine": f"{cpu}, {cores} CPUs" + (f", {prov['gpu']}" if prov.get("gpu") else ""),
+                     "machine": f"{cpu_model(Path(r['dir']))}{cores} CPUs"
+                                + (f", {prov['gpu']}" if prov.get("gpu") else ""),
                      "device": r.get("res.device", "-"),
                      "train_wall_min": seconds / 60,
                      "steps_per_s": w.index[-1] / seconds if seconds > 0 else np.nan,

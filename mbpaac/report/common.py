@@ -14,6 +14,14 @@ SCALE_NOTE = {
 }
 
 
+def cpu_model(run_dir: Path) -> str:
+    """The CPU model sacred recorded for a run ("AMD EPYC, "), or "" where it has none."""
+    try:
+        return json.loads((run_dir / "run.json").read_text())["host"]["cpu"] + ", "
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
+
+
 def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str) -> str:
     done = int((runs["status"] == "COMPLETED").sum()) if len(runs) else 0
     machines, reused = set(), []
@@ -21,7 +29,8 @@ def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_not
         try:
             record = json.loads(Path(info).read_text())
             prov = record.get("provenance", {})
-            machines.add(f"{prov.get('cpu_count')} CPUs" + (f", {prov['gpu']}" if prov.get("gpu") else ""))
+            machines.add(f"{cpu_model(Path(info).parent)}{prov.get('cpu_count')} CPUs"
+                         + (f", {prov['gpu']}" if prov.get("gpu") else ""))
             if record.get("reused_from"):
                 reused.append(f"`{Path(info).parent.name}` from `results/{record['reused_from']}`")
         except (OSError, json.JSONDecodeError):
