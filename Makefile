@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	touch $@
 
 test: setup
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q --durations=15 tests
 
 # Unit tests and the fault tests, no training beyond a few hundred steps (under 2 minutes).
 test-fast: setup
