@@ -20,7 +20,7 @@ from scipy import stats  # noqa: E402
 
 from mbpaac.config import DDM_BONUSES, PHASES, RANDOM_SCORES  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
-from mbpaac.report.common import cpu_model, header, md_table, write_table  # noqa: E402
+from mbpaac.report.common import header, machine, md_table, write_table  # noqa: E402
 from mbpaac.report.load import load_metric, metric_names  # noqa: E402
 
 BASELINE = "PAAC"
@@ -386,8 +386,7 @@ def _compute(done) -> pd.DataFrame | None:
         cores = int(prov.get("cpu_count") or 1)
         seconds = w["seconds"].sum()
         rows.append({"run": r["name"],
-                     "machine": f"{cpu_model(Path(r['dir']))}{cores} CPUs"
-                                + (f", {prov['gpu']}" if prov.get("gpu") else ""),
+                     "machine": machine(Path(r["dir"]), {**prov, "cpu_count": cores}),
                      "device": r.get("res.device", "-"),
                      "train_wall_min": seconds / 60,
                      "steps_per_s": w.index[-1] / seconds if seconds > 0 else np.nan,

@@ -14,12 +14,14 @@ SCALE_NOTE = {
 }
 
 
-def cpu_model(run_dir: Path) -> str:
-    """The CPU model sacred recorded for a run ("AMD EPYC, "), or "" where it has none."""
+def machine(run_dir: Path, prov: dict) -> str:
+    """Where a run trained: "AMD EPYC, 2 CPUs[, GPU]" from sacred's host record and the
+    provenance in its info.json (the CPU model left out where sacred recorded none)."""
     try:
-        return json.loads((run_dir / "run.json").read_text())["host"]["cpu"] + ", "
+        model = json.loads((run_dir / "run.json").read_text())["host"]["cpu"] + ", "
     except (OSError, ValueError, KeyError, TypeError):
-        return ""
+        model = ""
+    return f"{model}{prov.get('cpu_count')} CPUs" + (f", {prov['gpu']}" if prov.get("gpu") else "")
 
 
 def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str) -> str:
@@ -29,8 +31,7 @@ def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_not
         try:
             record = json.loads(Path(info).read_text())
             prov = record.get("provenance", {})
-            machines.add(f"{cpu_model(Path(info).parent)}{prov.get('cpu_count')} CPUs"
-                         + (f", {prov['gpu']}" if prov.get("gpu") else ""))
+            machines.add(machine(Path(info).parent, prov))
             if record.get("reused_from"):
                 reused.append(f"`{Path(info).parent.name}` from `results/{record['reused_from']}`")
         except (OSError, json.JSONDecodeError):
