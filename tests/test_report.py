@@ -105,6 +105,9 @@ def test_compute_table_sums_the_log_windows_and_says_who_had_the_machine(tmp_pat
         m["perf/cpu_percent"] = log([180.0] * 10)
         if i == 0:  # a run from before others' load was logged
             pass
+        elif i == 2:  # resumed under newer code: logged in its last 4 windows only, all quiet
+            m["perf/others_cpu_percent"] = {"values": [0.0] * 4, "steps": steps[6:],
+                                            "timestamps": [""] * 4}
         else:  # one window with another process on 0.5 of 2 cores in run 1, none elsewhere
             m["perf/others_cpu_percent"] = log([100.0 if (i == 1 and k == 3) else 0.0 for k in range(10)])
         (d / "metrics.json").write_text(json.dumps(m))
@@ -121,7 +124,8 @@ def test_compute_table_sums_the_log_windows_and_says_who_had_the_machine(tmp_pat
     quiet = [c.loc[d.name.rsplit("-", 1)[0], "quiet"] for d in dirs]  # dir = run name-key
     assert quiet[0].startswith("not logged") and "90%" in quiet[0]
     assert quiet[1] == "no: 1 of 10 windows, others up to 50% of all cores"
-    assert quiet[2:] == ["yes"] * 6
+    assert quiet[2] == "yes (others logged in 4 of 10 windows)"
+    assert quiet[3:] == ["yes"] * 5
     assert c.loc[dirs[1].name.rsplit("-", 1)[0], "others_cpu_%"] == pytest.approx(5.0)  # 1 core, 1 in 10
     assert "| run | machine | device | train_wall_min |" in out.read_text()
 

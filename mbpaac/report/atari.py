@@ -366,10 +366,12 @@ def _quiet(w: pd.DataFrame, cores: int) -> str:
         own = w["own"].dropna()
         return "not logged" + (f" (own CPU, lowest window {own.min() / cores:.0f}%)" if len(own) else "")
     busy = others > QUIET_OTHERS * 100 * cores
+    # a run resumed under newer code logged others' load only in its later windows
+    part = "" if len(others) == len(w) else f" (others logged in {len(others)} of {len(w)} windows)"
     if not busy.any():
-        return "yes"
+        return "yes" + part
     return (f"no: {int(busy.sum())} of {len(others)} windows, others up to "
-            f"{others.max() / cores:.0f}% of all cores")
+            f"{others.max() / cores:.0f}% of all cores" + part)
 
 
 def _compute(done) -> pd.DataFrame | None:
