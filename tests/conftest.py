@@ -1,4 +1,5 @@
 import os
+from types import SimpleNamespace
 
 import pytest
 
@@ -33,3 +34,25 @@ def tiny_regression_study(tmp_path):
 @pytest.fixture
 def tiny():
     return dict(TINY)
+
+
+@pytest.fixture(scope="session")
+def smoke_study(tmp_path_factory):
+    """Run a shipped study at smoke scale the way `mbpaac study run` does, into one results/
+    shared by the whole test session: a run another study already made (same key) is copied
+    in, not trained again. Returns the study, its runs, their statuses and that results/."""
+    from mbpaac.study.launch import launch_local
+    from mbpaac.study.reuse import reuse_completed
+    from mbpaac.study.spec import expand, load_study
+
+    results = tmp_path_factory.mktemp("results")
+
+    def run(name):
+        st = load_study(name)
+        runs = expand(st, "smoke")
+        reuse_completed(runs, results)
+        statuses = launch_local(st.experiment, runs, results)
+        return SimpleNamespace(study=st, runs=runs, statuses=statuses, results=results)
+
+    return run
+

@@ -78,29 +78,25 @@ def test_nan_bonus_never_reaches_the_policy_update(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_the_baselines_study_runs_every_bonus_at_smoke_scale_and_reports(tmp_path):
+def test_the_baselines_study_runs_every_bonus_at_smoke_scale_and_reports(tmp_path, smoke_study):
     """The five bonuses of studies/baselines.toml train on one learner, and the report sees
-    each (issue 15's CI criterion)."""
+    each (issue 15's CI criterion). The study runs once per test session (`smoke_study`)."""
     from mbpaac.report import build_report
-    from mbpaac.study.launch import launch_local
-    from mbpaac.study.spec import expand, load_study
 
-    st = load_study("baselines")
-    runs = expand(st, "smoke")
-    assert sorted(r.config["bonus"] for r in runs) == sorted(
+    s = smoke_study("baselines")
+    assert sorted(r.config["bonus"] for r in s.runs) == sorted(
         ["none", "du", "icm", "rnd", "disagreement"])
-    statuses = launch_local(st.experiment, runs, tmp_path / "results", workers=2)
-    assert all(s.startswith("COMPLETED") for s in statuses.values()), statuses
-    for r in runs:
+    assert all(v.startswith("COMPLETED") for v in s.statuses.values()), s.statuses
+    for r in s.runs:
         name = r.config["bonus"]
         if name in ("none", "du"):
             continue
-        m = json.loads((tmp_path / "results" / "baselines" / "smoke" / r.dirname
+        m = json.loads((s.results / "baselines" / "smoke" / r.dirname
                         / "metrics.json").read_text())
         assert f"{name}/bonus_mean" in m and f"{name}/loss" in m, sorted(m)
         assert all(np.isfinite(m[f"{name}/loss"]["values"]))
         assert max(m[f"{name}/bonus_mean"]["values"]) > 0     # a bonus that says something
-    out = build_report(st, "smoke", tmp_path / "results", tmp_path / "reports")
+    out = build_report(s.study, "smoke", s.results, tmp_path / "reports")
     text = (out / "README.md").read_text() if out.is_dir() else out.read_text()
     for label in ("PAAC", "DU", "ICM", "RND", "Disagreement"):
         assert label in text
