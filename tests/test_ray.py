@@ -2,9 +2,11 @@
 loopback (the cluster must never bind the machine's own address)."""
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -20,9 +22,18 @@ def _netns_ok() -> bool:
     return probe.returncode == 0
 
 
-def _ray_leftovers() -> str:
-    out = subprocess.run(["pgrep", "-af", "raylet|gcs_server|ray::"], capture_output=True, text=True)
-    return "\n".join(l for l in out.stdout.splitlines() if "pgrep" not in l)
+def _ray_leftovers(wait_s: float = 10.0) -> str:
+    """Live Ray processes (raylet, GCS, workers), after giving them wait_s to exit. A zombie
+    (state Z, `<defunct>`) has already exited and only waits for its new parent to reap it, so
+    it is not one left behind."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        out = subprocess.run(["ps", "-eo", "pid=,stat=,args="], capture_output=True, text=True)
+        live = [l.strip() for l in out.stdout.splitlines()
+                if re.search(r"raylet|gcs_server|ray::", l) and not l.split()[1].startswith("Z")]
+        if not live or time.monotonic() > deadline:
+            return "\n".join(live)
+        time.sleep(0.5)
 
 
 @pytest.mark.skipif(not _netns_ok(), reason="needs root and `unshare --net` for a loopback-only "
