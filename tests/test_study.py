@@ -441,3 +441,13 @@ def test_an_interrupt_stops_a_multi_study_run_before_the_next_study(tmp_path, mo
     rc = cli.main(["study", "run", str(tiny_regression_study), str(other), "--results",
                    str(tmp_path / "results"), "--no-report"])
     assert rc == 130 and len(launched) == 1
+
+
+def test_a_niced_run_whose_autogroup_is_not_niced_is_told_how_to_yield():
+    from mbpaac.study.cli import nice_hint
+
+    hint = nice_hint(10, "/autogroup-81 nice 0\n", 4242)
+    assert hint is not None and "echo 10 > /proc/4242/autogroup" in hint
+    assert nice_hint(10, "/autogroup-81 nice 10\n", 4242) is None   # the group yields already
+    assert nice_hint(0, "/autogroup-81 nice 0\n", 4242) is None     # not niced: nothing to say
+    assert nice_hint(10, None, 4242) is None                         # no autogroup scheduling

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import fnmatch
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -251,6 +253,28 @@ def _studies_to_run(args, results: Path) -> list:
     return [studies[n] for n in _campaign_order(per_study)]
 
 
+def nice_hint(nice: int, autogroup: str | None, pid: int) -> str | None:
+    """Linux's autogroup scheduling ranks `nice` only inside one session: a campaign started
+    with setsid/nohup is a group of its own and still gets half the CPU beside a shell's work.
+    A line saying so when this process is niced but its group is not (autogroup: the text of
+    /proc/self/autogroup, None where autogroup is off or absent)."""
+    m = re.search(r"nice (-?\d+)", autogroup or "")
+    if nice <= 0 or m is None or int(m.group(1)) >= nice:
+        return None
+    return (f"note: this process runs at nice {nice} but its session's autogroup at nice "
+            f"{m.group(1)}, so other sessions' work still shares the CPU with it equally; "
+            f"`echo {nice} > /proc/{pid}/autogroup` lets it yield (README, Running)")
+
+
+def _autogroup() -> str | None:
+    try:
+        if Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1":
+            return None
+        return Path("/proc/self/autogroup").read_text()
+    except OSError:
+        return None
+
+
 def cmd_run(args) -> int:
     """Run one study, several in the order given, or `all` (a whole campaign at a scale, one
     command; rerunning it resumes where it stopped)."""
@@ -271,6 +295,9 @@ def cmd_run(args) -> int:
         except ValueError as e:
             print(f"mbpaac: error: {e}", file=sys.stderr)
             return 2
+    hint = nice_hint(os.nice(0), _autogroup(), os.getpid())
+    if hint:
+        print(hint, file=sys.stderr)
     if len(studies) > 1:
         print(f"studies, in this order: {', '.join(st.name for st in studies)}", file=sys.stderr)
     rc = 0
