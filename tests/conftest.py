@@ -55,4 +55,3 @@ def smoke_study(tmp_path_factory):
         return SimpleNamespace(study=st, runs=runs, statuses=statuses, results=results)
 
     return run
-
