@@ -29,6 +29,13 @@ def test_bonus_ratios_decide_matches_paac_and_du_best():
     assert v["6.4: DL's AUC at least matches PAAC's (ratio >= 1)"] == C.NOT_SUPPORTED
     assert v["6.4: AL's AUC at least matches PAAC's (ratio >= 1)"] == C.UNTESTABLE  # seeds split
     assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.SUPPORTED
+    pending = pd.DataFrame({"name": ["Breakout-DL-s1"], "variant": ["DL"]})
+    ev = C.Evidence(pd.DataFrame(), auc, pending=pending)
+    ev_rows = C.check(["bonus_matches_paac", "du_best"], ev).set_index("claim")["evidence"]
+    matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
+    assert "provisional: Breakout-DL-s1" in ev_rows[matches.format("DL")]
+    assert "provisional" not in ev_rows[matches.format("DU")]      # DL's pending run: not DU's
+    assert "provisional: Breakout-DL-s1" in ev_rows["6.4: DU has the best AUC ratio of the bonuses"]
     auc.loc[0, "auc_ratio_random_shifted"] = np.nan                 # PAAC at random level
     v = _verdicts(C.check(["du_best"], C.Evidence(pd.DataFrame(), auc)))
     assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.UNTESTABLE
@@ -59,6 +66,10 @@ def test_paddle_by_200k_and_cd_best_read_the_contrast_over_steps():
                      "fc-s0": [(100_000, 0.1, 0.0), (250_000, 0.9, 0.9)]})
     v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=late))
     assert v["verdict"].tolist() == [C.NOT_SUPPORTED, C.NOT_SUPPORTED]
+    pending = pd.DataFrame({"name": ["vcd-s0"], "variant": ["vcd"]})   # a cell not run yet
+    row = C.check(["cd_best"], C.Evidence(done, objects=objects, pending=pending)).iloc[0]
+    assert row["verdict"] == C.SUPPORTED
+    assert row["evidence"].endswith("provisional: vcd-s0 not COMPLETED yet")
     short = _objects({"cd-s0": [(960, 0.0, 0.0)], "fc-s0": [(960, 0.0, 0.0)]})
     v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=short))
     assert v["verdict"].tolist() == [C.UNTESTABLE, C.UNTESTABLE]

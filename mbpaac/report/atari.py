@@ -613,7 +613,8 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
     if "agent" in sections:
         text += _agent_section(study, scale, runs, out)
     if "claims" in sections:
-        text += _claims_section(cfg.get("claims", []), done, aucs, out)
+        text += _claims_section(cfg.get("claims", []), done, runs[runs["status"] != "COMPLETED"],
+                                aucs, out)
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"
 
@@ -640,7 +641,7 @@ def _agent_section(study, scale, runs, out) -> list[str]:
     return text if len(text) > 2 else text + ["No COMPLETED run with a final evaluation.", ""]
 
 
-def _claims_section(names, done, aucs, out) -> list[str]:
+def _claims_section(names, done, pending, aucs, out) -> list[str]:
     from mbpaac.report import claims as C
 
     eval_returns = {}
@@ -652,7 +653,7 @@ def _claims_section(names, done, aucs, out) -> list[str]:
             pass
     per_run = aucs[2].reset_index() if aucs else None
     objects = _breakout_objects(done)
-    table = C.check(names, C.Evidence(done, per_run, objects, eval_returns))
+    table = C.check(names, C.Evidence(done, per_run, objects, eval_returns, pending))
     write_table(table.set_index("claim"), out / "claims.csv")
     counts = table["verdict"].value_counts()
     return ["## The thesis's claims, checked", "",

@@ -5,8 +5,9 @@ A study lists the claims its report checks in `[report] claims = [...]` (names o
 mbpaac.study.spec.ATARI_CLAIMS holds the same names, for validation below the report layer).
 
 Inputs (`Evidence`): `done` one row per COMPLETED run (variant, game, seed, name, cfg.*,
-res.*, dir); `auc` one row per (game, variant, seed) with `auc_ratio_random_shifted` and
-`paac_above_random` (NaN ratio = undefined); `objects` the Breakout object contrast per
+res.*, dir); `pending` the same for the study's other runs (not COMPLETED yet: a verdict
+over part of the grid says so); `auc` one row per (game, variant, seed) with
+`auc_ratio_random_shifted` and `paac_above_random` (NaN ratio = undefined); `objects` the Breakout object contrast per
 (run, step) with columns paddle, ball; `eval_returns` run name -> final evaluation returns.
 """
 from __future__ import annotations
@@ -30,6 +31,17 @@ class Evidence:
     auc: pd.DataFrame | None = None
     objects: pd.DataFrame | None = None
     eval_returns: dict = field(default_factory=dict)
+    pending: pd.DataFrame | None = None
+
+
+def _so_far(ev: Evidence, variants=None) -> str:
+    """'; provisional: ... not COMPLETED yet' for the pending runs (of `variants`), else ''."""
+    p = ev.pending
+    if p is not None and variants is not None and "variant" in p:
+        p = p[p["variant"].isin(list(variants))]
+    if p is None or p.empty:
+        return ""
+    return f"; provisional: {', '.join(p['name'])} not COMPLETED yet"
 
 
 def _row(claim: str, verdict: str, evidence: str) -> dict:
@@ -55,7 +67,7 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
                              "returns are not clearly above random over the span"))
             continue
         spread = f" (seeds {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else " (one seed)"
-        text = f"ratio {r.mean():.3f}{spread}"
+        text = f"ratio {r.mean():.3f}{spread}" + _so_far(ev, [v, "PAAC"])
         if len(r) > 1 and r.min() < 1 <= r.max():
             rows.append(_row(claim.format(v=v), UNTESTABLE, text + ": the seeds disagree"))
         else:
@@ -69,13 +81,14 @@ def du_best(ev: Evidence) -> list[dict]:
     claim = "6.4: DU has the best AUC ratio of the bonuses"
     ratios = _ratios(ev)
     if "DU" not in ratios or len(ratios) < 2:
-        return [_row(claim, UNTESTABLE, "needs DU and another bonus with AUC ratios")]
+        return [_row(claim, UNTESTABLE, "needs DU and another bonus with AUC ratios"
+                     + _so_far(ev))]
     if any(np.isnan(r).any() or not len(r) for r in ratios.values()):
         return [_row(claim, UNTESTABLE, "some AUC ratios undefined (PAAC at random level)")]
     means = {v: float(r.mean()) for v, r in ratios.items()}
     best = max(means, key=means.get)
     text = ", ".join(f"{v} {m:.3f}" for v, m in sorted(means.items(), key=lambda x: -x[1]))
-    return [_row(claim, SUPPORTED if best == "DU" else NOT_SUPPORTED, text)]
+    return [_row(claim, SUPPORTED if best == "DU" else NOT_SUPPORTED, text + _so_far(ev))]
 
 
 def beats_random(ev: Evidence) -> list[dict]:
@@ -150,7 +163,7 @@ def cd_best(ev: Evidence) -> list[dict]:
         if r["name"] in ev.objects.index.get_level_values("run"):
             last[r["name"]] = (r["cfg.ae_arch"], int(ev.objects.loc[r["name"]].index.max()))
     if len({a for a, _ in last.values()}) < 2 or "cd" not in {a for a, _ in last.values()}:
-        return [_row(claim, UNTESTABLE, "needs CD and another architecture")]
+        return [_row(claim, UNTESTABLE, "needs CD and another architecture" + _so_far(ev))]
     step = min(s for _, s in last.values())
     score = {arch: _contrast_at(ev, run, step)[0] for run, (arch, _) in last.items()}
     if step < 200_000:
@@ -158,6 +171,7 @@ def cd_best(ev: Evidence) -> list[dict]:
                      "saw any object)")]
     best = max(score, key=lambda a: -np.inf if np.isnan(score[a]) else score[a])
     text = f"at {step:,}: " + ", ".join(f"{a} {c:.2f}" for a, c in sorted(score.items()))
+    text += _so_far(ev)
     return [_row(claim, SUPPORTED if best == "cd" else NOT_SUPPORTED, text)]
 
 
@@ -177,6 +191,7 @@ def ball_earlier_with_attention(ev: Evidence) -> list[dict]:
         return [_row(claim, UNTESTABLE, "no reconstruction samples")]
     fmt = lambda f, last: f"{f:,}" if f is not None else f"never (to {last:,})"  # noqa: E731
     text = f"ball contrast > {VISIBLE} first at: attention {fmt(fa, la)}, MSE {fmt(fm, lm)}"
+    text += _so_far(ev)
     if fa is None and fm is None:
         return [_row(claim, UNTESTABLE, text)]
     if fa is not None and (fm is None or fa < fm):
@@ -197,6 +212,7 @@ def sharper_with_attention(ev: Evidence) -> list[dict]:
     if min(sa, sm) < 150_000:
         return [_row(claim, UNTESTABLE, f"samples end at {min(sa, sm):,}, before ~205k")]
     text = f"mean paddle/ball contrast: attention {ca:.2f} (at {sa:,}), MSE {cm:.2f} (at {sm:,})"
+    text += _so_far(ev)
     return [_row(claim, SUPPORTED if ca > cm else NOT_SUPPORTED, text)]
 
 
