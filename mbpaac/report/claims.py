@@ -7,8 +7,9 @@ mbpaac.study.spec.ATARI_CLAIMS holds the same names, for validation below the re
 Inputs (`Evidence`): `done` one row per COMPLETED run (variant, game, seed, name, cfg.*,
 res.*, dir); `pending` the same for the study's other runs (not COMPLETED yet: a verdict
 over part of the grid says so); `auc` one row per (game, variant, seed) with
-`auc_ratio_random_shifted` and `paac_above_random` (NaN ratio = undefined); `objects` the Breakout object contrast per
-(run, step) with columns paddle, ball; `eval_returns` run name -> final evaluation returns.
+`auc_ratio_random_shifted` and `paac_above_random` (NaN ratio = undefined); `objects` the
+Breakout object contrast per (run, step) with columns paddle, ball; `eval_returns` run name ->
+final evaluation returns.
 """
 from __future__ import annotations
 
