@@ -113,7 +113,9 @@ def test_compute_table_sums_the_log_windows_and_says_who_had_the_machine(tmp_pat
         (d / "metrics.json").write_text(json.dumps(m))
         (d / "info.json").write_text(json.dumps({"provenance": {"cpu_count": 2, "gpu": None}}))
         run = json.loads((d / "run.json").read_text())
-        (d / "run.json").write_text(json.dumps({**run, "host": {"cpu": "Some CPU"}}))
+        dtype = {"ddm_dtype": "bfloat16" if i % 2 else None}  # None: a run with no DDM
+        (d / "run.json").write_text(json.dumps({**run, "result": {**run["result"], **dtype},
+                                                "host": {"cpu": "Some CPU"}}))
     out = build_report(st, "cpu", res, tmp_path / "reports")
     import pandas as pd
     c = pd.read_csv(out.parent / "compute.csv", index_col=0)
@@ -127,7 +129,8 @@ def test_compute_table_sums_the_log_windows_and_says_who_had_the_machine(tmp_pat
     assert quiet[2] == "yes (others logged in 4 of 10 windows)"
     assert quiet[3:] == ["yes"] * 5
     assert c.loc[dirs[1].name.rsplit("-", 1)[0], "others_cpu_%"] == pytest.approx(5.0)  # 1 core, 1 in 10
-    assert "| run | machine | device | train_wall_min |" in out.read_text()
+    assert [c.loc[d.name.rsplit("-", 1)[0], "ddm_dtype"] for d in dirs[:2]] == ["-", "bfloat16"]
+    assert "| run | machine | device | ddm_dtype | train_wall_min |" in out.read_text()
 
 
 def test_report_from_a_fabricated_tree_has_the_expected_cells(tmp_path):

@@ -390,6 +390,9 @@ def _compute(done) -> pd.DataFrame | None:
         rows.append({"run": r["name"],
                      "machine": machine(Path(r["dir"]), {**prov, "cpu_count": cores}),
                      "device": r.get("res.device", "-"),
+                     # auto resolves per machine: runs of one study may differ (README, Fidelity)
+                     "ddm_dtype": r.get("res.ddm_dtype") if isinstance(
+                         r.get("res.ddm_dtype"), str) else "-",
                      "train_wall_min": seconds / 60,
                      "steps_per_s": w.index[-1] / seconds if seconds > 0 else np.nan,
                      "own_cpu_%": w["own"].mean() / cores,
@@ -495,7 +498,10 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                      "by every other process in the same windows; `quiet` = no window where "
                      f"others used more than {QUIET_OTHERS:.0%} of the cores (runs from before "
                      "that was logged: not logged). A run that was not quiet trained slower "
-                     "than it would alone; its learning is unaffected.", "",
+                     "than it would alone; its learning is unaffected. `ddm_dtype`: the "
+                     "precision of the DDM's convolutions (`ddm_precision=auto` is bf16 where "
+                     "the CPU or GPU has it, fp32 elsewhere; latent projection, TPM and "
+                     "bonuses are fp32 either way).", "",
                      md_table(compute), ""]
 
     fig = _learning_curves(done, games, variants, window, out, study.title) if (
