@@ -51,10 +51,21 @@ def provenance() -> dict:
         except metadata.PackageNotFoundError:
             pkgs[name] = None
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    return {"packages": pkgs, "machine": platform.node(), "cpu": platform.processor() or
-            platform.machine(), "cpu_count": os.cpu_count(), "gpu": gpu,
+    return {"packages": pkgs, "machine": platform.node(), "cpu": cpu_model(),
+            "cpu_count": os.cpu_count(), "gpu": gpu,
             "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"),
             "python": platform.python_version(), "code_version": code_version()}
+
+
+def cpu_model() -> str:
+    """The CPU's model name ("AMD EPYC ..."): platform.processor() is empty on Linux."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def code_version() -> str | None:
