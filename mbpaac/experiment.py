@@ -22,6 +22,7 @@ from sacred import Experiment, SETTINGS  # noqa: E402
 from sacred.utils import apply_backspaces_and_linefeeds  # noqa: E402
 
 from mbpaac import config as C  # noqa: E402
+from mbpaac.machine import cpu_model  # noqa: E402
 from mbpaac.rundir import RunLock, config_differences, stored_status  # noqa: E402
 from mbpaac.tracking import RunDirObserver  # noqa: E402
 
@@ -55,17 +56,6 @@ def provenance() -> dict:
             "cpu_count": os.cpu_count(), "gpu": gpu,
             "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"),
             "python": platform.python_version(), "code_version": code_version()}
-
-
-def cpu_model() -> str:
-    """The CPU's model name ("AMD EPYC ..."): platform.processor() is empty on Linux."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def code_version() -> str | None:

@@ -451,3 +451,31 @@ def test_a_niced_run_whose_autogroup_is_not_niced_is_told_how_to_yield():
     assert nice_hint(10, "/autogroup-81 nice 10\n", 4242) is None   # the group yields already
     assert nice_hint(0, "/autogroup-81 nice 0\n", 4242) is None     # not niced: nothing to say
     assert nice_hint(10, None, 4242) is None                         # no autogroup scheduling
+
+
+def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
+    """A bf16 CPU trains the DDM ~4x faster than an AVX2 one: a timing run on this CPU wins
+    over a newer one on another, and rates from another CPU say so."""
+    from mbpaac.machine import cpu_model
+    from mbpaac.study.cli import measured_rates
+
+    def timing_run(name, cpu, sps):
+        d = tmp_path / "timing" / "cpu" / name
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"bonus": "du", "device": "auto"}))
+        (d / "metrics.json").write_text(json.dumps({"perf/sps": {"values": [sps] * 4}}))
+        (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {},
+                                                "host": {"cpu": cpu}}))
+        return d
+
+    here = cpu_model()
+    timing_run("DU-other", "Some Other CPU", 50.0)
+    rates, source = measured_rates(tmp_path)
+    assert rates["du"] == pytest.approx(50.0)
+    assert "measured on Some Other CPU" in source and f"this machine: {here}" in source
+
+    mine = timing_run("DU-here", here, 200.0)
+    os.utime(mine / "run.json", (1, 1))  # older than the other CPU's run, still preferred
+    rates, source = measured_rates(tmp_path)
+    assert rates["du"] == pytest.approx(200.0) and rates["none"] > 0  # others: built-in
+    assert "Some Other CPU" not in source and "may differ" not in source

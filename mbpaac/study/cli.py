@@ -18,10 +18,12 @@ FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
 
 def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float], str]:
     """bonus -> agent steps/s and where they came from: the newest device-check JSON for
-    `device`, else the newest COMPLETED timing runs (total steps over total time), else the
-    fallback constants. Reads JSON only (no torch)."""
+    `device`, else the COMPLETED timing runs (total steps over total time; per bonus a run on
+    this machine's CPU before a newer one on another CPU: a bf16 CPU trains the DDM ~4x
+    faster), else the fallback constants. Reads JSON only (no torch)."""
     import json
 
+    from mbpaac.machine import cpu_model
     from mbpaac.study.status import run_status
 
     check = Path(results) / "device_check" / f"{device}.json"
@@ -31,7 +33,8 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
             return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
         except (OSError, ValueError, KeyError, TypeError):
             pass
-    best: dict[str, tuple[float, float]] = {}  # bonus -> (mtime, sps)
+    here = cpu_model()
+    best: dict[str, tuple[tuple[bool, float], float, str]] = {}  # bonus -> (rank, sps, cpu)
     for scale in ("cpu", "paper", "smoke"):
         for d in sorted((Path(results) / "timing" / scale).glob("*")):
             if run_status(d)[0] != "COMPLETED":
@@ -39,19 +42,24 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
             try:
                 cfg = json.loads((d / "config.json").read_text())
                 sps = json.loads((d / "metrics.json").read_text())["perf/sps"]["values"]
+                run = json.loads((d / "run.json").read_text())
             except (OSError, ValueError, KeyError):
                 continue
             if str(cfg.get("device", "auto")) not in ("auto", device) or len(sps) < 3:
                 continue
             steady = sps[len(sps) // 2:]  # after start-up and the DDM warm-up
             rate = len(steady) / sum(1.0 / v for v in steady)  # equal-step windows: hmean
-            mtime = (d / "run.json").stat().st_mtime
-            if cfg["bonus"] not in best or mtime > best[cfg["bonus"]][0]:
-                best[cfg["bonus"]] = (mtime, rate)
+            cpu = str((run.get("host") or {}).get("cpu") or "an unrecorded CPU")
+            rank = (cpu == here, (d / "run.json").stat().st_mtime)
+            if cfg["bonus"] not in best or rank > best[cfg["bonus"]][0]:
+                best[cfg["bonus"]] = (rank, rate, cpu)
         if best:
-            rates = {**FALLBACK_SPS, **{k: v for k, (_, v) in best.items()}}
+            rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _) in best.items()}}
             missing = sorted(set(FALLBACK_SPS) - set(best))
-            return rates, f"{Path(results) / 'timing' / scale}" + (
+            cpus = sorted({c for *_, c in best.values()})
+            where = f", measured on {', '.join(cpus)}" + (
+                "" if cpus == [here] else f" (this machine: {here}; its rates may differ)")
+            return rates, f"{Path(results) / 'timing' / scale}{where}" + (
                 f" (built-in figures for {', '.join(missing)})" if missing else "")
     return dict(FALLBACK_SPS), "built-in December timing figures (no timing results found)"
 
