@@ -60,11 +60,11 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
                 "mean_rel_diff_of_means": float(abs(a.mean() - b.mean()) / b.mean().abs())}
 
     from mbpaac.ddm.model import bf16_supported
-    from mbpaac.experiment import provenance
+    from mbpaac.machine import cpu_model
 
     return {"run": str(run_dir), "step": state["step"], "samples": samples,
             # native: this CPU's bf16 kernels (AVX512-BF16/AMX); else torch emulates bf16
-            "cpu": provenance()["cpu"], "bf16_native": bf16_supported(torch.device("cpu")),
+            "cpu": cpu_model(), "bf16_native": bf16_supported(torch.device("cpu")),
             "ae_arch": cfg["ae_arch"], "mc_passes": cfg["mc_passes"],
             "dl_bf16_vs_fp32": rel(bf16["dl"], fp32["dl"]),
             "du_bf16_vs_fp32": rel(bf16["du"], fp32["du"]),
