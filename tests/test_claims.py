@@ -96,6 +96,19 @@ def test_sharper_with_attention_compares_the_sample_nearest_205k():
     assert row["verdict"] == C.SUPPORTED and "attention 0.60" in row["evidence"]
 
 
+def test_a_contrast_gap_under_the_tie_margin_is_not_sharper_nor_best():
+    """Both paddles learnt, no ball in either: 0.50 against 0.49 is sample noise (TIE)."""
+    done = pd.DataFrame({"name": ["attention-s0", "mse-s0"], "cfg.attention_loss": [True, False]})
+    objects = _objects({"attention-s0": [(200_000, 1.0, -0.005)],
+                        "mse-s0": [(200_000, 0.99, -0.006)]})
+    row = C.check(["sharper_with_attention"], C.Evidence(done, objects=objects)).iloc[0]
+    assert row["verdict"] == C.NOT_SUPPORTED and "a tie" in row["evidence"]
+    done = pd.DataFrame({"name": ["cd-s0", "fc-s0"], "cfg.ae_arch": ["cd", "fc"]})
+    for fc, verdict in ((0.97, C.NOT_SUPPORTED), (0.8, C.SUPPORTED)):
+        objects = _objects({"cd-s0": [(300_000, 1.0, 0.0)], "fc-s0": [(300_000, fc, 0.0)]})
+        assert C.check(["cd_best"], C.Evidence(done, objects=objects))["verdict"][0] == verdict
+
+
 def test_an_unknown_claim_in_a_study_file_names_the_key(tmp_path):
     from mbpaac.study.spec import StudyError, load_study
 

@@ -24,6 +24,10 @@ from mbpaac.report import metrics as M
 SUPPORTED, NOT_SUPPORTED, UNTESTABLE = "supported", "not supported", "not testable at this scale"
 VERDICTS = (SUPPORTED, NOT_SUPPORTED, UNTESTABLE)
 VISIBLE = 0.5  # an object counts as reconstructed once its contrast exceeds this
+# A gap in mean paddle/ball contrast below this is a tie, not "sharper" or "best": one run's
+# contrast moves by up to ~0.05 between neighbouring samples once its paddle is learnt
+# (breakout_objects.csv of attention_loss/cpu and ae_architectures/cpu).
+TIE = 0.05
 
 
 @dataclass
@@ -172,8 +176,11 @@ def cd_best(ev: Evidence) -> list[dict]:
                      "saw any object)")]
     best = max(score, key=lambda a: -np.inf if np.isnan(score[a]) else score[a])
     text = f"at {step:,}: " + ", ".join(f"{a} {c:.2f}" for a, c in sorted(score.items()))
+    runner_up = max((c for a, c in score.items() if a != "cd" and not np.isnan(c)), default=-np.inf)
+    tie = best == "cd" and score["cd"] - runner_up < TIE
+    text += f": CD ahead by under {TIE}, a tie" if tie else ""
     text += _so_far(ev)
-    return [_row(claim, SUPPORTED if best == "cd" else NOT_SUPPORTED, text)]
+    return [_row(claim, SUPPORTED if best == "cd" and not tie else NOT_SUPPORTED, text)]
 
 
 def _attention_pair(ev: Evidence) -> tuple[str, str] | None:
@@ -213,8 +220,10 @@ def sharper_with_attention(ev: Evidence) -> list[dict]:
     if min(sa, sm) < 150_000:
         return [_row(claim, UNTESTABLE, f"samples end at {min(sa, sm):,}, before ~205k")]
     text = f"mean paddle/ball contrast: attention {ca:.2f} (at {sa:,}), MSE {cm:.2f} (at {sm:,})"
+    if abs(ca - cm) < TIE:
+        text += f": a tie (gap under {TIE})"
     text += _so_far(ev)
-    return [_row(claim, SUPPORTED if ca > cm else NOT_SUPPORTED, text)]
+    return [_row(claim, SUPPORTED if ca - cm >= TIE else NOT_SUPPORTED, text)]
 
 
 CLAIMS = {"bonus_matches_paac": bonus_matches_paac, "du_best": du_best,
