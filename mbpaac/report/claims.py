@@ -24,9 +24,9 @@ from mbpaac.report import metrics as M
 SUPPORTED, NOT_SUPPORTED, UNTESTABLE = "supported", "not supported", "not testable at this scale"
 VERDICTS = (SUPPORTED, NOT_SUPPORTED, UNTESTABLE)
 VISIBLE = 0.5  # an object counts as reconstructed once its contrast exceeds this
-# A gap in mean paddle/ball contrast below this is a tie, not "sharper" or "best": one run's
-# contrast moves by up to ~0.05 between neighbouring samples once its paddle is learnt
-# (breakout_objects.csv of attention_loss/cpu and ae_architectures/cpu).
+# A gap in mean paddle/ball contrast below this is a tie, not "sharper" or "best": once a
+# run's paddle is learnt its paddle contrast moves by up to ~0.07 between neighbouring samples
+# and its mean paddle/ball contrast by ~0.03 (attention_loss/cpu breakout_objects.csv).
 TIE = 0.05
 
 
