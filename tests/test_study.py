@@ -479,3 +479,11 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
     rates, source = measured_rates(tmp_path)
     assert rates["du"] == pytest.approx(200.0) and rates["none"] > 0  # others: built-in
     assert "Some Other CPU" not in source and "may differ" not in source
+
+    check = tmp_path / "device_check" / "cpu.json"  # a device check wins only on its own CPU
+    check.parent.mkdir()
+    for name, du in (("Some Other CPU", 10.0), (here, 300.0)):
+        check.write_text(json.dumps({"device_name": name, "rows": [
+            {"bonus": "du", "steps_per_s": du}]}))
+        rates, source = measured_rates(tmp_path)
+        assert rates["du"] == pytest.approx(200.0 if du == 10.0 else 300.0)

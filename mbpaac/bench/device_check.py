@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import signal
 import subprocess
 import sys
@@ -22,6 +21,8 @@ import tempfile
 import textwrap
 import time
 from pathlib import Path
+
+from mbpaac.machine import cpu_model
 
 SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus": "dl"}),
             ("DU", {"bonus": "du"}), ("BDU", {"bonus": "bdu", "heads": 10}),
@@ -189,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         kill = kill_and_resume(cfg, Path(tmp))
     report = {"device": device, "reduced": args.reduced, "steps_per_setting": steps,
               "device_name": (torch.cuda.get_device_name(0) if device.startswith("cuda")
-                              else platform.processor() or platform.machine()),
+                              else cpu_model()),
               "cpu_count": os.cpu_count(), "torch": torch.__version__, "rows": rows,
               "kill_resume": kill, "flops": ddm_flops(device, args.reduced),
               "seconds": time.perf_counter() - t0}

@@ -391,8 +391,8 @@ def _compute(done) -> pd.DataFrame | None:
                      "machine": machine(Path(r["dir"]), {**prov, "cpu_count": cores}),
                      "device": r.get("res.device", "-"),
                      # auto resolves per machine: runs of one study may differ (README, Fidelity)
-                     "ddm_dtype": r.get("res.ddm_dtype") if isinstance(
-                         r.get("res.ddm_dtype"), str) else "-",
+                     "ddm_dtype": r.get("res.ddm_dtype") if pd.notna(r.get("res.ddm_dtype"))
+                     else "-",
                      "train_wall_min": seconds / 60,
                      "steps_per_s": w.index[-1] / seconds if seconds > 0 else np.nan,
                      "own_cpu_%": w["own"].mean() / cores,

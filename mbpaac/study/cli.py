@@ -17,8 +17,8 @@ FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
 
 
 def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float], str]:
-    """bonus -> agent steps/s and where they came from: the newest device-check JSON for
-    `device`, else the COMPLETED timing runs (total steps over total time; per bonus a run on
+    """bonus -> agent steps/s and where they came from: the device-check JSON for `device`
+    (for the CPU, only one taken on this CPU), else the COMPLETED timing runs (total steps over total time; per bonus a run on
     this machine's CPU before a newer one on another CPU: a bf16 CPU trains the DDM ~4x
     faster), else the fallback constants. Reads JSON only (no torch)."""
     import json
@@ -26,14 +26,15 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
     from mbpaac.machine import cpu_model
     from mbpaac.study.status import run_status
 
+    here = cpu_model()
     check = Path(results) / "device_check" / f"{device}.json"
     if check.exists():
         try:
             data = json.loads(check.read_text())
-            return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
+            if device != "cpu" or data.get("device_name") == here:  # a CPU check: this CPU's
+                return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
         except (OSError, ValueError, KeyError, TypeError):
             pass
-    here = cpu_model()
     best: dict[str, tuple[tuple[bool, float], float, str]] = {}  # bonus -> (rank, sps, cpu)
     for scale in ("cpu", "paper", "smoke"):
         for d in sorted((Path(results) / "timing" / scale).glob("*")):
