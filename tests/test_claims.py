@@ -50,6 +50,28 @@ def test_beats_random_needs_the_interval_above_the_random_score():
     assert "random 1.7" in rows["evidence"][0]
 
 
+def test_du_best_final_compares_best_runs_and_needs_the_gap_outside_the_noise():
+    done = pd.DataFrame({"name": ["du0", "du1", "paac0", "al0"],
+                         "variant": ["DU", "DU", "PAAC", "AL"], "game": ["Breakout"] * 4})
+    claim = "6.4: DU's final score is the best of all methods on Breakout (Table 6.2)"
+    clear = {"du0": [9.0, 10.0, 11.0, 10.0], "du1": [1.0, 2.0, 1.0, 2.0],   # du0 is DU's best
+             "paac0": [5.0, 6.0, 5.0, 6.0], "al0": [3.0, 4.0, 3.0, 4.0]}
+    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=clear)).iloc[0]
+    assert (row["claim"], row["verdict"]) == (claim, C.SUPPORTED)
+    # gap 10 - 5.5 = 4.5; Welch by hand: se = sqrt((2/3)/4 + (1/3)/4) = 0.5,
+    # df = 0.25^2 / ((1/6)^2/3 + (1/12)^2/3) = 5.4, t(0.975, 5.4) = 2.514: 4.5 -+ 1.26
+    assert "DU - PAAC = +4.50 [95% CI +3.24, +5.76]" in row["evidence"]
+    noisy = dict(clear, du0=[0.0, 14.0, 2.0, 8.0])       # mean 6 > 5.5, spread far wider
+    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=noisy)).iloc[0]
+    assert row["verdict"] == C.NOT_SUPPORTED and "within noise" in row["evidence"]
+    behind = dict(clear, paac0=[12.0, 13.0, 12.0, 13.0])
+    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=behind)).iloc[0]
+    assert row["verdict"] == C.NOT_SUPPORTED and "DU - PAAC = -2.50" in row["evidence"]
+    row = C.check(["du_best_final"], C.Evidence(done[done.variant == "DU"],
+                                                 eval_returns=clear)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE
+
+
 def _objects(series):
     rows = [(run, step, p, b) for run, pts in series.items() for step, p, b in pts]
     return pd.DataFrame(rows, columns=["run", "step", "paddle", "ball"]).set_index(["run", "step"])

@@ -96,6 +96,39 @@ def du_best(ev: Evidence) -> list[dict]:
     return [_row(claim, SUPPORTED if best == "DU" else NOT_SUPPORTED, text + _so_far(ev))]
 
 
+def du_best_final(ev: Evidence) -> list[dict]:
+    """6.4 (Table 6.2): DU's final score beats every other method's, best run against best run
+    as the thesis reports it; "beats" = the Welch 95% interval of the gap in mean evaluation
+    return to the runner-up lies above 0 (a gap within the episodes' noise is not a win)."""
+    rows = []
+    if ev.done.empty or "variant" not in ev.done:
+        return [_row("6.4: DU's final score is the best of all methods (Table 6.2)", UNTESTABLE,
+                     "no COMPLETED runs" + _so_far(ev))]
+    for game, g in ev.done.groupby("game"):
+        claim = f"6.4: DU's final score is the best of all methods on {game} (Table 6.2)"
+        best = {}                                   # variant -> (run, returns) of its best run
+        for _, r in g.iterrows():
+            x = np.asarray(ev.eval_returns.get(r["name"], []), float)
+            if len(x) and (r["variant"] not in best or x.mean() > best[r["variant"]][1].mean()):
+                best[r["variant"]] = (r["name"], x)
+        if "DU" not in best or len(best) < 2:
+            rows.append(_row(claim, UNTESTABLE, "needs DU and another method with final "
+                             "evaluations" + _so_far(ev)))
+            continue
+        order = sorted(best, key=lambda v: -best[v][1].mean())
+        text = ", ".join(f"{v} {best[v][1].mean():.2f} ({len(best[v][1])} ep.)" for v in order)
+        rival = order[1] if order[0] == "DU" else order[0]
+        d, lo, hi = M.mean_diff_ci(best["DU"][1], best[rival][1])
+        text += f"; DU - {rival} = {d:+.2f} [95% CI {lo:+.2f}, {hi:+.2f}]"
+        if np.isnan(lo):
+            rows.append(_row(claim, UNTESTABLE, text + ": too few episodes for an interval"))
+            continue
+        win = order[0] == "DU" and lo > 0
+        text += "" if win or order[0] != "DU" else ": DU ahead within noise"
+        rows.append(_row(claim, SUPPORTED if win else NOT_SUPPORTED, text + _so_far(ev)))
+    return rows
+
+
 def beats_random(ev: Evidence) -> list[dict]:
     """6.4.3: with no extrinsic reward, DL and DU still score above random (95% t-interval
     over the final evaluation's episodes above the thesis's random score)."""
@@ -227,6 +260,7 @@ def sharper_with_attention(ev: Evidence) -> list[dict]:
 
 
 CLAIMS = {"bonus_matches_paac": bonus_matches_paac, "du_best": du_best,
+          "du_best_final": du_best_final,
           "beats_random": beats_random, "paddle_by_200k": paddle_by_200k, "cd_best": cd_best,
           "ball_earlier_with_attention": ball_earlier_with_attention,
           "sharper_with_attention": sharper_with_attention}

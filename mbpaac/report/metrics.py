@@ -180,6 +180,17 @@ def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float,
     return m, float(lo), float(hi)
 
 
+def mean_diff_ci(a: np.ndarray, b: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+    """mean(a) - mean(b) and its Welch t-interval (unequal variances; nan bounds below two
+    values a side)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = float(np.mean(a) - np.mean(b)) if len(a) and len(b) else float("nan")
+    if len(a) < 2 or len(b) < 2:
+        return d, float("nan"), float("nan")
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(confidence)
+    return d, float(ci.low), float(ci.high)
+
+
 def normalised_score(score: float, random: float, reference: float) -> float:
     """(score - random) / (reference - random): 0 = random play, 1 = the reference (PAAC)."""
     if reference == random:

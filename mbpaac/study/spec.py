@@ -47,8 +47,9 @@ REPORT_SECTIONS = {
 }
 REPORT_KEYS = {"sections", "smoothing_episodes", "claims"}
 # The thesis claims an Atari report can check (mbpaac.report.claims.CLAIMS has one function each)
-ATARI_CLAIMS = ("bonus_matches_paac", "du_best", "beats_random", "paddle_by_200k", "cd_best",
-                "ball_earlier_with_attention", "sharper_with_attention")
+ATARI_CLAIMS = ("bonus_matches_paac", "du_best", "du_best_final", "beats_random",
+                "paddle_by_200k", "cd_best", "ball_earlier_with_attention",
+                "sharper_with_attention")
 THESIS_KEYS = {"atari": {"auc_ratio", "final_score", "slowdown_mean", "du_vs_dl"},
                "regression": set()}
 PRESETS_FILE = "presets.toml"  # shared override tables, written once (not a study)
