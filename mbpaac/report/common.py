@@ -42,7 +42,8 @@ def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_not
              f"- scale: **{scale}**",
              f"- runs found / expected: {done} / {len(runs)}",
              f"- steps per run: {steps_note}",
-             f"- machine: {', '.join(sorted(machines)) or platform.machine()}"
+             f"- {'machines' if len(machines) > 1 else 'machine'}: "  # "AMD EPYC, 2 CPUs"
+             f"{'; '.join(sorted(machines)) or platform.machine()}"
              + (f"; device: {', '.join(devices)}" if devices else "")]
     if SCALE_NOTE.get(scale):
         lines += ["", f"> **Warning.** {SCALE_NOTE[scale]}"]
