@@ -41,6 +41,27 @@ def test_bonus_ratios_decide_matches_paac_and_du_best():
     assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.UNTESTABLE
 
 
+def test_auc_claims_weigh_the_ratios_against_the_seed_noise():
+    auc = _auc([("Breakout", "DU", 0, 0.87), ("Breakout", "AL", 0, 0.84),
+                ("Breakout", "DL", 0, 0.95)])
+    matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
+    best = "6.4: DU has the best AUC ratio of the bonuses"
+    # PAAC's seeds differ by 0.10: 1 / 1.1 = 0.909 < DL's 0.95, so DL is within noise of 1
+    ev = C.Evidence(pd.DataFrame(), auc, auc_noise=0.10)
+    rows = C.check(["bonus_matches_paac", "du_best"], ev).set_index("claim")
+    assert rows.loc[matches.format("DU"), "verdict"] == C.NOT_SUPPORTED
+    assert rows.loc[matches.format("DL"), "verdict"] == C.UNTESTABLE
+    assert "seed noise 0.100" in rows.loc[matches.format("DL"), "evidence"]
+    assert rows.loc[best, "verdict"] == C.NOT_SUPPORTED                  # DL leads anyway
+    auc.loc[2, "auc_ratio_random_shifted"] = 0.5
+    rows = C.check(["du_best"], C.Evidence(pd.DataFrame(), auc, auc_noise=0.10))
+    assert rows["verdict"][0] == C.NOT_SUPPORTED and "a tie" in rows["evidence"][0]  # 0.87/0.84
+    rows = C.check(["du_best"], C.Evidence(pd.DataFrame(), auc, auc_noise=0.02))
+    assert rows["verdict"][0] == C.SUPPORTED                               # 1.036 > 1.02
+    rows = C.check(["du_best"], C.Evidence(pd.DataFrame(), auc))           # one PAAC seed
+    assert rows["verdict"][0] == C.SUPPORTED and "seed noise" not in rows["evidence"][0]
+
+
 def test_beats_random_needs_the_interval_above_the_random_score():
     done = pd.DataFrame({"name": ["a", "b", "c"], "variant": ["DU", "DL", "DU"],
                          "game": ["Breakout"] * 3})

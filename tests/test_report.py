@@ -153,6 +153,12 @@ def test_report_from_a_fabricated_tree_has_the_expected_cells(tmp_path):
     assert row["auc_ratio_random_shifted"].iloc[0] == pytest.approx(b1, rel=1e-3)
     p0, p1 = (2 + 20.7) / (1 + 20.7), (4 + 20.7) / (2 + 20.7)
     assert float(auc.loc["Pong", "DU"]) == pytest.approx((p0 + p1) / 2, rel=1e-3)
+    # seed noise: PAAC seed 1 (2.0) over seed 0 (1.0) on Pong, shifted by random -20.7;
+    # Breakout's first PAAC seed is below random, so it has no yardstick either
+    seeds = pd.read_csv(out.parent / "auc_paac_seeds.csv")
+    assert seeds["game"].tolist() == ["Pong"] and seeds["vs_seed"].tolist() == [0]
+    assert seeds["auc_ratio_random_shifted"].iloc[0] == pytest.approx(22.7 / 21.7, rel=1e-3)
+    assert "Pong seed 1 / seed 0 1.046" in text
     # an average "across games" over the one game that has a ratio is no average
     summary = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0)
     assert summary.loc["all games", "DU (ours)"] == "n/a (1 game)"
@@ -256,6 +262,19 @@ def test_guards_near_zero_denominator_one_game_one_run(tmp_path):
     (out.parent / "fig_timing.png").write_bytes(b"from an older build")
     build_report(st, "cpu", res, tmp_path / "reports")  # rebuilt whole: no stale figure
     assert not (out.parent / "fig_timing.png").exists()
+
+
+def test_seed_spread_is_the_largest_stray_from_one_either_way():
+    assert M.seed_spread(np.array([0.8, 1.1])) == pytest.approx(0.25)   # 1/0.8 - 1
+    assert M.seed_spread(np.array([1.2])) == pytest.approx(0.2)
+    assert np.isnan(M.seed_spread(np.array([]))) and np.isnan(M.seed_spread(np.array([-1.0])))
+
+
+def test_mean_diff_ci_is_welchs_interval():
+    d, lo, hi = M.mean_diff_ci([9.0, 10.0, 11.0, 10.0], [5.0, 6.0, 5.0, 6.0])
+    # se 0.5, Welch df 5.4, t(0.975, 5.4) = 2.514 (by hand, see test_claims)
+    assert (d, lo, hi) == pytest.approx((4.5, 4.5 - 1.257, 4.5 + 1.257), abs=2e-3)
+    assert np.isnan(M.mean_diff_ci([1.0], [2.0, 3.0])[1])
 
 
 def test_clearly_above_by_hand():

@@ -92,9 +92,28 @@ def _paac_above_random(run_dir: str, game: str) -> bool:
     return M.clearly_above(r.to_numpy(), RANDOM_SCORES.get(game, 0.0)) if len(r) else False
 
 
-def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, pd.DataFrame] | None:
+def _paac_seed_ratios(done, games, window) -> pd.DataFrame:
+    """The AUC ratio's yardstick of seed noise: each further PAAC seed's random-shifted AUC
+    over the first seed's, per game (one row per pair; empty with one PAAC seed a game)."""
+    rows = []
+    for game in games:
+        base = done[(done["game"] == game) & (done["variant"] == BASELINE)].sort_values("seed")
+        if len(base) < 2 or not _paac_above_random(base["dir"].iloc[0], game):
+            continue
+        b = _curve(base["dir"].iloc[0], window)
+        for _, r in base.iloc[1:].iterrows():
+            c = _curve(r["dir"], window)
+            if b is not None and c is not None:
+                rows.append({"game": game, "seed": r["seed"], "vs_seed": base["seed"].iloc[0],
+                             "auc_ratio_random_shifted": M.normalised_auc(
+                                 *c, *b, shift=RANDOM_SCORES.get(game, 0.0))})
+    return pd.DataFrame(rows, columns=["game", "seed", "vs_seed", "auc_ratio_random_shifted"])
+
+
+def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, ...] | None:
     """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed); a game
-    whose PAAC runs are not clearly above random gets no ratio (UNDEFINED)."""
+    whose PAAC runs are not clearly above random gets no ratio (UNDEFINED). Returns the shown
+    table, the summary, the per-run ratios and the PAAC seed-vs-seed ratios."""
     if BASELINE not in variants:
         return None
     rows = []
@@ -142,7 +161,8 @@ def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, pd
         summary[f"{v} (thesis)"] = [ref.get("all_games", {}).get(v, np.nan),
                                     ref.get("without_montezuma", {}).get(v, np.nan)]
     summary.index.name = "games"
-    return shown, summary, per.set_index(["game", "variant", "seed"])
+    return (shown, summary, per.set_index(["game", "variant", "seed"]),
+            _paac_seed_ratios(done, games, window))
 
 
 def _scores(done, runs, games, variants, thesis) -> pd.DataFrame:
@@ -515,7 +535,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                  f"![learning curves]({fig})", ""]
     aucs = _auc_tables(done, games, variants, window, thesis) if "auc" in sections else None
     if aucs:
-        table, summary, per_run = aucs
+        table, summary, per_run, seeds = aucs
         write_table(table, out / "auc_ratio_per_game.csv")
         write_table(per_run, out / "auc_per_run.csv")
         write_table(summary, out / "table_6_1_auc.csv")
@@ -529,6 +549,15 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                  f"\"{UNDEFINED}\": its ratio would divide by noise; an average over fewer "
                  "than two games is n/a.", "",
                  md_table(summary), "", "Per game:", "", md_table(table), ""]
+        if not seeds.empty:
+            write_table(seeds.set_index(["game", "seed"]), out / "auc_paac_seeds.csv")
+            text += ["Seed noise, the yardstick for the ratios above: the same ratio between "
+                     "two seeds of PAAC itself (no bonus), "
+                     + ", ".join(f"{r.game} seed {r.seed} / seed {r.vs_seed} "
+                                 f"{r.auc_ratio_random_shifted:.3f}"
+                                 for r in seeds.itertuples())
+                     + " (auc_paac_seeds.csv). A bonus's ratio closer to 1 than this says "
+                     "nothing about the bonus.", ""]
         fig, ax = plt.subplots(figsize=(6.5, 3.2))
         table.apply(pd.to_numeric, errors="coerce").plot.bar(ax=ax)
         ax.axhline(1.0, color="black", lw=0.8)
@@ -658,8 +687,12 @@ def _claims_section(names, done, pending, aucs, out) -> list[str]:
         except (OSError, ValueError):
             pass
     per_run = aucs[2].reset_index() if aucs else None
+    seeds = aucs[3] if aucs else None
+    noise = (None if seeds is None or seeds.empty else
+             M.seed_spread(seeds["auc_ratio_random_shifted"].to_numpy(float)))
     objects = _breakout_objects(done)
-    table = C.check(names, C.Evidence(done, per_run, objects, eval_returns, pending))
+    table = C.check(names, C.Evidence(done, per_run, objects, eval_returns, pending,
+                                      auc_noise=noise))
     write_table(table.set_index("claim"), out / "claims.csv")
     counts = table["verdict"].value_counts()
     return ["## The thesis's claims, checked", "",

@@ -9,7 +9,7 @@ res.*, dir); `pending` the same for the study's other runs (not COMPLETED yet: a
 over part of the grid says so); `auc` one row per (game, variant, seed) with
 `auc_ratio_random_shifted` and `paac_above_random` (NaN ratio = undefined); `objects` the
 Breakout object contrast per (run, step) with columns paddle, ball; `eval_returns` run name ->
-final evaluation returns.
+final evaluation returns; `auc_noise` the AUC ratio's seed noise (PAAC seed vs seed).
 """
 from __future__ import annotations
 
@@ -37,6 +37,9 @@ class Evidence:
     objects: pd.DataFrame | None = None
     eval_returns: dict = field(default_factory=dict)
     pending: pd.DataFrame | None = None
+    # seed noise of an AUC ratio: how far PAAC's own seeds' ratio strays from 1
+    # (metrics.seed_spread of the report's auc_paac_seeds.csv); None with one PAAC seed
+    auc_noise: float | None = None
 
 
 def _so_far(ev: Evidence, variants=None) -> str:
@@ -62,9 +65,20 @@ def _ratios(ev: Evidence) -> dict[str, np.ndarray]:
     return {v: g["auc_ratio_random_shifted"].to_numpy(float) for v, g in a.groupby("variant")}
 
 
+def _noise(ev: Evidence) -> float | None:
+    return None if ev.auc_noise is None or np.isnan(ev.auc_noise) else float(ev.auc_noise)
+
+
+def _noise_text(ev: Evidence) -> str:
+    n = _noise(ev)
+    return "" if n is None else f"; seed noise {n:.3f} (PAAC seed vs seed, auc_paac_seeds.csv)"
+
+
 def bonus_matches_paac(ev: Evidence) -> list[dict]:
-    """6.4: every bonus at least matches PAAC's AUC (Table 6.1: all ratios >= 1)."""
+    """6.4: every bonus at least matches PAAC's AUC (Table 6.1: all ratios >= 1). A ratio
+    below 1 by less than the seed noise (r > 1 / (1 + noise)) can't tell: not testable."""
     claim = "6.4: {v}'s AUC at least matches PAAC's (ratio >= 1)"
+    noise = _noise(ev)
     rows = []
     for v, r in _ratios(ev).items():
         if not len(r) or np.isnan(r).any():
@@ -72,9 +86,12 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
                              "returns are not clearly above random over the span"))
             continue
         spread = f" (seeds {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else " (one seed)"
-        text = f"ratio {r.mean():.3f}{spread}" + _so_far(ev, [v, "PAAC"])
+        text = f"ratio {r.mean():.3f}{spread}" + _noise_text(ev) + _so_far(ev, [v, "PAAC"])
         if len(r) > 1 and r.min() < 1 <= r.max():
             rows.append(_row(claim.format(v=v), UNTESTABLE, text + ": the seeds disagree"))
+        elif noise is not None and 1 / (1 + noise) < r.mean() < 1:
+            rows.append(_row(claim.format(v=v), UNTESTABLE, text + ": below 1 by less than "
+                             "the seed noise"))
         else:
             rows.append(_row(claim.format(v=v), SUPPORTED if r.mean() >= 1 else NOT_SUPPORTED,
                              text))
@@ -82,7 +99,8 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
 
 
 def du_best(ev: Evidence) -> list[dict]:
-    """6.4: DU has the best AUC ratio of the bonuses (Table 6.1: 1.111)."""
+    """6.4: DU has the best AUC ratio of the bonuses (Table 6.1: 1.111); a lead within the
+    seed noise (DU <= runner-up * (1 + noise)) is a tie."""
     claim = "6.4: DU has the best AUC ratio of the bonuses"
     ratios = _ratios(ev)
     if "DU" not in ratios or len(ratios) < 2:
@@ -93,7 +111,13 @@ def du_best(ev: Evidence) -> list[dict]:
     means = {v: float(r.mean()) for v, r in ratios.items()}
     best = max(means, key=means.get)
     text = ", ".join(f"{v} {m:.3f}" for v, m in sorted(means.items(), key=lambda x: -x[1]))
-    return [_row(claim, SUPPORTED if best == "DU" else NOT_SUPPORTED, text + _so_far(ev))]
+    text += _noise_text(ev)
+    runner_up = max(m for v, m in means.items() if v != "DU")
+    noise = _noise(ev)
+    tie = best == "DU" and noise is not None and means["DU"] <= runner_up * (1 + noise)
+    text += ": DU ahead by less than the seed noise, a tie" if tie else ""
+    return [_row(claim, SUPPORTED if best == "DU" and not tie else NOT_SUPPORTED,
+                 text + _so_far(ev))]
 
 
 def du_best_final(ev: Evidence) -> list[dict]:

@@ -191,6 +191,15 @@ def mean_diff_ci(a: np.ndarray, b: np.ndarray, confidence: float = 0.95) -> tupl
     return d, float(ci.low), float(ci.high)
 
 
+def seed_spread(ratios: np.ndarray) -> float:
+    """How far ratios between two runs of one method stray from 1, either way: the largest
+    max(r, 1/r) - 1 (nan for none, or a non-positive ratio)."""
+    r = np.asarray(ratios, float)
+    if not len(r) or (r <= 0).any():
+        return float("nan")
+    return float(np.max(np.maximum(r, 1 / r)) - 1)
+
+
 def normalised_score(score: float, random: float, reference: float) -> float:
     """(score - random) / (reference - random): 0 = random play, 1 = the reference (PAAC)."""
     if reference == random:
