@@ -91,6 +91,9 @@ def test_du_best_final_compares_best_runs_and_needs_the_gap_outside_the_noise():
     row = C.check(["du_best_final"], C.Evidence(done[done.variant == "DU"],
                                                  eval_returns=clear)).iloc[0]
     assert row["verdict"] == C.UNTESTABLE
+    one = {k: v[:1] for k, v in clear.items()}                # one episode each: no interval
+    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=one)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE and "nan" not in row["evidence"]
 
 
 def _objects(series):

@@ -143,10 +143,11 @@ def du_best_final(ev: Evidence) -> list[dict]:
         text = ", ".join(f"{v} {best[v][1].mean():.2f} ({len(best[v][1])} ep.)" for v in order)
         rival = order[1] if order[0] == "DU" else order[0]
         d, lo, hi = M.mean_diff_ci(best["DU"][1], best[rival][1])
-        text += f"; DU - {rival} = {d:+.2f} [95% CI {lo:+.2f}, {hi:+.2f}]"
+        text += f"; DU - {rival} = {d:+.2f}"
         if np.isnan(lo):
             rows.append(_row(claim, UNTESTABLE, text + ": too few episodes for an interval"))
             continue
+        text += f" [95% CI {lo:+.2f}, {hi:+.2f}]"
         win = order[0] == "DU" and lo > 0
         text += "" if win or order[0] != "DU" else ": DU ahead within noise"
         rows.append(_row(claim, SUPPORTED if win else NOT_SUPPORTED, text + _so_far(ev)))
