@@ -130,19 +130,19 @@ def du_best_final(ev: Evidence) -> list[dict]:
                      "no COMPLETED runs" + _so_far(ev))]
     for game, g in ev.done.groupby("game"):
         claim = f"6.4: DU's final score is the best of all methods on {game} (Table 6.2)"
-        best = {}                                   # variant -> (run, returns) of its best run
+        best = {}                                   # variant -> returns of its best run
         for _, r in g.iterrows():
             x = np.asarray(ev.eval_returns.get(r["name"], []), float)
-            if len(x) and (r["variant"] not in best or x.mean() > best[r["variant"]][1].mean()):
-                best[r["variant"]] = (r["name"], x)
+            if len(x) and (r["variant"] not in best or x.mean() > best[r["variant"]].mean()):
+                best[r["variant"]] = x
         if "DU" not in best or len(best) < 2:
             rows.append(_row(claim, UNTESTABLE, "needs DU and another method with final "
                              "evaluations" + _so_far(ev)))
             continue
-        order = sorted(best, key=lambda v: -best[v][1].mean())
-        text = ", ".join(f"{v} {best[v][1].mean():.2f} ({len(best[v][1])} ep.)" for v in order)
+        order = sorted(best, key=lambda v: -best[v].mean())
+        text = ", ".join(f"{v} {best[v].mean():.2f} ({len(best[v])} ep.)" for v in order)
         rival = order[1] if order[0] == "DU" else order[0]
-        d, lo, hi = M.mean_diff_ci(best["DU"][1], best[rival][1])
+        d, lo, hi = M.mean_diff_ci(best["DU"], best[rival])
         text += f"; DU - {rival} = {d:+.2f}"
         if np.isnan(lo):
             rows.append(_row(claim, UNTESTABLE, text + ": too few episodes for an interval"))

@@ -180,7 +180,8 @@ def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float,
     return m, float(lo), float(hi)
 
 
-def mean_diff_ci(a: np.ndarray, b: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+def mean_diff_ci(a: np.ndarray, b: np.ndarray,
+                 confidence: float = 0.95) -> tuple[float, float, float]:
     """mean(a) - mean(b) and its Welch t-interval (unequal variances; nan bounds below two
     values a side)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
