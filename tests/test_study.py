@@ -459,8 +459,8 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
     from mbpaac.machine import cpu_model
     from mbpaac.study.cli import measured_rates
 
-    def timing_run(name, cpu, sps):
-        d = tmp_path / "timing" / "cpu" / name
+    def timing_run(name, cpu, sps, study="timing"):
+        d = tmp_path / study / "cpu" / name
         d.mkdir(parents=True)
         (d / "config.json").write_text(json.dumps({"bonus": "du", "device": "auto"}))
         (d / "metrics.json").write_text(json.dumps({"perf/sps": {"values": [sps] * 4}}))
@@ -473,6 +473,11 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
     rates, source = measured_rates(tmp_path)
     assert rates["du"] == pytest.approx(50.0)
     assert "measured on Some Other CPU" in source and f"this machine: {here}" in source
+    timing_run("Breakout-DU-s9", "Some Other CPU", 30.0, study="some_study")
+    assert measured_rates(tmp_path)[0]["du"] == pytest.approx(50.0)  # another CPU's: no
+    timing_run("Breakout-DU-s0", here, 150.0, study="some_study")
+    rates, source = measured_rates(tmp_path)  # this CPU's study run beats another's timing
+    assert rates["du"] == pytest.approx(150.0) and "du: this CPU's study runs" in source
 
     mine = timing_run("DU-here", here, 200.0)
     os.utime(mine / "run.json", (1, 1))  # older than the other CPU's run, still preferred

@@ -16,15 +16,45 @@ FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
                 "icm": 434, "rnd": 465, "disagreement": 474}
 
 
+def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
+    """(bonus, agent steps/s, CPU) of a COMPLETED run: the harmonic mean of its logged rates
+    after start-up and the DDM warm-up; None for a run that can't tell."""
+    import json
+
+    from mbpaac.study.status import run_status
+
+    if run_status(d)[0] != "COMPLETED":
+        return None
+    try:
+        cfg = json.loads((d / "config.json").read_text())
+        run = json.loads((d / "run.json").read_text())
+        sps = json.loads((d / "metrics.json").read_text())["perf/sps"]["values"]
+    except (OSError, ValueError, KeyError):
+        return None
+    if str(cfg.get("device", "auto")) not in ("auto", device) or len(sps) < 3:
+        return None
+    steady = sps[len(sps) // 2:]
+    rate = len(steady) / sum(1.0 / v for v in steady)  # equal-step windows: hmean
+    return cfg["bonus"], rate, str((run.get("host") or {}).get("cpu") or "an unrecorded CPU")
+
+
+def _host_cpu(d: Path) -> str | None:
+    import json
+    try:
+        return (json.loads((d / "run.json").read_text()).get("host") or {}).get("cpu")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float], str]:
     """bonus -> agent steps/s and where they came from: the device-check JSON for `device`
-    (for the CPU, only one taken on this CPU), else the COMPLETED timing runs (total steps over total time; per bonus a run on
-    this machine's CPU before a newer one on another CPU: a bf16 CPU trains the DDM ~4x
-    faster), else the fallback constants. Reads JSON only (no torch)."""
+    (for the CPU, only one taken on this CPU), else the COMPLETED timing runs (per bonus a
+    run on this machine's CPU before a newer one on another CPU: a bf16 CPU trains the DDM
+    ~4x faster), where those are from another CPU the cpu/paper runs of any study on this
+    one, else the fallback constants. Reads JSON only (no torch)."""
     import json
 
     from mbpaac.machine import cpu_model
-    from mbpaac.study.status import run_status
 
     here = cpu_model()
     check = Path(results) / "device_check" / f"{device}.json"
@@ -35,33 +65,35 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
                 return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
         except (OSError, ValueError, KeyError, TypeError):
             pass
-    best: dict[str, tuple[tuple[bool, float], float, str]] = {}  # bonus -> (rank, sps, cpu)
+    # bonus -> (rank, sps, cpu, from a timing run); rank: this CPU, then timing, then newest
+    best: dict[str, tuple[tuple, float, str, bool]] = {}
+
+    def consider(d: Path, timing: bool) -> None:
+        got = _steady_rate(d, device)
+        if got is not None:
+            bonus, rate, cpu = got
+            rank = (cpu == here, timing, (d / "run.json").stat().st_mtime)
+            if bonus not in best or rank > best[bonus][0]:
+                best[bonus] = (rank, rate, cpu, timing)
+
     for scale in ("cpu", "paper", "smoke"):
         for d in sorted((Path(results) / "timing" / scale).glob("*")):
-            if run_status(d)[0] != "COMPLETED":
-                continue
-            try:
-                cfg = json.loads((d / "config.json").read_text())
-                sps = json.loads((d / "metrics.json").read_text())["perf/sps"]["values"]
-                run = json.loads((d / "run.json").read_text())
-            except (OSError, ValueError, KeyError):
-                continue
-            if str(cfg.get("device", "auto")) not in ("auto", device) or len(sps) < 3:
-                continue
-            steady = sps[len(sps) // 2:]  # after start-up and the DDM warm-up
-            rate = len(steady) / sum(1.0 / v for v in steady)  # equal-step windows: hmean
-            cpu = str((run.get("host") or {}).get("cpu") or "an unrecorded CPU")
-            rank = (cpu == here, (d / "run.json").stat().st_mtime)
-            if cfg["bonus"] not in best or rank > best[cfg["bonus"]][0]:
-                best[cfg["bonus"]] = (rank, rate, cpu)
-        if best:
-            rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _) in best.items()}}
-            missing = sorted(set(FALLBACK_SPS) - set(best))
-            cpus = sorted({c for *_, c in best.values()})
-            where = f", measured on {', '.join(cpus)}" + (
-                "" if cpus == [here] else f" (this machine: {here}; its rates may differ)")
-            return rates, f"{Path(results) / 'timing' / scale}{where}" + (
-                f" (built-in figures for {', '.join(missing)})" if missing else "")
+            consider(d, timing=True)
+        if not best:
+            continue
+        if any(cpu != here for _, _, cpu, _ in best.values()):  # this CPU's study runs
+            for d in sorted(p for sc in ("cpu", "paper") for p in Path(results).glob(f"*/{sc}/*")):
+                if d.parent.parent.name != "timing" and _host_cpu(d) == here:
+                    consider(d, timing=False)
+        rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _, _) in best.items()}}
+        missing = sorted(set(FALLBACK_SPS) - set(best))
+        cpus = sorted({c for _, _, c, _ in best.values()})
+        studies = sorted(k for k, (_, _, _, t) in best.items() if not t)
+        where = f", measured on {', '.join(cpus)}" + (
+            "" if cpus == [here] else f" (this machine: {here}; its rates may differ)")
+        return rates, f"{Path(results) / 'timing' / scale}{where}" + (
+            f" ({', '.join(studies)}: this CPU's study runs)" if studies else "") + (
+            f" (built-in figures for {', '.join(missing)})" if missing else "")
     return dict(FALLBACK_SPS), "built-in December timing figures (no timing results found)"
 
 
