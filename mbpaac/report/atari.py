@@ -223,7 +223,8 @@ def _aggregates(done, games, variants, seed=0):
         row = {"variant": v, "games": len(scores), "runs": n_runs}
         for name in M.AGGREGATES:
             if len(scores) < 2 or n_runs < 2:  # an aggregate of one is no aggregate
-                row[name] = f"n/a ({len(scores)} game, {n_runs} run)"
+                row[name] = (f"n/a ({len(scores)} game{'s' * (len(scores) != 1)}, "
+                             f"{n_runs} run{'s' * (n_runs != 1)})")
                 continue
             m, lo, hi = M.aggregate_with_ci(scores, name, seed=seed)
             row[name] = f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"
