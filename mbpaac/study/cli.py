@@ -65,8 +65,8 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
                 return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
         except (OSError, ValueError, KeyError, TypeError):
             pass
-    # bonus -> (rank, sps, cpu, from a timing run); rank: this CPU, then timing, then newest
-    best: dict[str, tuple[tuple, float, str, bool]] = {}
+    # bonus -> (rank, sps, cpu); rank: (this CPU, a timing run, newest)
+    best: dict[str, tuple[tuple, float, str]] = {}
 
     def consider(d: Path, timing: bool) -> None:
         got = _steady_rate(d, device)
@@ -74,21 +74,21 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
             bonus, rate, cpu = got
             rank = (cpu == here, timing, (d / "run.json").stat().st_mtime)
             if bonus not in best or rank > best[bonus][0]:
-                best[bonus] = (rank, rate, cpu, timing)
+                best[bonus] = (rank, rate, cpu)
 
     for scale in ("cpu", "paper", "smoke"):
         for d in sorted((Path(results) / "timing" / scale).glob("*")):
             consider(d, timing=True)
         if not best:
             continue
-        if any(cpu != here for _, _, cpu, _ in best.values()):  # this CPU's study runs
+        if any(cpu != here for _, _, cpu in best.values()):  # this CPU's study runs
             for d in sorted(p for sc in ("cpu", "paper") for p in Path(results).glob(f"*/{sc}/*")):
                 if d.parent.parent.name != "timing" and _host_cpu(d) == here:
                     consider(d, timing=False)
-        rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _, _) in best.items()}}
+        rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _) in best.items()}}
         missing = sorted(set(FALLBACK_SPS) - set(best))
-        cpus = sorted({c for _, _, c, _ in best.values()})
-        studies = sorted(k for k, (_, _, _, t) in best.items() if not t)
+        cpus = sorted({c for _, _, c in best.values()})
+        studies = sorted(k for k, (rank, _, _) in best.items() if not rank[1])
         where = f", measured on {', '.join(cpus)}" + (
             "" if cpus == [here] else f" (this machine: {here}; its rates may differ)")
         return rates, f"{Path(results) / 'timing' / scale}{where}" + (
