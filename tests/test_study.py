@@ -472,12 +472,12 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
     timing_run("DU-other", "Some Other CPU", 50.0)
     rates, source = measured_rates(tmp_path)
     assert rates["du"] == pytest.approx(50.0)
-    assert "measured on Some Other CPU" in source and f"this machine: {here}" in source
+    assert "du measured on Some Other CPU" in source and f"not this machine's {here}" in source
     timing_run("Breakout-DU-s9", "Some Other CPU", 30.0, study="some_study")
     assert measured_rates(tmp_path)[0]["du"] == pytest.approx(50.0)  # another CPU's: no
     timing_run("Breakout-DU-s0", here, 150.0, study="some_study")
     rates, source = measured_rates(tmp_path)  # this CPU's study run beats another's timing
-    assert rates["du"] == pytest.approx(150.0) and "du: this CPU's study runs" in source
+    assert rates["du"] == pytest.approx(150.0) and "du from this CPU's study runs" in source
 
     mine = timing_run("DU-here", here, 200.0)
     os.utime(mine / "run.json", (1, 1))  # older than the other CPU's run, still preferred

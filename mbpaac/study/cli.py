@@ -87,13 +87,15 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
                     consider(d, timing=False)
         rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _) in best.items()}}
         missing = sorted(set(FALLBACK_SPS) - set(best))
-        cpus = sorted({c for _, _, c in best.values()})
-        studies = sorted(k for k, (rank, _, _) in best.items() if not rank[1])
-        where = f", measured on {', '.join(cpus)}" + (
-            "" if cpus == [here] else f" (this machine: {here}; its rates may differ)")
-        return rates, f"{Path(results) / 'timing' / scale}{where}" + (
-            f" ({', '.join(studies)}: this CPU's study runs)" if studies else "") + (
-            f" (built-in figures for {', '.join(missing)})" if missing else "")
+        groups: dict[tuple[bool, str], list[str]] = {}  # (timing run, cpu) -> bonuses
+        for k, (rank, _, c) in sorted(best.items()):
+            groups.setdefault((rank[1], c), []).append(k)
+        parts = [f"{', '.join(ks)} " + (f"measured on {c}" + ("" if c == here else
+                 f" (not this machine's {here}: its rates may differ)") if timing
+                 else "from this CPU's study runs") for (timing, c), ks in
+                 sorted(groups.items(), key=lambda g: (not g[0][0], g[0][1]))]
+        return rates, f"{Path(results) / 'timing' / scale}: {'; '.join(parts)}" + (
+            f"; built-in figures for {', '.join(missing)}" if missing else "")
     return dict(FALLBACK_SPS), "built-in December timing figures (no timing results found)"
 
 
