@@ -321,6 +321,41 @@ def test_unknown_report_and_thesis_keys_are_refused(tmp_path, extra, key):
     assert e.value.key == key
 
 
+def test_probability_of_improvement_of_two_runs_a_side_has_no_interval(tmp_path):
+    """Two runs against two: P(DU > PAAC) = 1 by hand, but its bootstrap 'interval' would be
+    [1, 1] (resampling two values): the report gives the point alone and says why."""
+    import pandas as pd
+
+    study = """
+    title = "two seeds"
+    experiment = "atari"
+    [grid]
+    bonus = [ { label = "PAAC", bonus = "none" }, { label = "DU", bonus = "du" } ]
+    seed = [0, 1]
+    [scales.cpu]
+    overrides = { total_steps = 1000 }
+    """
+    p = tmp_path / "two.toml"
+    p.write_text(textwrap.dedent(study))
+    st = load_study(str(p))
+    res = tmp_path / "results"
+    steps = list(range(100, 1001, 100))
+    for spec in expand(st, "cpu"):
+        d = res / st.name / "cpu" / spec.dirname
+        d.mkdir(parents=True)
+        final = {"PAAC": 5.0, "DU": 8.0}[spec.labels["bonus"]] + spec.config["seed"]
+        vals = [final * (i + 1) / 10 for i in range(10)]
+        (d / "config.json").write_text(json.dumps(spec.config))
+        (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
+            "eval_mean": final, "steps": 1000, "device": "cpu"}}))
+        (d / "metrics.json").write_text(json.dumps({"episode/return": {
+            "values": vals, "steps": steps, "timestamps": [""] * 10}}))
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
+    assert poi.loc["DU", "P(bonus > PAAC)"] == "1.00 (no interval: 2 runs of a side on a game)"
+    assert poi.loc["DU", "runs"] == "2 vs 2"
+
+
 def test_probability_of_improvement_by_hand():
     assert M.prob_greater([1.0, 3.0], [2.0, 2.0]) == 0.5      # 2 of 4 pairs
     assert M.prob_greater([2.0], [2.0]) == 0.5                # a tie counts half

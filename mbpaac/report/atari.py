@@ -240,9 +240,11 @@ def _aggregates(done, games, variants, seed=0):
             continue
         m, lo, hi = M.probability_of_improvement({g: raw[g] for g in both},
                                                  {g: paac_raw[g] for g in both}, seed=seed)
-        poi.append({"variant": v, "P(bonus > PAAC)": f"{m:.2f}" + (
-            f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) else ""), "games": len(both),
-            "runs": f"{nx} vs {ny}"})
+        fewest = min(len(d[g]) for g in both for d in (raw, paac_raw))
+        poi.append({"variant": v, "P(bonus > PAAC)": f"{m:.2f}" + (  # as the curves' bands:
+            f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) and fewest >= 3 else  # from 3 runs on
+            f" (no interval: {fewest} runs of a side on a game)" if fewest < 3 else ""),
+            "games": len(both), "runs": f"{nx} vs {ny}"})
     if not rows:
         return None
     return (pd.DataFrame(rows).set_index("variant"),
@@ -588,7 +590,9 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
             text += ["Probability of improvement over PAAC: the chance that a run of the bonus "
                      "scores higher than a run of PAAC on the same game (ties count half), "
                      "averaged over games, with a 95% stratified bootstrap interval; 0.5 = no "
-                     "difference. Needs two runs of each side.", "", md_table(poi), ""]
+                     "difference. Needs two runs of each side, and for the interval (as the "
+                     "curves' bands) three of each side per game: a bootstrap of two runs is "
+                     "no interval.", "", md_table(poi), ""]
         fig = _performance_profiles(norm, out)
         if fig:
             text += ["Performance profiles: the fraction of runs whose normalised score "
