@@ -222,35 +222,42 @@ def test_report_and_study_list_show_import_neither_torch_nor_the_ale(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
 
 
-def test_guards_near_zero_denominator_one_game_one_run(tmp_path):
-    """PAAC noisy around the random score: no AUC ratio; one game and one run: no IQM."""
-    import pandas as pd
-
-    study = """
-    title = "one game"
+def _paac_vs_du_study(tmp_path, seeds, curve):
+    """A one-game PAAC-vs-DU study with fake COMPLETED runs under tmp_path/results:
+    curve(label, seed) -> the 10 episode returns at steps 100..1000 (the last is also the
+    final evaluation). -> (study, results dir)."""
+    study = f"""
+    title = "paac vs du"
     experiment = "atari"
     [grid]
-    bonus = [ { label = "PAAC", bonus = "none" }, { label = "DU", bonus = "du" } ]
-    seed = [0]
+    bonus = [ {{ label = "PAAC", bonus = "none" }}, {{ label = "DU", bonus = "du" }} ]
+    seed = {list(seeds)}
     [scales.cpu]
-    overrides = { total_steps = 1000 }
+    overrides = {{ total_steps = 1000 }}
     """
-    p = tmp_path / "one.toml"
+    p = tmp_path / "paac_vs_du.toml"
     p.write_text(textwrap.dedent(study))
     st = load_study(str(p))
     res = tmp_path / "results"
-    steps = list(range(100, 1001, 100))
     for spec in expand(st, "cpu"):
         d = res / st.name / "cpu" / spec.dirname
         d.mkdir(parents=True)
-        # PAAC: 1.7 +- 1 (random level, within noise); DU: 5
-        vals = ([1.7 + (-1) ** i for i in range(10)] if spec.labels["bonus"] == "PAAC"
-                else [5.0] * 10)
+        vals = curve(spec.labels["bonus"], spec.config["seed"])
         (d / "config.json").write_text(json.dumps(spec.config))
         (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
             "eval_mean": vals[-1], "steps": 1000, "device": "cpu"}}))
         (d / "metrics.json").write_text(json.dumps({"episode/return": {
-            "values": vals, "steps": steps, "timestamps": [""] * 10}}))
+            "values": vals, "steps": list(range(100, 1001, 100)), "timestamps": [""] * 10}}))
+    return st, res
+
+
+def test_guards_near_zero_denominator_one_game_one_run(tmp_path):
+    """PAAC noisy around the random score: no AUC ratio; one game and one run: no IQM."""
+    import pandas as pd
+
+    # PAAC: 1.7 +- 1 (random level, within noise); DU: 5
+    st, res = _paac_vs_du_study(tmp_path, [0], lambda label, seed: (
+        [1.7 + (-1) ** i for i in range(10)] if label == "PAAC" else [5.0] * 10))
     out = build_report(st, "cpu", res, tmp_path / "reports")
     auc = pd.read_csv(out.parent / "auc_ratio_per_game.csv", index_col=0)
     assert auc.loc["Breakout", "DU"] == "undefined (PAAC at random level)"
@@ -326,30 +333,9 @@ def test_probability_of_improvement_of_two_runs_a_side_has_no_interval(tmp_path)
     [1, 1] (resampling two values): the report gives the point alone and says why."""
     import pandas as pd
 
-    study = """
-    title = "two seeds"
-    experiment = "atari"
-    [grid]
-    bonus = [ { label = "PAAC", bonus = "none" }, { label = "DU", bonus = "du" } ]
-    seed = [0, 1]
-    [scales.cpu]
-    overrides = { total_steps = 1000 }
-    """
-    p = tmp_path / "two.toml"
-    p.write_text(textwrap.dedent(study))
-    st = load_study(str(p))
-    res = tmp_path / "results"
-    steps = list(range(100, 1001, 100))
-    for spec in expand(st, "cpu"):
-        d = res / st.name / "cpu" / spec.dirname
-        d.mkdir(parents=True)
-        final = {"PAAC": 5.0, "DU": 8.0}[spec.labels["bonus"]] + spec.config["seed"]
-        vals = [final * (i + 1) / 10 for i in range(10)]
-        (d / "config.json").write_text(json.dumps(spec.config))
-        (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
-            "eval_mean": final, "steps": 1000, "device": "cpu"}}))
-        (d / "metrics.json").write_text(json.dumps({"episode/return": {
-            "values": vals, "steps": steps, "timestamps": [""] * 10}}))
+    finals = {"PAAC": 5.0, "DU": 8.0}
+    st, res = _paac_vs_du_study(tmp_path, [0, 1], lambda label, seed: [
+        (finals[label] + seed) * (i + 1) / 10 for i in range(10)])
     out = build_report(st, "cpu", res, tmp_path / "reports")
     poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
     assert poi.loc["DU", "P(bonus > PAAC)"] == "1.00 (no interval: 2 runs of a side on a game)"
