@@ -90,10 +90,15 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
         groups: dict[tuple[bool, str], list[str]] = {}  # (timing run, cpu) -> bonuses
         for k, (rank, _, c) in sorted(best.items()):
             groups.setdefault((rank[1], c), []).append(k)
-        parts = [f"{', '.join(ks)} " + (f"measured on {c}" + ("" if c == here else
-                 f" (not this machine's {here}: its rates may differ)") if timing
-                 else "from this CPU's study runs") for (timing, c), ks in
-                 sorted(groups.items(), key=lambda g: (not g[0][0], g[0][1]))]
+        parts = []  # timing runs first, then this CPU's study runs
+        for (timing, c), ks in sorted(groups.items(), key=lambda g: (not g[0][0], g[0][1])):
+            if not timing:
+                parts.append(f"{', '.join(ks)} from this CPU's study runs")
+            elif c == here:
+                parts.append(f"{', '.join(ks)} measured on {c}")
+            else:
+                parts.append(f"{', '.join(ks)} measured on {c} "
+                             f"(not this machine's {here}: its rates may differ)")
         return rates, f"{Path(results) / 'timing' / scale}: {'; '.join(parts)}" + (
             f"; built-in figures for {', '.join(missing)}" if missing else "")
     return dict(FALLBACK_SPS), "built-in December timing figures (no timing results found)"
