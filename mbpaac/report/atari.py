@@ -241,11 +241,10 @@ def _aggregates(done, games, variants, seed=0):
         m, lo, hi = M.probability_of_improvement({g: raw[g] for g in both},
                                                  {g: paac_raw[g] for g in both}, seed=seed)
         fewest = min(len(d[g]) for g in both for d in (raw, paac_raw))
-        poi.append({"variant": v, "P(bonus > PAAC)": f"{m:.2f}" + (  # as the curves' bands:
-            f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) and fewest >= 3 else  # from 3 runs on
-            f" (no interval: {fewest} run{'s' * (fewest != 1)} of a side on a game)"
-            if fewest < 3 else ""),
-            "games": len(both), "runs": f"{nx} vs {ny}"})
+        interval = (f" [{lo:.2f}, {hi:.2f}]" if fewest >= 3 else  # as the curves' bands
+                    f" (no interval: {fewest} run{'s' * (fewest != 1)} of a side on a game)")
+        poi.append({"variant": v, "P(bonus > PAAC)": f"{m:.2f}{interval}",
+                    "games": len(both), "runs": f"{nx} vs {ny}"})
     if not rows:
         return None
     return (pd.DataFrame(rows).set_index("variant"),
