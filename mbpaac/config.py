@@ -34,6 +34,9 @@ class Key:
     # did before the key existed: at that value it stays out of the run key (older runs keep
     # their identity). Keys that change what a run computes have no neutral value.
     neutral: Any = _NONE
+    # A key that computes nothing in some runs (the DDM's init in a run without the DDM):
+    # `inert(cfg)` true leaves it out of that run's key, so such runs keep their identity.
+    inert: Any = None
 
 
 # Short names of the thesis's five games -> ALE ROM ids (any other ALE ROM id works too).
@@ -78,7 +81,11 @@ SCHEMA: dict[str, Key] = {
                 ("torch", "orthogonal")),
     "t_max": Key(5, "rollout length per update [steps per env]"),
     "gamma": Key(0.99, "discount factor"),
-    "lr": Key(0.0224, "RMSProp initial learning rate, annealed linearly to 0 over total_steps"),
+    "lr": Key(0.0224, "RMSProp initial learning rate, annealed linearly to 0 over "
+              "lr_annealing_steps"),
+    "lr_annealing_steps": Key(0, "agent steps over which lr falls linearly to 0 (0 = "
+                              "total_steps; the thesis code: 80M in every run, Pong's 40M "
+                              "ones included)", neutral=0),
     "optimizer": Key("rmsprop_tf", "policy optimiser: rmsprop_tf = TensorFlow's RMSProp as Appendix "
                      "B names it (mean square starts at 1, eps inside the sqrt); rmsprop_torch = "
                      "torch.optim.RMSprop (eps outside, starts at 0)", OPTIMIZERS),
@@ -110,6 +117,10 @@ SCHEMA: dict[str, Key] = {
     "extrinsic": Key(True, "learn from the game reward (False: intrinsic reward only, 6.4.3)"),
     "ae_arch": Key("cd", "autoencoder architecture", AE_ARCHS),
     "latent_dim": Key(256, "autoencoder latent size |z|"),
+    "ddm_init": Key("keras", "autoencoder init: keras = glorot_uniform weights and zero biases "
+                    "on every AE layer (the code's Keras-1 layers); torch = torch's defaults. "
+                    "The TPM always gets U(+-1/sqrt(fan_in)) weights and biases (the code's "
+                    "`fc`, torch's default)", ("keras", "torch"), inert=lambda c: not uses_ddm(c)),
     "attention_loss": Key(True, "difference-based attention loss (eq. 4.1); False = plain MSE"),
     "attention_mu": Key(4.0, "attention weight mu: unchanged pixels mu, changed 2*mu"),
     "attention_signed": Key(False, "thesis-code variant: factor 2*(ceil(x_{t+1} - x_t) + 1), "
@@ -171,7 +182,7 @@ _RANGES = (("gamma", 0.0, 1.0, "["), ("lr", 0.0, None, "("), ("ddm_lr", 0.0, Non
            ("rnd_update_fraction", 0.0, 1.0, "("), ("rnd_gamma", 0.0, 1.0, "["),
            ("disagreement_lr", 0.0, None, "("))
 _NONNEG_INT = ("noop_max", "env_threads", "torch_threads", "eval_episodes", "eval_every",
-               "ddm_warmup",
+               "ddm_warmup", "lr_annealing_steps",
                "beta_horizon", "seed")
 
 
@@ -270,6 +281,11 @@ def validate(cfg: dict) -> None:
         raise ConfigError("device", f"{dev!r}; allowed: auto, cpu, cuda, cuda:N")
 
 
+def uses_ddm(cfg: dict) -> bool:
+    """Whether the run trains the deep dynamics model (a DDM bonus or a mix of them)."""
+    return cfg["bonus"] == "mix" or cfg["bonus"] in DDM_BONUSES
+
+
 def mix_parts(cfg: dict) -> dict[str, float]:
     """{DDM bonus: weight} a run sums: bonus_mix's parts for bonus = "mix", else {bonus: 1}."""
     if cfg["bonus"] != "mix":
@@ -311,12 +327,18 @@ RUNTIME_KEYS = ("torch_threads", "env_threads", "checkpoint_every")
 
 def run_key(cfg: dict) -> str:
     """A stable 10-hex-digit hash of a full resolved config (same across processes),
-    RUNTIME_KEYS and keys at their neutral value excluded."""
+    RUNTIME_KEYS, keys at their neutral value and keys inert in this run excluded."""
     import hashlib
     import json
 
-    blob = json.dumps({k: cfg[k] for k in sorted(cfg) if k not in RUNTIME_KEYS
-                       and not (k in SCHEMA and SCHEMA[k].neutral is not _NONE
-                                and cfg[k] == SCHEMA[k].neutral)},
-                      sort_keys=True, default=str)
+    def counts(k: str) -> bool:
+        spec = SCHEMA.get(k)
+        if k in RUNTIME_KEYS:
+            return False
+        if spec is None:
+            return True
+        return not ((spec.neutral is not _NONE and cfg[k] == spec.neutral)
+                    or (spec.inert is not None and spec.inert(cfg)))
+
+    blob = json.dumps({k: cfg[k] for k in sorted(cfg) if counts(k)}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:10]

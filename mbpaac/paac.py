@@ -49,9 +49,9 @@ def paac_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor,
     return policy_loss + value_loss, parts
 
 
-def linear_lr(step: int, lr0: float, total_steps: int) -> float:
-    """Learning rate annealed linearly from lr0 at step 0 to 0 at total_steps."""
-    return lr0 * max(0.0, 1.0 - step / total_steps)
+def linear_lr(step: int, lr0: float, horizon: int) -> float:
+    """Learning rate annealed linearly from lr0 at step 0 to 0 at `horizon` agent steps."""
+    return lr0 * max(0.0, 1.0 - step / horizon)
 
 
 class PAAC:
@@ -73,7 +73,8 @@ class PAAC:
                step: int) -> dict[str, float]:
         """obs (T,N,4,84,84) uint8, actions (T,N), returns (T,N) -> logged scalars."""
         T, N = actions.shape
-        lr = linear_lr(step, self.cfg["lr"], self.cfg["total_steps"])
+        lr = linear_lr(step, self.cfg["lr"],
+                       self.cfg["lr_annealing_steps"] or self.cfg["total_steps"])
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         logits, values = self.net(obs.reshape(T * N, *obs.shape[2:]))

@@ -6,6 +6,7 @@ import torch
 from mbpaac import config as C
 from mbpaac.ddm import bonuses as B
 from mbpaac.ddm.attention import attention_weights, reconstruction_loss
+from mbpaac.ddm.autoencoders import AutoEncoder, keras_init_
 from mbpaac.registry import AUTOENCODERS
 from mbpaac.ddm.model import CuriosityModel, Transitions
 from mbpaac.ddm.replay import FrameReplay
@@ -74,6 +75,97 @@ def test_vcd_loss_has_no_attention_and_its_al_term_is_the_reconstruction():
     x_hat = ae.reconstruct(x)
     manual = -(x * x_hat.log() + (1 - x) * (1 - x_hat).log()).flatten(1).sum(1)
     assert torch.allclose(ae.bonus_loss(x_hat, x, x_next), manual, rtol=1e-4)
+
+
+def test_vcd_al_scores_the_reconstruction_of_a_sampled_z():
+    torch.manual_seed(0)
+    ae = AUTOENCODERS["vcd"](16)
+    x = torch.rand(3, 1, 84, 84)
+    torch.manual_seed(5)
+    z, x_hat = ae.encode_for_bonus(x)
+    torch.manual_seed(5)
+    h = ae.fc(ae.conv(x))
+    mean, logvar = ae.mean(h), ae.logvar(h)
+    eps = torch.randn_like(mean)   # the same draw: z = z_mean + exp(logvar / 2) * eps
+    assert torch.allclose(z, mean)                       # the TPM and DL/DU/BDU get z_mean
+    assert torch.allclose(x_hat, ae.decode(mean + torch.exp(0.5 * logvar) * eps), atol=1e-6)
+    assert not torch.allclose(x_hat, ae.reconstruct(x))  # not decode(z_mean)
+    # a deterministic AE scores decode(encode(x))
+    cd = AUTOENCODERS["cd"](16)
+    z_cd, xh_cd = cd.encode_for_bonus(x)
+    assert torch.equal(z_cd, cd.encode(x)) and torch.equal(xh_cd, cd.reconstruct(x))
+
+
+def test_keras_init_by_hand():
+    torch.manual_seed(0)
+    cd = keras_init_(AUTOENCODERS["cd"](256))
+    # glorot_uniform: sqrt(6 / (fan_in + fan_out)), fans = channels x 6 x 6
+    first, last = cd.conv[0], cd.deconv[-1]
+    for layer, fans in ((first, 36 + 64 * 36), (last, 64 * 36 + 36), (cd.fc[0], 6400 + 256),
+                        (cd.deconv[0], 2 * 64 * 36)):
+        bound = (6 / fans) ** 0.5
+        w = layer.weight.abs().max().item()
+        assert 0.9 * bound < w <= bound, (layer, w, bound)
+        assert layer.bias.abs().max().item() == 0.0
+    assert (6 / 2340) ** 0.5 == pytest.approx(0.0506, abs=1e-4)   # SPEC: CD's first conv
+    # torch's default for the same conv: U(+-1/sqrt(36)) = U(+-0.167), biases too
+    torch.manual_seed(0)
+    plain = AUTOENCODERS["cd"](256).conv[0]
+    assert 0.15 < plain.weight.abs().max().item() <= 1 / 6 and plain.bias.abs().max() > 0
+
+
+@pytest.mark.parametrize("init", ["keras", "torch"])
+def test_ddm_init_reaches_every_ae_layer_and_leaves_the_tpm_as_the_code(init):
+    cfg = C.resolve(dict(bonus="du", ae_arch="vcd", latent_dim=16, device="cpu",
+                         ddm_init=init, tpm_width=64))
+    torch.manual_seed(0)
+    model = CuriosityModel(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
+    layers = [m for m in model.ae.modules()
+              if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d, torch.nn.ConvTranspose2d))]
+    assert len(layers) == 10  # 3 convs, fc 512, mean, logvar, decoder fc, 3 deconvs
+    zero_bias = [bool((m.bias == 0).all()) for m in layers]
+    assert all(zero_bias) if init == "keras" else not any(zero_bias)
+    # the TPM: the code's `fc` init U(+-1/sqrt(fan_in)) on weights and biases, either way
+    first = model.tpm.body[0]
+    bound = 1 / (2 * 16 + 4) ** 0.5
+    assert first.weight.abs().max() <= bound and first.bias.abs().max() > 0.5 * bound
+
+
+def test_ddm_init_is_left_out_of_the_key_of_a_run_without_the_ddm():
+    for bonus, same in (("none", True), ("icm", True), ("du", False), ("al", False)):
+        cfg = C.resolve(dict(bonus=bonus))
+        other = {**cfg, "ddm_init": "torch"}
+        assert (C.run_key(cfg) == C.run_key(other)) is same, bonus
+
+
+def test_vcd_normalisers_run_over_samples_and_cd_over_minibatch_means():
+    seen = {}
+    for arch in ("vcd", "cd"):
+        cfg = C.resolve(dict(bonus="al", ae_arch=arch, n_envs=1, latent_dim=8, device="cpu",
+                             ddm_batch_size=4, ddm_batches=3, ddm_precision="fp32"))
+        model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+        for t in range(10):
+            row = model.replay.add(torch.randint(0, 255, (1, 84, 84), dtype=torch.uint8),
+                                   torch.tensor([t == 0]))
+            model.replay.set_action(row, torch.tensor([0]))
+        got = seen[arch] = []
+        real = model.ae.per_sample_loss
+
+        def spy(*a, real=real, got=got, **k):
+            out = real(*a, **k)
+            got.append(out[1].detach().clone())
+            return out
+
+        model.ae.per_sample_loss = spy
+        model.train_round(5120, lambda *a: None)
+        per_sample = torch.cat(got)                           # 3 minibatches x 4 samples
+        means = torch.stack([g.mean() for g in got])
+        if arch == "vcd":
+            assert model.norm["max_ae"] == pytest.approx(per_sample.max().item())
+            assert model.norm["max_ae"] > means.max().item()
+        else:
+            assert model.norm["max_ae"] == pytest.approx(means.max().item())
+        assert model.norm["mean_ae"] == pytest.approx(per_sample.mean().item(), rel=1e-5)
 
 
 def _mc_std(dropout, seed=0):
@@ -182,7 +274,7 @@ def test_replay_stores_each_frame_once_and_aligns_actions():
     assert t.min() >= 1 and t.max() <= 8  # t-1 and t+1 exist, x_0 has no predecessor
 
 
-class _ValueAE(torch.nn.Module):
+class _ValueAE(AutoEncoder):
     """An 'autoencoder' whose latent is the frame's pixel value, to trace alignment."""
 
     def __init__(self):

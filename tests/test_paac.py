@@ -59,6 +59,26 @@ def test_linear_lr_schedule():
     assert linear_lr(2000, 0.0224, 1000) == 0.0
 
 
+@pytest.mark.parametrize("horizon, expected", [(0, 0.0224 * 0.5), (2000, 0.0224 * 0.75),
+                                               (80_000_000, 0.0224 * (1 - 500 / 80e6))])
+def test_lr_anneals_over_lr_annealing_steps_or_the_run(horizon, expected):
+    # a 1000-step run at step 500: over its own length lr is halved; over 2000 steps (or the
+    # code's 80M) it has fallen by a quarter (or by 500 / 80M)
+    cfg = C.resolve(dict(total_steps=1000, lr_annealing_steps=horizon, device="cpu"))
+    net = NETWORKS["nips"](3)
+    learner = PAAC(net, cfg)
+    obs = torch.zeros(1, 2, 4, 84, 84, dtype=torch.uint8)
+    out = learner.update(obs, torch.zeros(1, 2, dtype=torch.long), torch.zeros(1, 2), 500)
+    assert out["lr"] == pytest.approx(expected)
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(expected)
+
+
+def test_lr_annealing_steps_keeps_old_run_keys_at_its_neutral_value():
+    base = C.resolve(dict(total_steps=1000))
+    assert C.run_key(base) == C.run_key({**base, "lr_annealing_steps": 0})
+    assert C.run_key(base) != C.run_key({**base, "lr_annealing_steps": 80_000_000})
+
+
 @pytest.mark.parametrize("name,params", [("nips", None), ("nature", None)])
 def test_networks_shapes_and_init(name, params):
     net = NETWORKS[name](6)

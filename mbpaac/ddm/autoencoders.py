@@ -23,6 +23,18 @@ def fp32(layer, h: torch.Tensor) -> torch.Tensor:
         return layer(h.float())
 
 
+def keras_init_(ae: nn.Module) -> nn.Module:
+    """The code's Keras-1 init on every layer of an AE: glorot_uniform weights, bound
+    sqrt(6 / (fan_in + fan_out)) with fans counting the kernel's receptive field (CD's first
+    conv: sqrt(6 / (36 + 36 * 64)) = 0.0506), and zero biases. The sum of the fans is the same
+    for a transposed conv's (in, out) order, so Deconvolution2D gets the same bound."""
+    for m in ae.modules():
+        if isinstance(m, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
+            nn.init.xavier_uniform_(m.weight)
+            nn.init.zeros_(m.bias)
+    return ae
+
+
 def same_pad(k: int) -> nn.ZeroPad2d:
     """TensorFlow 'same' padding for stride 1 and an even or odd kernel k."""
     left = (k - 1) // 2
@@ -54,6 +66,15 @@ class AutoEncoder(nn.Module):
     def reconstruct(self, x: torch.Tensor) -> torch.Tensor:
         return self.decode(self.encode(x))
 
+    # The AL normalisers run over the round's per-minibatch mean L_AE (the code's CD, CMP and
+    # FC losses are a mean per minibatch) or over every sample's L_AE (the code's VCD loss).
+    per_sample_norm = False
+
+    def encode_for_bonus(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(z (B, |z|) the TPM and the bonuses see, x_hat (B, 1, 84, 84) that AL scores)."""
+        z = self.encode(x)
+        return z, self.decode(z)
+
 
 class CD(AutoEncoder):
     """Convolutional-deconvolutional (the thesis's choice): 84 -> 40 -> 20 -> 10, fc |z|."""
@@ -84,10 +105,12 @@ class CD(AutoEncoder):
 class VCD(CD):
     """Variational CD: encoder -> fc 512 -> (z_mean, z_logvar); sigmoid decoder.
     Loss: plain BCE summed per frame + KL, no attention weighting (5.3.1: "except for the
-    VCD"); the AL bonus uses the reconstruction term (BCE of decode(z_mean)) alone, as the
-    code did. The TPM and the bonuses get z_mean."""
+    VCD"); the AL bonus is the reconstruction term alone, the BCE of the reconstruction from
+    a sampled z, and its normalisers run over per-sample values, as the code did. The TPM and
+    the DL/DU/BDU bonuses get z_mean."""
 
     sigmoid_output = True
+    per_sample_norm = True
 
     def __init__(self, latent: int = 256):
         super().__init__(latent, sigmoid_output=True)
@@ -98,10 +121,18 @@ class VCD(CD):
     def encode(self, x):
         return fp32(lambda h: self.mean(self.fc(h)), self.conv(x))
 
-    def per_sample_loss(self, x, x_next, mu=4.0, signed=False):
+    def _sample(self, x):
+        """(z_mean, z_logvar, z = z_mean + exp(z_logvar / 2) * eps), eps ~ N(0, 1)."""
         h = fp32(self.fc, self.conv(x))
         z_mean, z_logvar = fp32(self.mean, h), fp32(self.logvar, h)
-        z = z_mean + torch.exp(0.5 * z_logvar) * torch.randn_like(z_mean)
+        return z_mean, z_logvar, z_mean + torch.exp(0.5 * z_logvar) * torch.randn_like(z_mean)
+
+    def encode_for_bonus(self, x):
+        z_mean, _, z = self._sample(x)
+        return z_mean, self.decode(z)
+
+    def per_sample_loss(self, x, x_next, mu=4.0, signed=False):
+        z_mean, z_logvar, z = self._sample(x)
         logits = self.deconv(self.dec_fc(z).view(-1, 64, 10, 10)).float()
         bce = F.binary_cross_entropy_with_logits(logits, x.float(), reduction="none")
         bce = bce.flatten(1).sum(1)          # x_next unused: no attention for the VCD (5.3.1)

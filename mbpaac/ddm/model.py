@@ -23,6 +23,7 @@ from mbpaac.curiosity.base import check_finite as _finite
 from mbpaac.config import mix_parts
 from mbpaac.ddm import bonuses as B
 from mbpaac.registry import AUTOENCODERS
+from mbpaac.ddm.autoencoders import keras_init_
 from mbpaac.ddm.replay import FrameReplay
 from mbpaac.ddm.tpm import TPM
 
@@ -80,7 +81,10 @@ class CuriosityModel(IntrinsicModel):
         super().__init__(cfg, n_actions, device, rng, run_dir)
         self.name = cfg["bonus"].upper()
         self.parts = mix_parts(cfg)
-        self.ae = AUTOENCODERS[cfg["ae_arch"]](cfg["latent_dim"]).to(device)
+        self.ae = AUTOENCODERS[cfg["ae_arch"]](cfg["latent_dim"])
+        if cfg["ddm_init"] == "keras":
+            keras_init_(self.ae)
+        self.ae = self.ae.to(device)
         self.tpm = TPM(cfg["latent_dim"], n_actions, cfg["tpm_width"], cfg["tpm_dropout"],
                        cfg["heads"], cfg["tpm_head_tanh"]).to(device)
         if device.type == "cpu":
@@ -118,8 +122,10 @@ class CuriosityModel(IntrinsicModel):
         reconstruction x_hat (B, 1, 84, 84): scored by `_ae_loss` once x_{t+1} is known."""
         x = self._frames(frames)
         with torch.no_grad(), self.autocast():
-            z = self.ae.encode(x)
-            x_hat = self.ae.decode(z) if self.need_ae_loss else None
+            if self.need_ae_loss:
+                z, x_hat = self.ae.encode_for_bonus(x)
+            else:
+                z, x_hat = self.ae.encode(x), None
         return z.float(), x_hat
 
     def _ae_loss(self, x_hat: torch.Tensor, frames: torch.Tensor,
@@ -247,14 +253,16 @@ class CuriosityModel(IntrinsicModel):
             tpm_loss.backward()
             self.opt_tpm.step()
             ae_losses.append(ae_loss.detach())
-            bonus_losses.append(bonus_loss.float().mean())  # normalisers: L_AE as AL sees it
+            # normalisers: L_AE as AL sees it, per minibatch mean or per sample (VCD)
+            bonus_losses.append(bonus_loss.detach().float() if self.ae.per_sample_norm
+                                else bonus_loss.float().mean()[None])
             tpm_losses.append(tpm_loss.detach())
         self.round, heads = None, r["heads"]
         # one read-back per round; a non-finite loss fails the run naming the quantity
         _finite("AE loss", torch.stack(ae_losses), step)
         _finite("TPM loss", torch.stack(tpm_losses), step)
         ae_l = torch.stack(ae_losses).cpu().numpy()
-        bonus_l = torch.stack(bonus_losses).cpu().numpy()
+        bonus_l = torch.cat(bonus_losses).cpu().numpy()
         tpm_l = torch.stack(tpm_losses).cpu().numpy()
         self.norm = {"max_ae": float(bonus_l.max()), "mean_ae": float(bonus_l.mean()),
                      "max_tpm": float(tpm_l.max())}
