@@ -8,6 +8,7 @@ study layer can check a study file cheaply.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -165,6 +166,9 @@ SCHEMA: dict[str, Key] = {
 }
 
 DEFAULTS: dict[str, Any] = {k: v.default for k, v in SCHEMA.items()}
+MAX_THREADS = 256             # torch_threads / env_threads: beyond any CPU this runs on
+SEED_LIMIT = 2**31 - 1        # the ALE vector env's seeds are 32-bit signed
+EVAL_SEED_OFFSET = 2_000_000  # periodic evaluations seed their envs seed + 2M + step
 
 _POSITIVE_INT = ("n_envs", "t_max", "total_steps", "log_every", "checkpoint_every",
                  "latent_dim", "tpm_width", "heads", "replay_capacity", "ddm_every",
@@ -251,12 +255,41 @@ def validate(cfg: dict) -> None:
     for key in _NONNEG_INT:
         if cfg[key] < 0:
             raise ConfigError(key, f"must be >= 0, got {cfg[key]}")
+    for key, spec in SCHEMA.items():  # inf and nan pass every range test below
+        if isinstance(spec.default, float) and not math.isfinite(cfg[key]):
+            raise ConfigError(key, f"must be a finite number, got {cfg[key]}")
+    for key in ("torch_threads", "env_threads"):
+        if cfg[key] > MAX_THREADS:
+            raise ConfigError(key, f"at most {MAX_THREADS} threads, got {cfg[key]} "
+                              "(0 = one per core)")
     for key, low, high, what in _RANGES:
         v = cfg[key]
         if not (v > low if what == "(" else v >= low) or (high is not None and v > high):
             span = f"{'>' if what == '(' else '>='} {low}" + (f" and <= {high}" if high else "")
             raise ConfigError(key, f"must be {span}, got {v}")
     rom_id(cfg["game"])
+    rollout = cfg["n_envs"] * cfg["t_max"]
+    if cfg["total_steps"] < rollout:
+        raise ConfigError("total_steps", f"{cfg['total_steps']} is less than one rollout "
+                          f"(n_envs x t_max = {rollout} agent steps)")
+    if cfg["log_every"] > cfg["total_steps"]:
+        raise ConfigError("log_every", f"{cfg['log_every']} is more than total_steps "
+                          f"({cfg['total_steps']}): the run would log nothing")
+    # the envs are seeded with seed + step (and + 1M, + 2M + step for evaluations): int32
+    top = SEED_LIMIT - EVAL_SEED_OFFSET - cfg["total_steps"] - cfg["n_envs"]
+    if cfg["seed"] > top:
+        raise ConfigError("seed", f"{cfg['seed']} is too large: the environments' seeds "
+                          f"(seed + step + {EVAL_SEED_OFFSET:,}) must stay below 2^31; "
+                          f"allowed: 0..{max(top, 0):,} for total_steps {cfg['total_steps']:,}")
+    if uses_ddm(cfg):
+        if cfg["ddm_batch_size"] > cfg["replay_capacity"]:
+            raise ConfigError("ddm_batch_size", f"{cfg['ddm_batch_size']} is more than the "
+                              f"replay holds (replay_capacity {cfg['replay_capacity']})")
+        shortest = cfg["frame_skip"] * (cfg["noop_max"] + 3)
+        if cfg["max_episode_frames"] < shortest:
+            raise ConfigError("max_episode_frames", f"{cfg['max_episode_frames']} frames leave "
+                              "no (x_{t-1}, x_t, x_{t+1}) transition in an episode for the DDM; "
+                              f"allowed: >= frame_skip x (noop_max + 3) = {shortest}")
     if not 0.0 <= cfg["tpm_dropout"] < 1.0:
         raise ConfigError("tpm_dropout", f"must lie in [0, 1), got {cfg['tpm_dropout']}")
     if not 0.0 <= cfg["repeat_action_probability"] < 1.0:

@@ -22,7 +22,7 @@ import psutil
 import torch
 from tqdm import tqdm
 
-from mbpaac.config import PHASES
+from mbpaac.config import EVAL_SEED_OFFSET, PHASES
 from mbpaac.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
@@ -445,7 +445,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
             if next_eval is not None and step >= next_eval:  # same protocol as the final one
                 cuda = [device] if device.type == "cuda" else []
                 with torch.random.fork_rng(devices=cuda):  # training's RNG stream untouched
-                    ev = evaluate(net, cfg, device, seed=cfg["seed"] + 2_000_000 + step)
+                    ev = evaluate(net, cfg, device, seed=cfg["seed"] + EVAL_SEED_OFFSET + step)
                 for ret in ev:
                     log("eval/return", ret, step)
                 log("eval/return_mean", float(np.mean(ev)), step)

@@ -64,7 +64,8 @@ def test_linear_lr_schedule():
 def test_lr_anneals_over_lr_annealing_steps_or_the_run(horizon, expected):
     # a 1000-step run at step 500: over its own length lr is halved; over 2000 steps (or the
     # code's 80M) it has fallen by a quarter (or by 500 / 80M)
-    cfg = C.resolve(dict(total_steps=1000, lr_annealing_steps=horizon, device="cpu"))
+    cfg = C.resolve(dict(total_steps=1000, log_every=100, lr_annealing_steps=horizon,
+                         device="cpu"))
     net = NETWORKS["nips"](3)
     learner = PAAC(net, cfg)
     obs = torch.zeros(1, 2, 4, 84, 84, dtype=torch.uint8)
@@ -74,7 +75,7 @@ def test_lr_anneals_over_lr_annealing_steps_or_the_run(horizon, expected):
 
 
 def test_lr_annealing_steps_keeps_old_run_keys_at_its_neutral_value():
-    base = C.resolve(dict(total_steps=1000))
+    base = C.resolve(dict(total_steps=1000, log_every=100))
     assert C.run_key(base) == C.run_key({**base, "lr_annealing_steps": 0})
     assert C.run_key(base) != C.run_key({**base, "lr_annealing_steps": 80_000_000})
 

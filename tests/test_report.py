@@ -67,7 +67,7 @@ game = ["Breakout", "Pong"]
 bonus = [ { label = "PAAC", bonus = "none" }, { label = "DU", bonus = "du" } ]
 seed = [0, 1]
 [scales.cpu]
-overrides = { total_steps = 1000 }
+overrides = { total_steps = 1000, log_every = 100 }
 [thesis.final_score]
 Breakout = { Random = 1.7, PAAC = 464.4, DU = 473.4 }
 Pong = { Random = -20.7, PAAC = 20.4, DU = 20.6 }
@@ -233,7 +233,7 @@ def _paac_vs_du_study(tmp_path, seeds, curve):
     bonus = [ {{ label = "PAAC", bonus = "none" }}, {{ label = "DU", bonus = "du" }} ]
     seed = {list(seeds)}
     [scales.cpu]
-    overrides = {{ total_steps = 1000 }}
+    overrides = {{ total_steps = 1000, log_every = 100 }}
     """
     p = tmp_path / "paac_vs_du.toml"
     p.write_text(textwrap.dedent(study))

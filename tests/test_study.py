@@ -18,6 +18,7 @@ thesis_section = "none"
 experiment = "atari"
 [base]
 game = "Breakout"
+log_every = 10
 [grid]
 game = ["Breakout", "Pong"]
 bonus = [ { label = "PAAC", bonus = "none" }, { label = "BDU", bonus = "bdu", heads = 4 } ]
@@ -25,12 +26,12 @@ seed = [0, 1]
 [[cells]]
 match = { game = "Pong" }
 set = { gamma = 0.9 }
-scales.paper = { total_steps = 40 }
+scales.paper = { total_steps = 400 }
 [scales.smoke]
 seeds = [3]
-overrides = { total_steps = 10 }
+overrides = { total_steps = 160 }
 [scales.paper]
-overrides = { total_steps = 80 }
+overrides = { total_steps = 800 }
 """
 
 
@@ -47,11 +48,11 @@ def test_grid_expansion_order_and_cells(tmp_path):
         "Breakout-PAAC-s0", "Breakout-PAAC-s1", "Breakout-BDU-s0", "Breakout-BDU-s1",
         "Pong-PAAC-s0", "Pong-PAAC-s1", "Pong-BDU-s0", "Pong-BDU-s1"]
     by = {r.name: r.config for r in runs}
-    assert by["Breakout-PAAC-s0"]["total_steps"] == 80 and by["Breakout-PAAC-s0"]["gamma"] == 0.99
-    assert by["Pong-BDU-s1"]["total_steps"] == 40 and by["Pong-BDU-s1"]["gamma"] == 0.9
+    assert by["Breakout-PAAC-s0"]["total_steps"] == 800 and by["Breakout-PAAC-s0"]["gamma"] == 0.99
+    assert by["Pong-BDU-s1"]["total_steps"] == 400 and by["Pong-BDU-s1"]["gamma"] == 0.9
     assert by["Pong-BDU-s1"]["heads"] == 4 and by["Pong-PAAC-s0"]["heads"] == 1
     smoke = expand(st, "smoke")
-    assert len(smoke) == 4 and all(r.config["seed"] == 3 and r.config["total_steps"] == 10
+    assert len(smoke) == 4 and all(r.config["seed"] == 3 and r.config["total_steps"] == 160
                                    for r in smoke)
 
 
@@ -122,7 +123,7 @@ def test_study_run_twice_does_no_work_the_second_time(tmp_path, tiny_regression_
     assert all(s == "COMPLETED" for s in first.values())
     stamps = {r.name: (run_dir_of(r, res) / "run.json").stat().st_mtime_ns for r in runs}
     second = launch_local(st.experiment, runs, res, workers=1)
-    assert all(s == "COMPLETED (skipped)" for s in second.values())
+    assert all(s == "COMPLETED" for s in second.values())  # COMPLETED before: not redone
     assert stamps == {r.name: (run_dir_of(r, res) / "run.json").stat().st_mtime_ns for r in runs}
 
 
@@ -219,7 +220,7 @@ def test_gpu_slots_place_k_runs_per_gpu():
 
 @pytest.mark.slow
 def test_each_local_worker_sees_its_own_gpu(tmp_path):
-    """--gpus 0,1: two workers, each run records the CUDA_VISIBLE_DEVICES it ran under (on a
+    """gpus 0,1: two workers, each run records the CUDA_VISIBLE_DEVICES it ran under (on a
     machine without a GPU the run falls back to the CPU; the assignment is what is tested)."""
     toml = write(tmp_path, textwrap.dedent("""
         title = "two gpus"
@@ -234,12 +235,13 @@ def test_each_local_worker_sees_its_own_gpu(tmp_path):
         seed = [0, 1]
         [scales.smoke]
         """), "gpus.toml")
+    from mbpaac.study.launch import launch_local
+
     res = tmp_path / "results"
-    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "run", str(toml),
-                          "--gpus", "0,1", "--no-report", "--results", str(res)],
-                         env={**os.environ, "MBPAAC_PROGRESS": "0"}, capture_output=True,
-                         text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-3000:]
+    st = load_study(str(toml))
+    # the launcher itself (`study run --gpus` refuses indices this machine does not have)
+    statuses = launch_local(st.experiment, expand(st, "smoke"), res, gpus=["0", "1"])
+    assert all(s == "COMPLETED" for s in statuses.values()), statuses
     seen = sorted(json.loads((d / "info.json").read_text())["provenance"]["cuda_visible_devices"]
                   for d in (res / "gpus" / "smoke").iterdir())
     assert seen == ["0", "1"]

@@ -337,12 +337,20 @@ def cmd_run(args) -> int:
                   f"{', '.join(st.name for st in studies)} ({args.scale}); runs: "
                   f"{', '.join(names)}", file=sys.stderr)
             return 2
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: give 1 or more local processes")
     if args.gpus:
         try:
-            gpu_slots(args.gpus.split(","), args.runs_per_gpu)
+            slots = gpu_slots(args.gpus.split(","), args.runs_per_gpu)
         except ValueError as e:
-            print(f"mbpaac: error: {e}", file=sys.stderr)
-            return 2
+            raise UsageError(str(e)) from None
+        import torch
+
+        have = torch.cuda.device_count()
+        if any(int(g) >= have for g in slots):
+            raise UsageError(f"--gpus {args.gpus}: torch sees {have} CUDA device(s) here"
+                             + ("; leave --gpus out to train on the CPU" if not have else
+                                f"; allowed indices: 0..{have - 1}"))
     hint = nice_hint(os.nice(0), _autogroup(), os.getpid())
     if hint:
         print(hint, file=sys.stderr)
@@ -360,7 +368,7 @@ def cmd_run(args) -> int:
 
 
 def _run_study(st, args, results: Path) -> int:
-    from mbpaac.study.launch import launch_local
+    from mbpaac.study.launch import SKIPPED, launch_local
 
     runs = expand(st, args.scale)
     if args.only:
@@ -368,6 +376,7 @@ def _run_study(st, args, results: Path) -> int:
         if not runs:
             return 0
     print(f"results: {results.resolve() / st.name / args.scale}", file=sys.stderr)
+    n_runs, busy = len(runs), {}
     if not args.no_reuse:
         from mbpaac.study.launch import run_dir_of
         from mbpaac.study.reuse import reuse_completed, trained_elsewhere
@@ -375,7 +384,6 @@ def _run_study(st, args, results: Path) -> int:
         for spec, src in reuse_completed(runs, results):
             print(f"{spec.name}: reused the COMPLETED run {src} (same config, key {spec.key}); "
                   "--no-reuse trains it again", file=sys.stderr)
-        busy = {}
         for spec in runs:
             if not run_dir_of(spec, results).exists():
                 busy[spec.name] = trained_elsewhere(spec, results)
@@ -384,7 +392,8 @@ def _run_study(st, args, results: Path) -> int:
                 print(f"{name}: skipped, the same config is training in {where[0]} (PID "
                       f"{where[1]}); rerun when it is done to reuse it (--no-reuse trains a "
                       "second copy)", file=sys.stderr)
-        runs = [r for r in runs if not busy.get(r.name)]
+        busy = {n: w for n, w in busy.items() if w}
+        runs = [r for r in runs if r.name not in busy]
     if args.launcher == "ray":
         from mbpaac.study.ray_launcher import launch_ray
 
@@ -394,10 +403,15 @@ def _run_study(st, args, results: Path) -> int:
         gpus = args.gpus.split(",") if args.gpus else None
         statuses = launch_local(st.experiment, runs, results, workers=args.workers,
                                 gpus=gpus, runs_per_gpu=args.runs_per_gpu)
-    failed = {n: s for n, s in statuses.items() if not s.startswith("COMPLETED")}
-    for n, s in failed.items():
+    skipped = {n: s for n, s in statuses.items() if s.startswith(SKIPPED)}
+    skipped.update({n: f"{SKIPPED} (training in {w[0]}, PID {w[1]})" for n, w in busy.items()})
+    failed = {n: s for n, s in statuses.items() if s != "COMPLETED" and n not in skipped}
+    for n, s in {**failed, **skipped}.items():
         print(f"run {n}: {s}", file=sys.stderr)
-    print(f"{len(runs) - len(failed)}/{len(runs)} runs COMPLETED under {results / st.name / args.scale}")
+    done = sum(s == "COMPLETED" for s in statuses.values())
+    print(f"{done}/{n_runs} runs COMPLETED under {results / st.name / args.scale}"
+          + (f"; {len(skipped)} skipped (another process is training them: not done)"
+             if skipped else ""))
     if not args.no_report:
         from mbpaac.report import build_report
 
@@ -428,11 +442,23 @@ def cmd_report(args) -> int:
     return 0
 
 
+class UsageError(ValueError):
+    """A bad command-line value: one line, exit 2, nothing written."""
+
+
+def _writable_dirs(args) -> None:
+    for flag in ("results", "reports"):
+        path = Path(getattr(args, flag, None) or ".")
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"--{flag} {path}: is a file, not a directory")
+
+
 def _guard(func):
     def wrapped(args):
         try:
+            _writable_dirs(args)
             return func(args)
-        except StudyError as e:
+        except (StudyError, UsageError) as e:
             print(f"mbpaac: error: {e}", file=sys.stderr)
             return 2
     return wrapped

@@ -121,6 +121,15 @@ def pending(runs: list[RunSpec], results: Path = RESULTS) -> tuple[list[RunSpec]
     return todo, problems
 
 
+SKIPPED = "SKIPPED"  # a run another live process is training: not done, not failed
+
+
+def not_todo_status(spec: RunSpec, results: Path) -> str:
+    """What a run `pending` left out is: COMPLETED, or SKIPPED while another process owns it."""
+    pid = owner(run_dir_of(spec, results))
+    return "COMPLETED" if pid is None else f"{SKIPPED} (in use by PID {pid})"
+
+
 def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
                  workers: int | None = None, gpus: list[str] | None = None,
                  runs_per_gpu: int = 1) -> dict[str, str]:
@@ -137,7 +146,7 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
     else:
         workers = max(1, min(workers or cores, len(todo) or 1, cores))
     threads = max(1, cores // workers)
-    out = {r.name: "COMPLETED (skipped)" for r in runs if r not in todo}
+    out = {r.name: not_todo_status(r, results) for r in runs if r not in todo}
     if not todo:
         return out
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study",

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mbpaac.study.launch import pending, run_dir_of
+from mbpaac.study.launch import not_todo_status, pending, run_dir_of
 from mbpaac.study.spec import RunSpec
 
 SKIP = ("cout.txt", "checkpoint.prev.pt", ".lock")
@@ -84,7 +84,7 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
     todo, problems = pending(runs, results)
     for p in problems:
         print(f"warning: {p}; treated as not done (left in place)", file=sys.stderr)
-    out = {r.name: "COMPLETED (skipped)" for r in runs if r not in todo}
+    out = {r.name: not_todo_status(r, results) for r in runs if r not in todo}
     if not todo:
         return out
     started_here = not ray.is_initialized()

@@ -195,6 +195,19 @@ def load_study(name_or_path: str) -> Study:
     for key in data:
         if key not in TOP_KEYS:
             raise StudyError(path, key, f"unknown top-level key; allowed: {', '.join(sorted(TOP_KEYS))}")
+    for key in ("base", "grid", "scales", "report", "thesis"):
+        if key in data and not isinstance(data[key], dict):
+            raise StudyError(path, key, f"expected a table ([{key}] or {key} = {{...}}), got "
+                             f"{type(data[key]).__name__} {data[key]!r}")
+    for scale, sc in data.get("scales", {}).items():
+        if not isinstance(sc, dict):
+            raise StudyError(path, f"scales.{scale}", f"expected a table, got {sc!r}")
+        for key, kind in (("overrides", dict), ("grid", dict), ("presets", list),
+                          ("seeds", list)):
+            if key in sc and not isinstance(sc[key], kind):
+                what = "a table" if kind is dict else "a list"
+                raise StudyError(path, f"scales.{scale}.{key}", f"expected {what}, got "
+                                 f"{type(sc[key]).__name__} {sc[key]!r}")
     study = Study(path.stem, path, data)
     if study.experiment not in REPORT_SECTIONS:  # == the experiments() registry's keys
         raise StudyError(path, "experiment", f"{study.experiment!r}; allowed: "
@@ -209,6 +222,8 @@ def load_study(name_or_path: str) -> Study:
 
 
 _LABEL = re.compile(r"[A-Za-z0-9_.+=-]+")
+MAX_LABEL = 64         # per axis label
+MAX_DIRNAME = 200      # a run directory's name, <name>-<key> (file systems allow 255 bytes)
 
 
 def _axis_values(path, axis: str, values) -> list[tuple[str, dict]]:
@@ -227,6 +242,14 @@ def _axis_values(path, axis: str, values) -> list[tuple[str, dict]]:
         if label and (not _LABEL.fullmatch(label) or ".." in label):
             raise StudyError(path, f"grid.{axis}", f"label {label!r} may hold only letters, "
                              "digits and . _ + = - (no path separators, no '..')")
+        if len(label) > MAX_LABEL:
+            raise StudyError(path, f"grid.{axis}", f"label {label[:20]!r}... is {len(label)} "
+                             f"characters; at most {MAX_LABEL} (it names run directories)")
+    labels = [label for label, _ in out]
+    twice = sorted({x for x in labels if labels.count(x) > 1})
+    if twice:
+        raise StudyError(path, f"grid.{axis}", f"label {twice[0]!r} names two values; give "
+                         "each value its own label")
     return out
 
 
@@ -297,6 +320,13 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
         name = "-".join(label for label, _ in combo if label)  # {} = the default: no label
         labels = {axis: label for axis, (label, _) in zip(grid, combo)}
         runs.append(RunSpec(study.name, scale, name, C.run_key(cfg), updates, cfg, labels))
+    if not runs:
+        raise StudyError(path, "exclude", f"every run of scale {scale!r} is excluded; "
+                         "nothing would run")
+    for r in runs:
+        if len(r.dirname) > MAX_DIRNAME:
+            raise StudyError(path, "grid", f"run name {r.dirname[:40]!r}... is "
+                             f"{len(r.dirname)} characters; at most {MAX_DIRNAME}")
     keys = [r.key for r in runs]
     if len(set(keys)) != len(keys):
         dup = sorted({r.name for r in runs if keys.count(r.key) > 1})
