@@ -59,6 +59,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(f"interrupted ({e}); rerun the same command to resume", 130)
     except (TrainingError, BonusError) as e:  # the run is FAILED; its trace is in run.json
         return _fail(f"{e} (run FAILED; trace in {Path(run_dir) / 'run.json'})", 1)
+    except OSError as e:  # a record that could not be written (full disk, read-only dir)
+        return _fail(f"{e}; the run stopped (free space or fix the directory, then rerun "
+                     "the same command to resume)", 1)
     print(f"status {run.status}; result: {run.result}")
     return 0 if run.status == "COMPLETED" else 1
 
@@ -112,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `mbpaac study status ... | head`: the reader left, not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:  # a full disk, a read-only results/ or reports/: one line
+        return _fail(str(e), 1)
 
 
 if __name__ == "__main__":

@@ -84,9 +84,15 @@ def train(_config, _run):
     progress = os.environ.get("MBPAAC_PROGRESS", "1") != "0"
     # metrics reach metrics.json (and the heartbeat run.json) at every log window and
     # before every checkpoint, from this thread: sacred's timer thread is off (beat 0)
+    observer = _run.observers[0] if _run.observers else None
+
+    def flush() -> None:
+        _run._emit_heartbeat()
+        if observer is not None:
+            observer.check()  # a record that did not reach disk stops the run
+
     try:
-        return train_loop(cfg, run_dir, _run.log_scalar, progress=progress,
-                          flush=_run._emit_heartbeat)
+        return train_loop(cfg, run_dir, _run.log_scalar, progress=progress, flush=flush)
     finally:
         _run._emit_heartbeat()
 
@@ -119,7 +125,10 @@ def run_training(updates: dict | None, run_dir: str | os.PathLike):
         if not torch.cuda.is_available():
             raise C.ConfigError("device", f"{cfg['device']!r} asked for, but torch sees no CUDA "
                                 "device; allowed here: auto, cpu")
-    with RunLock(run_dir):
+    from mbpaac.train import STOP
+
+    # from here on a SIGTERM or Ctrl-C is held until the loop can stop (INTERRUPTED)
+    with STOP.installed(), RunLock(run_dir):
         if stored_status(run_dir) == "COMPLETED":
             print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
             return AlreadyCompleted(run_dir)

@@ -14,6 +14,25 @@ from sacred.observers import FileStorageObserver  # noqa: E402
 RUN_FILES = ("run.json", "config.json", "metrics.json", "info.json")
 
 
+class RecordWriteError(OSError):
+    """A record file (run.json, metrics.json, a checkpoint, ...) could not be written: the run
+    must stop, since what it would go on to compute could not be kept. One line: file, errno."""
+
+
+def write_failed(path: str | os.PathLike, e: BaseException) -> RecordWriteError:
+    """The RecordWriteError for a failed write of `path` (torch.save reports a full disk as a
+    RuntimeError, not an OSError: the disk's free space then names the cause)."""
+    err = getattr(e, "errno", None)
+    if err is None:
+        try:
+            st = os.statvfs(os.path.dirname(os.path.abspath(path)))
+            err = 28 if st.f_bavail * st.f_frsize < 1 << 20 else None
+        except OSError:
+            err = None
+    why = os.strerror(err) if err else f"{e.__class__.__name__}: {e}"
+    return RecordWriteError(err or 5, f"{path}: not written ([Errno {err or '?'}] {why})")
+
+
 class RunDirObserver(FileStorageObserver):
     """FileStorageObserver writing into one fixed directory (so a rerun resumes there),
     with atomic JSON writes (a crash never leaves a truncated run.json) and no source copies."""
@@ -22,6 +41,14 @@ class RunDirObserver(FileStorageObserver):
         run_dir = Path(run_dir).resolve()
         super().__init__(str(run_dir.parent), copy_sources=False)
         self.run_dir = run_dir
+        self.write_error: RecordWriteError | None = None
+
+    def check(self) -> None:
+        """Raise the first failed write since the run started. Sacred catches what an
+        observer raises in a heartbeat (a warning on stderr): the loop calls this after each
+        flush so that a record missing on disk stops the run instead."""
+        if self.write_error is not None:
+            raise self.write_error
 
     def _make_run_dir(self, _id):
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -38,8 +65,9 @@ class RunDirObserver(FileStorageObserver):
 
         path = os.path.join(self.dir, filename)
         with self._write_lock:
-            fd, tmp = tempfile.mkstemp(prefix=f".{filename}.", suffix=".tmp", dir=self.dir)
+            tmp = None
             try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{filename}.", suffix=".tmp", dir=self.dir)
                 with os.fdopen(fd, "w") as f:
                     if filename == "metrics.json":  # the big one: compact
                         json.dump(flatten(obj), f, sort_keys=True, separators=(",", ":"))
@@ -49,6 +77,10 @@ class RunDirObserver(FileStorageObserver):
                     os.fsync(f.fileno())
                 os.chmod(tmp, 0o644)
                 os.replace(tmp, path)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
+            except BaseException as e:
+                if tmp is not None:
+                    Path(tmp).unlink(missing_ok=True)
+                if isinstance(e, OSError):
+                    self.write_error = self.write_error or write_failed(path, e)
+                    raise self.write_error from None
                 raise

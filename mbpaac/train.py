@@ -26,6 +26,8 @@ from mbpaac.config import EVAL_SEED_OFFSET, PHASES
 from mbpaac.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
+from mbpaac.rundir import metrics_problem
+from mbpaac.tracking import write_failed
 
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"  # the one before, kept for when the newest cannot be read
@@ -70,27 +72,50 @@ class Interrupted(KeyboardInterrupt):
 
 class StopRequest:
     """SIGTERM / SIGINT set a flag; the loop checkpoints at the end of the current update and
-    raises Interrupted. A second Ctrl-C interrupts at once (KeyboardInterrupt)."""
+    raises Interrupted. A second Ctrl-C interrupts at once (KeyboardInterrupt).
+
+    One per process (`STOP`): the experiment installs it before the run starts, so a signal
+    during start-up (imports, env creation, a checkpoint's load) is held until the loop can
+    stop cleanly, and a launcher's worker passes a stop it received to it with `request`."""
 
     def __init__(self):
         self.signal: int | None = None
+        self.depth = 0
+
+    def request(self, signum: int) -> None:
+        self.signal = self.signal or signum
 
     def _handler(self, signum, frame):
         if self.signal == signal.SIGINT and signum == signal.SIGINT:
             raise KeyboardInterrupt  # Ctrl-C twice: now
-        self.signal = self.signal or signum
+        self.request(signum)
 
     @contextlib.contextmanager
     def installed(self):
-        if threading.current_thread() is not threading.main_thread():
-            yield self  # signals reach the main thread only; nothing to install here
-            return
-        old = {s: signal.signal(s, self._handler) for s in (signal.SIGTERM, signal.SIGINT)}
+        """Handle SIGTERM / SIGINT inside the block (nested blocks share the outer one's);
+        the flag is cleared when the outermost block ends."""
+        main = threading.current_thread() is threading.main_thread()
+        old = ({s: signal.signal(s, self._handler) for s in (signal.SIGTERM, signal.SIGINT)}
+               if main and self.depth == 0 else {})  # signals reach the main thread only
+        self.depth += 1
         try:
             yield self
         finally:
+            self.depth -= 1
             for s, h in old.items():
                 signal.signal(s, h)
+            if self.depth == 0:
+                self.signal = None
+
+    def check(self, step: int, where: str) -> None:
+        """Raise Interrupted if a stop was requested (before the loop has anything to save)."""
+        if self.signal is not None:
+            name = signal.Signals(self.signal).name
+            print(f"{name} {where}: stopped at step {step:,}; rerun to resume", flush=True)
+            raise Interrupted(f"{name} at step {step}")
+
+
+STOP = StopRequest()
 
 
 def pick_device(name: str) -> torch.device:
@@ -106,11 +131,22 @@ def seed_everything(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
+def _save(obj, tmp: Path) -> None:
+    """torch.save to `tmp`; on any failure (a full disk) the partial file goes and the run
+    stops with one line naming it (RecordWriteError)."""
+    try:
+        torch.save(obj, tmp)
+    except Exception as e:
+        tmp.unlink(missing_ok=True)
+        raise write_failed(tmp, e) from None
+
+
 def save_checkpoint(path: Path, state: dict) -> None:
     """Atomic: a crash mid-write leaves the previous checkpoint intact; the one before is
-    kept as checkpoint.prev.pt."""
+    kept as checkpoint.prev.pt. A kill between the two renames leaves the complete .tmp,
+    which `load_checkpoint` takes as the newest."""
     tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
+    _save(state, tmp)
     if path.exists():
         os.replace(path, path.with_name(PREVIOUS))
     os.replace(tmp, path)
@@ -122,9 +158,9 @@ def save_policy(path: Path, net: torch.nn.Module, cfg: dict, n_actions: int, ste
     from mbpaac.config import rom_id
 
     tmp = path.with_suffix(".tmp")
-    torch.save({"net": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-                "config": dict(cfg), "n_actions": n_actions, "rom": rom_id(cfg["game"]),
-                "step": step}, tmp)
+    _save({"net": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+           "config": dict(cfg), "n_actions": n_actions, "rom": rom_id(cfg["game"]),
+           "step": step}, tmp)
     os.replace(tmp, path)
 
 
@@ -134,7 +170,7 @@ def load_checkpoint(run_dir: Path, device: torch.device) -> dict | None:
     `study run` sets it: fall back to checkpoint.prev.pt, or start over, with a warning)."""
     path, prev = run_dir / CHECKPOINT, run_dir / PREVIOUS
     if not path.exists():
-        return None
+        return _load_fallback(run_dir, device)
     try:
         return torch.load(path, map_location=device, weights_only=False)
     except Exception as e:  # truncated, zeroed, or not a checkpoint at all
@@ -155,6 +191,37 @@ def load_checkpoint(run_dir: Path, device: torch.device) -> dict | None:
         return None
 
 
+def _load_fallback(run_dir: Path, device: torch.device) -> dict | None:
+    """No checkpoint.pt: a kill between save_checkpoint's renames leaves the newest one
+    complete as checkpoint.tmp, and checkpoint.prev.pt the one before (also what is left if
+    checkpoint.pt was deleted). The newest that loads, with a line saying which; else None."""
+    path = run_dir / CHECKPOINT
+    for cand in (path.with_suffix(".tmp"), run_dir / PREVIOUS):
+        if not cand.exists():
+            continue
+        try:
+            state = torch.load(cand, map_location=device, weights_only=False)
+        except Exception:  # a .tmp cut short by the kill: not a checkpoint
+            continue
+        print(f"warning: {path} is missing; resuming from {cand.name} (step "
+              f"{state['step']:,})", flush=True)
+        if cand.suffix == ".tmp":
+            os.replace(cand, path)
+        return state
+    return None
+
+
+def last_metric_step(run_dir: Path) -> int:
+    """The largest step in metrics.json (0 when there is none or it cannot be read)."""
+    try:
+        metrics = json.loads((run_dir / "metrics.json").read_text())
+        if metrics_problem(metrics):
+            return 0
+        return max((max(s["steps"], default=0) for s in metrics.values()), default=0)
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return 0
+
+
 def truncate_metrics(run_dir: Path, step: int) -> None:
     """Drop metric points logged after `step` (work lost since the last checkpoint)."""
     path = run_dir / "metrics.json"
@@ -162,18 +229,23 @@ def truncate_metrics(run_dir: Path, step: int) -> None:
         return
     try:
         metrics = json.loads(path.read_text())
-        if not isinstance(metrics, dict):
-            raise ValueError("not a table of series")
+        why = metrics_problem(metrics)
     except ValueError as e:
-        raise TrainingError(f"{path}: unreadable metrics record ({e.__class__.__name__}); "
-                            "delete it to resume with the curve restarting at step "
-                            f"{step:,}, or delete the run directory to redo the run") from None
+        why = f"unreadable ({e.__class__.__name__})"
+    if why:
+        raise TrainingError(f"{path}: damaged metrics record ({why}); delete it to resume "
+                            f"with the curve restarting at step {step:,}, or delete the run "
+                            "directory to redo the run")
     for series in metrics.values():
         keep = [i for i, s in enumerate(series["steps"]) if s <= step]
         for field in ("values", "steps", "timestamps"):
             series[field] = [series[field][i] for i in keep]
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(metrics, sort_keys=True, indent=2))
+    try:
+        tmp.write_text(json.dumps(metrics, sort_keys=True, indent=2))
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise write_failed(path, e) from None
     os.replace(tmp, path)
 
 
@@ -315,7 +387,8 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True,
     `flush` writes the logged metrics to the run record; it is called at every log window and
     before every checkpoint, so a checkpoint never runs ahead of the metrics on disk."""
     flush = flush or (lambda: None)
-    with StopRequest().installed() as stop:
+    with STOP.installed() as stop:
+        stop.check(0, "before training started")
         return _train(cfg, Path(run_dir), log, progress, flush, stop)
 
 
@@ -349,6 +422,10 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
         truncate_metrics(run_dir, step)
         print(f"resumed from {ckpt_path} at step {step:,}")
     else:  # a killed run that never checkpointed starts over: drop its earlier points
+        logged = last_metric_step(run_dir)
+        if logged:
+            print(f"warning: {run_dir} has no checkpoint; restarting from step 0 (its metrics "
+                  f"up to step {logged:,} are dropped)", flush=True)
         truncate_metrics(run_dir, 0)
     live = LiveScalars(run_dir, step if state is not None else None)
     log = live.wrap(log)
@@ -373,6 +450,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
         for hook in CHECKPOINT_HOOKS:
             hook(run_dir)
 
+    stop.check(step, "during start-up")
     T, N = cfg["t_max"], cfg["n_envs"]
     roll = Rollout(T, N, device)
     to_device = HostToDevice((N, 4, 84, 84), torch.uint8, device)
@@ -392,6 +470,9 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
                unit_scale=True, dynamic_ncols=True, mininterval=2.0)
     stats: dict[str, float] = {}
     clock = PhaseClock()
+    # a run killed during its final evaluation resumes at total_steps: its last window and
+    # checkpoint are on disk already, only the evaluation is left to do
+    finished_before = step if state is not None and step >= cfg["total_steps"] else None
     try:
         while step < cfg["total_steps"]:
             for t in range(T):
@@ -459,8 +540,9 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
                 print(f"{name}: checkpointed at step {step:,} in {run_dir}; rerun to resume")
                 raise Interrupted(f"{name} at step {step}")
             clock.lap("other")
-        episodes.flush(log, step)
-        checkpoint()
+        if finished_before is None:  # else the run resumed after its final checkpoint
+            episodes.flush(log, step)
+            checkpoint()
     finally:
         bar.close()
         envs.close()

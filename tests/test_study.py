@@ -465,7 +465,8 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
         d = tmp_path / study / "cpu" / name
         d.mkdir(parents=True)
         (d / "config.json").write_text(json.dumps({"bonus": "du", "device": "auto"}))
-        (d / "metrics.json").write_text(json.dumps({"perf/sps": {"values": [sps] * 4}}))
+        (d / "metrics.json").write_text(json.dumps({"perf/sps": {"values": [sps] * 4,
+                                                                 "steps": [1, 2, 3, 4]}}))
         (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {},
                                                 "host": {"cpu": cpu}}))
         return d

@@ -162,6 +162,8 @@ class CuriosityModel(IntrinsicModel):
 
     def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
         """(T, N) i_t = clip(beta * bonus_t) for the rollout, one batched pass for all T*N."""
+        if self.round is not None:  # a round a stop request cut: finish it at its own step
+            self._finish_round(roll.obs[0, :, -1], log)
         cfg, T, N = self.cfg, roll.actions.shape[0], roll.actions.shape[1]
         frames = roll.obs[:, :, -1]                               # (T+1, N, 84, 84): x_0..x_T
         z_new, xh_new = self._encode(frames[1:].reshape(T * N, 84, 84))
@@ -190,6 +192,14 @@ class CuriosityModel(IntrinsicModel):
         if self.need_ae_loss:
             self.cache["x_hat"] = xh_new[(T - 1) * N:]
         return intrinsic
+
+    def _finish_round(self, frame: torch.Tensor, log) -> None:
+        """The rest of an interrupted round, logged at the step it began, and the cache
+        re-encoded by the new AE (frame: every env's first frame after the resume)."""
+        step = self.round["step"]
+        if self.train_round(step, log):
+            self.next_train = max(self.next_train + self.cfg["ddm_every"], step)
+        self._remember(frame, frame)
 
     def observe(self, roll, step: int, log) -> None:
         """Store the rollout's frames (each once), train on schedule, log and sample."""
@@ -225,7 +235,7 @@ class CuriosityModel(IntrinsicModel):
         for head in heads:
             if self.stop_requested():  # stop between minibatches, not after the whole round
                 self.round = {"ae": ae_losses, "bonus": bonus_losses, "tpm": tpm_losses,
-                              "heads": r["heads"]}
+                              "heads": r["heads"], "step": step}
                 return False
             r["heads"].append(head)
             xp, x, a, xn, pick, w = self.replay.sample(cfg["ddm_batch_size"], self.gen, idx,

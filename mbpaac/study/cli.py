@@ -402,7 +402,8 @@ def _run_study(st, args, results: Path) -> int:
     else:
         gpus = args.gpus.split(",") if args.gpus else None
         statuses = launch_local(st.experiment, runs, results, workers=args.workers,
-                                gpus=gpus, runs_per_gpu=args.runs_per_gpu)
+                                gpus=gpus, runs_per_gpu=args.runs_per_gpu,
+                                share=not args.no_reuse)
     skipped = {n: s for n, s in statuses.items() if s.startswith(SKIPPED)}
     skipped.update({n: f"{SKIPPED} (training in {w[0]}, PID {w[1]})" for n, w in busy.items()})
     failed = {n: s for n, s in statuses.items() if s != "COMPLETED" and n not in skipped}

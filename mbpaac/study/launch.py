@@ -20,7 +20,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mbpaac.rundir import owner
+from mbpaac.rundir import RunDirError, RunLock, owner
 from mbpaac.study.spec import RunSpec, experiments
 from mbpaac.study.status import run_progress, run_status
 
@@ -45,15 +45,20 @@ def _take_slot(slots) -> None:
         os.environ["CUDA_VISIBLE_DEVICES"] = slots.get_nowait()
 
 
+def _request_stop(signum, frame=None) -> None:
+    """Stop the study: no further run starts, and a run starting up stops as soon as it can
+    (the training loop's STOP holds the request until its start-up is done)."""
+    _stopping.set()
+    if "mbpaac.train" in sys.modules:
+        sys.modules["mbpaac.train"].STOP.request(signum)
+
+
 def _worker_init(parent: int, slots=None) -> None:
     """Pool worker: SIGTERM / a dead parent stop it; Ctrl-C reaches the run in flight only."""
     _take_slot(slots)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run's own handler takes it while training
 
-    def on_term(signum, frame):
-        _stopping.set()
-
-    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGTERM, _request_stop)
 
     def watch():
         while os.getppid() == parent:
@@ -71,8 +76,17 @@ def run_dir_of(spec: RunSpec, results: Path = RESULTS) -> Path:
     return Path(results) / spec.study / spec.scale / spec.dirname
 
 
-def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int) -> tuple[str, str, float]:
-    """Run one spec in this process (a pool worker): returns (name, status, seconds)."""
+KEYS = ".keys"  # results/.keys/<run key>/.lock: held by whichever process trains that config
+
+
+def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
+            share: bool = True) -> tuple[str, str, float]:
+    """Run one spec in this process (a pool worker): returns (name, status, seconds).
+
+    share: one config is trained once (its key's lock, taken before the run's own). A study
+    that meets the key locked by another process skips the run; one that takes the lock and
+    finds the config COMPLETED elsewhere meanwhile copies it in. share=False (`--no-reuse`)
+    trains a copy regardless."""
     os.environ["MBPAAC_PROGRESS"] = "0"
     os.environ["MBPAAC_THREADS"] = str(threads)
     os.environ["MBPAAC_REDO_CORRUPT"] = "1"  # a study redoes what it cannot trust
@@ -87,10 +101,25 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int) -> tuple
     if experiment == "atari":
         updates.setdefault("torch_threads", threads)
         updates.setdefault("env_threads", threads)
+    if experiment == "atari":
+        import mbpaac.train  # noqa: F401  (its STOP takes a stop request from here on)
     t0 = time.perf_counter()
     if _stopping.is_set():
         return spec.name, NOT_STARTED, 0.0
     _, run = experiments()[experiment]
+    key_lock = None
+    if share:
+        results = Path(run_dir).parents[2]
+        try:
+            key_lock = RunLock(results / KEYS / spec.key).acquire()
+        except RunDirError:
+            return spec.name, f"{SKIPPED} (the same config is training for another study)", 0.0
+        if not Path(run_dir).exists():
+            from mbpaac.study.reuse import reuse_completed
+
+            if reuse_completed([spec], results):  # COMPLETED by another study meanwhile
+                key_lock.release()
+                return spec.name, "COMPLETED", 0.0
     _busy.set()
     try:
         result = run(updates, run_dir)
@@ -102,6 +131,8 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int) -> tuple
         status = f"FAILED ({e.__class__.__name__}: {e})"
     finally:
         _busy.clear()
+        if key_lock is not None:
+            key_lock.release()
     return spec.name, status, time.perf_counter() - t0
 
 
@@ -110,6 +141,11 @@ def pending(runs: list[RunSpec], results: Path = RESULTS) -> tuple[list[RunSpec]
     todo, problems = [], []
     for spec in runs:
         run_dir = run_dir_of(spec, results)
+        if run_dir.is_symlink() or not run_dir.resolve().is_relative_to(Path(results).resolve()):
+            problems.append(f"{run_dir}: a symbolic link leading out of {results} (to "
+                            f"{run_dir.resolve()}); a study writes only under {results}: "
+                            "skipped (replace the link with a directory to run it)")
+            continue
         status, problem = run_status(run_dir)
         if problem:
             problems.append(problem)
@@ -125,14 +161,18 @@ SKIPPED = "SKIPPED"  # a run another live process is training: not done, not fai
 
 
 def not_todo_status(spec: RunSpec, results: Path) -> str:
-    """What a run `pending` left out is: COMPLETED, or SKIPPED while another process owns it."""
-    pid = owner(run_dir_of(spec, results))
+    """What a run `pending` left out is: COMPLETED, or SKIPPED (another process owns it, or
+    its directory is a link out of results/)."""
+    run_dir = run_dir_of(spec, results)
+    if run_dir.is_symlink():
+        return f"{SKIPPED} (a symbolic link)"
+    pid = owner(run_dir)
     return "COMPLETED" if pid is None else f"{SKIPPED} (in use by PID {pid})"
 
 
 def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
                  workers: int | None = None, gpus: list[str] | None = None,
-                 runs_per_gpu: int = 1) -> dict[str, str]:
+                 runs_per_gpu: int = 1, share: bool = True) -> dict[str, str]:
     """Run every pending spec in a process pool sized to the cores (or, with `gpus`, one
     worker per GPU slot: each sees its GPU alone through CUDA_VISIBLE_DEVICES); one bar."""
     todo, problems = pending(runs, results)
@@ -153,20 +193,21 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
                dynamic_ncols=True)
     try:
         if workers == 1 and not slots:
-            _run_inline(experiment, todo, results, threads, out, bar)
+            _run_inline(experiment, todo, results, threads, out, bar, share)
         else:
-            _run_pool(experiment, todo, results, workers, threads, out, bar, slots)
+            _run_pool(experiment, todo, results, workers, threads, out, bar, slots, share)
     finally:
         bar.close()
     return out
 
 
-def _run_inline(experiment, todo, results, threads, out, bar) -> None:
+def _run_inline(experiment, todo, results, threads, out, bar, share=True) -> None:
     """One run at a time in this process: the run's own SIGINT/SIGTERM handler stops it."""
-    old = signal.signal(signal.SIGTERM, lambda *a: _stopping.set())
+    old = signal.signal(signal.SIGTERM, _request_stop)
     try:
         for spec in todo:
-            name, status, _ = execute(experiment, spec, str(run_dir_of(spec, results)), threads)
+            name, status, _ = execute(experiment, spec, str(run_dir_of(spec, results)), threads,
+                                      share)
             out[name] = status
             bar.update(1)
             if status == "INTERRUPTED" or _stopping.is_set():
@@ -179,7 +220,8 @@ def _run_inline(experiment, todo, results, threads, out, bar) -> None:
         raise KeyboardInterrupt("study interrupted")
 
 
-def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None) -> None:
+def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None,
+              share=True) -> None:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
@@ -217,8 +259,8 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None)
 
     threading.Thread(target=watch_steps, daemon=True, name="steps-bar").start()
     try:
-        futures = [pool.submit(execute, experiment, s, str(run_dir_of(s, results)), threads)
-                   for s in todo]
+        futures = [pool.submit(execute, experiment, s, str(run_dir_of(s, results)), threads,
+                               share) for s in todo]
         for fut in as_completed(futures):
             if fut.cancelled():
                 continue

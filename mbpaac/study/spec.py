@@ -208,6 +208,10 @@ def load_study(name_or_path: str) -> Study:
                 what = "a table" if kind is dict else "a list"
                 raise StudyError(path, f"scales.{scale}.{key}", f"expected {what}, got "
                                  f"{type(sc[key]).__name__} {sc[key]!r}")
+    if not _LABEL.fullmatch(path.stem) or path.stem.startswith("."):
+        raise StudyError(path, "path", f"study name {path.stem!r} (the file's name without "
+                         ".toml) names results/<study>/: letters, digits and . _ + = - only, "
+                         "not starting with '.'")
     study = Study(path.stem, path, data)
     if study.experiment not in REPORT_SECTIONS:  # == the experiments() registry's keys
         raise StudyError(path, "experiment", f"{study.experiment!r}; allowed: "
