@@ -85,6 +85,8 @@ def train(_config, _run):
     # metrics reach metrics.json (and the heartbeat run.json) at every log window and
     # before every checkpoint, from this thread: sacred's timer thread is off (beat 0)
     observer = _run.observers[0] if _run.observers else None
+    if observer is not None:
+        observer.check()  # run.json / config.json of the start reached disk
 
     def flush() -> None:
         _run._emit_heartbeat()
@@ -132,8 +134,10 @@ def run_training(updates: dict | None, run_dir: str | os.PathLike):
         if stored_status(run_dir) == "COMPLETED":
             print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
             return AlreadyCompleted(run_dir)
-        ex.observers = [RunDirObserver(run_dir)]
+        observer = RunDirObserver(run_dir)
+        ex.observers = [observer]
         try:
             return ex.run(config_updates=cfg)
         finally:
             ex.observers = []
+            observer.release_reserve()

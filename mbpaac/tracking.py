@@ -12,6 +12,7 @@ warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
 from sacred.observers import FileStorageObserver  # noqa: E402
 
 RUN_FILES = ("run.json", "config.json", "metrics.json", "info.json")
+RESERVE, RESERVE_BYTES = ".reserve", 64 * 1024  # disk space held back for the final record
 
 
 class RecordWriteError(OSError):
@@ -30,7 +31,9 @@ def write_failed(path: str | os.PathLike, e: BaseException) -> RecordWriteError:
         except OSError:
             err = None
     why = os.strerror(err) if err else f"{e.__class__.__name__}: {e}"
-    return RecordWriteError(err or 5, f"{path}: not written ([Errno {err or '?'}] {why})")
+    out = RecordWriteError(f"{path}: not written ([Errno {err or '?'}] {why})")
+    out.errno = err
+    return out
 
 
 class RunDirObserver(FileStorageObserver):
@@ -45,14 +48,23 @@ class RunDirObserver(FileStorageObserver):
 
     def check(self) -> None:
         """Raise the first failed write since the run started. Sacred catches what an
-        observer raises in a heartbeat (a warning on stderr): the loop calls this after each
-        flush so that a record missing on disk stops the run instead."""
+        observer raises in a heartbeat (a warning on stderr) and goes on: the run calls this
+        at its start and after each flush, so a record missing on disk stops it instead."""
         if self.write_error is not None:
             raise self.write_error
 
     def _make_run_dir(self, _id):
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.dir = str(self.run_dir)
+        try:  # room for the final run.json should the disk fill up (freed on the first failure)
+            with open(self.run_dir / RESERVE, "wb") as f:
+                f.write(b"\0" * RESERVE_BYTES)
+                os.fsync(f.fileno())
+        except OSError:
+            (self.run_dir / RESERVE).unlink(missing_ok=True)
+
+    def release_reserve(self) -> None:
+        (self.run_dir / RESERVE).unlink(missing_ok=True)
 
     _write_lock = threading.RLock()  # one writer at a time, whichever thread calls
 
@@ -80,7 +92,10 @@ class RunDirObserver(FileStorageObserver):
             except BaseException as e:
                 if tmp is not None:
                     Path(tmp).unlink(missing_ok=True)
-                if isinstance(e, OSError):
-                    self.write_error = self.write_error or write_failed(path, e)
-                    raise self.write_error from None
-                raise
+                if not isinstance(e, OSError):
+                    raise
+                # kept for `check`, not raised: sacred would log it as a warning and go on
+                self.write_error = self.write_error or write_failed(path, e)
+                if (self.run_dir / RESERVE).exists():  # free the reserve, write the record
+                    self.release_reserve()
+                    self.save_json(obj, filename)

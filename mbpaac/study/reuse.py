@@ -22,7 +22,7 @@ from mbpaac.study.spec import RunSpec
 from mbpaac.study.status import run_status
 
 LEFT_BEHIND = ("checkpoint.pt", "checkpoint.prev.pt", "cout.txt", "tb", "_sources", ".lock",
-               "*.tmp", "*.corrupt")
+               ".reserve", "*.tmp", "*.corrupt")
 
 
 def same_config(run_dir: Path, spec: RunSpec) -> bool:

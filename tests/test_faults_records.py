@@ -1,0 +1,407 @@
+"""Faults a red team found past tests/test_faults.py: full and read-only disks, checkpoints
+lost between renames, stops during start-up, runs counted as done that are not, paths that
+leave results/, damaged records and bad values. Each test fails on the code before its fix."""
+import errno
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mbpaac import config as C
+from mbpaac.cli import main
+from mbpaac.experiment import run_training
+from mbpaac.rundir import RunLock, owner
+from mbpaac.study.launch import KEYS, launch_local, run_dir_of
+from mbpaac.study.spec import StudyError, expand, load_study
+from mbpaac.study.status import run_status
+from mbpaac.tracking import RecordWriteError
+
+ENV = {**os.environ, "MBPAAC_PROGRESS": "0"}
+CLI = [sys.executable, "-m", "mbpaac.cli"]
+
+
+def _with(cfg: dict) -> list[str]:
+    return ["with", *(f"{k}={v!r}" for k, v in cfg.items())]
+
+
+def _steps(run_dir: Path, key: str) -> list[int]:
+    return json.loads((run_dir / "metrics.json").read_text())[key]["steps"]
+
+
+def _wait(predicate, seconds: float, what: str):
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if predicate():
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"timed out after {seconds}s waiting for {what}")
+
+
+def _error_lines(stderr: str) -> list[str]:
+    return [ln for ln in stderr.splitlines() if ln.startswith("mbpaac: error")]
+
+
+# --- 1. a record that does not reach disk stops the run ------------------------------------------
+def test_a_failed_metrics_write_fails_the_run_instead_of_completing_it(tmp_path, tiny,
+                                                                       monkeypatch):
+    import mbpaac.tracking as tracking
+
+    real, calls = tracking.json.dump, []
+
+    def full_once(obj, f, **kw):  # the disk is full for the third write of metrics.json
+        if kw.get("separators") == (",", ":"):  # metrics.json is written compact
+            calls.append(1)
+            if len(calls) == 3:
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real(obj, f, **kw)
+
+    monkeypatch.setattr(tracking.json, "dump", full_once)
+    d = tmp_path / "run"
+    with pytest.raises(RecordWriteError, match=r"metrics.json: not written \(\[Errno 28\]"):
+        run_training({**tiny, "eval_episodes": 0}, d)
+    assert run_status(d)[0] == "FAILED"
+    assert not list(d.glob("*.tmp")) and not list(d.glob(".*.tmp"))
+    monkeypatch.setattr(tracking.json, "dump", real)
+    assert run_training({**tiny, "eval_episodes": 0}, d).status == "COMPLETED"
+    assert _steps(d, "losses/policy_loss") == list(range(40, 401, 40))  # every point, once
+
+
+def _mount_tmpfs(where: Path, size: str, ro: bool = False) -> None:
+    where.mkdir(parents=True, exist_ok=True)
+    opts = f"size={size}" + (",ro" if ro else "")
+    out = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(where)],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({out.stderr.strip() or 'not root'})")
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    mnt = tmp_path / "disk"
+    yield mnt
+    subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_is_one_line_no_temp_file_and_a_rerun_after_freeing_space_resumes(
+        small_disk, tiny):
+    _mount_tmpfs(small_disk, "300k")  # the JSON records fit, a 3 MB checkpoint does not
+    d = small_disk / "run"
+    cfg = {**tiny, "eval_episodes": 0}
+    out = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(cfg)], env=ENV,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1 and "Traceback" not in out.stderr, out.stderr[-3000:]
+    lines = _error_lines(out.stderr)
+    assert len(lines) == 1 and ": not written ([Errno 28] No space left" in lines[0], lines
+    assert not list(d.glob("*.tmp")) and run_status(d)[0] == "FAILED"
+    subprocess.run(["mount", "-o", "remount,size=64m", str(small_disk)], check=True)
+    again = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(cfg)], env=ENV,
+                           capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert _steps(d, "losses/policy_loss") == list(range(40, 401, 40))
+
+
+def test_a_read_only_results_dir_is_one_line_for_train_and_report(small_disk, tiny, tmp_path):
+    _mount_tmpfs(small_disk, "1m", ro=True)
+    out = subprocess.run([*CLI, "train", "--run-dir", str(small_disk / "run"), *_with(tiny)],
+                         env=ENV, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert len(_error_lines(out.stderr)) == 1 and "Read-only file system" in out.stderr
+    rep = subprocess.run([*CLI, "report", "appendix_c", "--scale", "cpu", "--reports",
+                          str(small_disk / "reports")], env=ENV, capture_output=True,
+                         text=True, timeout=120)
+    assert rep.returncode == 1 and "Traceback" not in rep.stderr
+    assert len(_error_lines(rep.stderr)) == 1 and "Read-only file system" in rep.stderr
+
+
+# --- 2. a checkpoint lost between renames ----------------------------------------------------------
+def _interrupted_copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    run = json.loads((dst / "run.json").read_text())
+    run["status"] = "INTERRUPTED"  # as if stopped at its last checkpoint
+    (dst / "run.json").write_text(json.dumps(run))
+    return dst
+
+
+@pytest.mark.parametrize("loss", ["between_renames", "deleted", "none_at_all"])
+def test_a_lost_checkpoint_resumes_from_the_newest_complete_one_or_says_it_restarts(
+        tmp_path, tiny, loss):
+    cfg = {**tiny, "eval_episodes": 0}
+    ref = tmp_path / "ref"
+    run_training(cfg, ref)
+    d = _interrupted_copy(ref, tmp_path / loss)
+    if loss == "between_renames":   # killed after checkpoint.pt -> .prev, before .tmp -> .pt
+        os.replace(d / "checkpoint.pt", d / "checkpoint.tmp")
+        said = "resuming from checkpoint.tmp (step 400)"
+    elif loss == "deleted":
+        (d / "checkpoint.pt").unlink()
+        prev = torch.load(d / "checkpoint.prev.pt", weights_only=False)["step"]
+        said = f"resuming from checkpoint.prev.pt (step {prev})"
+    else:
+        (d / "checkpoint.pt").unlink()
+        (d / "checkpoint.prev.pt").unlink()
+        said = "has no checkpoint; restarting from step 0 (its metrics up to step 400"
+    out = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(cfg)], env=ENV,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert said in out.stdout + out.stderr
+    assert _steps(d, "losses/policy_loss") == _steps(ref, "losses/policy_loss")
+
+
+# --- 3. a stop at any instant, start-up included ---------------------------------------------------
+def test_sigterm_during_start_up_ends_interrupted_within_seconds(tmp_path, tiny):
+    d = tmp_path / "run"
+    proc = subprocess.Popen([*CLI, "train", "--run-dir", str(d), *_with(tiny)], env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait(lambda: (d / ".lock").exists(), 120, "the run to take its directory")
+    proc.send_signal(signal.SIGTERM)  # the run's start-up: sacred's start, imports, envs
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("SIGTERM during start-up did not stop the run within 20 s")
+    assert proc.returncode == 130, proc.stderr.read()[-2000:]
+    assert run_status(d)[0] == "INTERRUPTED"
+
+
+PAIR = """
+title = "long pair"
+experiment = "atari"
+[base]
+game = "Breakout"
+n_envs = 4
+total_steps = 40_000
+log_every = 400
+checkpoint_every = 1_000_000
+eval_episodes = 1
+[grid]
+seed = [0, 1]
+[scales.smoke]
+"""
+
+
+def test_ctrl_c_right_after_the_workers_take_their_runs_stops_the_study(tmp_path):
+    toml = tmp_path / "pair.toml"
+    toml.write_text(PAIR)
+    res = tmp_path / "results"
+    dirs = [run_dir_of(r, res) for r in expand(load_study(str(toml)), "smoke")]
+    proc = subprocess.Popen([*CLI, "study", "run", str(toml), "--workers", "2", "--no-report",
+                             "--results", str(res)], env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    _wait(lambda: all(d.exists() and owner(d) is not None for d in dirs), 120, "both locks")
+    t0 = time.time()
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError("Ctrl-C right after start-up did not stop the study in 30 s")
+    assert proc.returncode == 130 and time.time() - t0 < 30
+    _wait(lambda: all(owner(d) is None for d in dirs), 30, "the workers to let go")
+    assert all(run_status(d)[0] == "INTERRUPTED" for d in dirs), [run_status(d) for d in dirs]
+
+
+# --- 4. counted as done only when done --------------------------------------------------------------
+def test_a_run_another_process_trains_is_skipped_not_counted_completed(
+        tmp_path, tiny_regression_study, capsys):
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    with RunLock(run_dir_of(runs[0], res)):
+        rc = main(["study", "run", str(tiny_regression_study), "--workers", "1", "--no-report",
+                   "--results", str(res)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "1/2 runs COMPLETED" in out and "1 skipped" in out, out
+
+
+def test_one_config_is_trained_once_when_two_studies_start_it_together(
+        tmp_path, tiny_regression_study):
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    # another study's worker holds the config's key: this study must not train a copy
+    with RunLock(res / KEYS / runs[0].key):
+        statuses = launch_local("regression", runs, res, workers=1)
+    assert statuses[runs[0].name].startswith("SKIPPED") and not run_dir_of(runs[0], res).exists()
+    assert statuses[runs[1].name] == "COMPLETED"
+
+
+def test_a_kill_in_the_final_evaluation_logs_the_last_window_once(tmp_path, tiny):
+    ref = tmp_path / "ref"
+    run_training(tiny, ref)
+    d = _interrupted_copy(ref, tmp_path / "killed")  # its final checkpoint is at step 400
+    assert run_training(tiny, d).status == "COMPLETED"
+    assert _steps(d, "episode/count") == _steps(ref, "episode/count")
+
+
+def test_a_ddm_round_cut_by_a_stop_is_finished_at_its_own_step():
+    from mbpaac.ddm.model import CuriosityModel
+    from mbpaac.train import Rollout
+
+    cpu = torch.device("cpu")
+    cfg = C.resolve(dict(bonus="du", n_envs=4, device="cpu", ddm_batches=6, ddm_batch_size=4,
+                         replay_capacity=64, mc_passes=2, ddm_warmup=0))
+    m = CuriosityModel(cfg, 4, cpu, np.random.default_rng(0))
+    roll = Rollout(5, 4, cpu)
+    roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(0))
+    m.begin(roll.obs[0])
+    for _ in range(3):
+        m.replay.add(roll.obs[0, :, -1], torch.zeros(4, dtype=torch.bool))
+        m.replay.set_action(m.replay.head - 1, roll.actions[0])
+    m.stop_requested = lambda: True
+    assert m.train_round(640, lambda *a: None) is False      # cut at step 640
+    resumed = CuriosityModel(cfg, 4, cpu, np.random.default_rng(1))
+    resumed.load_state_dict(m.state_dict())
+    resumed.begin(roll.obs[0])
+    logged = []
+    resumed.intrinsic_reward(roll, 660, lambda k, v, s: logged.append((k, s)))
+    assert ("ddm/ae_loss", 640) in logged and resumed.round is None
+
+
+# --- 5. paths ----------------------------------------------------------------------------------------
+def test_a_study_file_named_dots_is_refused(tmp_path):
+    p = tmp_path / "...toml"
+    p.write_text('title = "t"\n[grid]\nseed = [0]\n[scales.smoke]\n')
+    with pytest.raises(StudyError, match="study name"):
+        load_study(str(p))
+
+
+def test_a_symlinked_run_directory_is_not_written_through(tmp_path, tiny_regression_study):
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    link = run_dir_of(runs[0], res)
+    link.parent.mkdir(parents=True)
+    link.symlink_to(outside)
+    statuses = launch_local("regression", runs, res, workers=1)
+    assert statuses[runs[0].name].startswith("SKIPPED") and list(outside.iterdir()) == []
+
+
+# --- 6. damaged records --------------------------------------------------------------------------------
+GOOD = {"perf/sps": {"steps": [10, 20], "values": [5.0, 6.0], "timestamps": ["a", "b"]}}
+
+
+@pytest.mark.parametrize("damage,why", [
+    ({"metrics": {"perf/sps": 5}}, "is not {steps"),
+    ({"metrics": {"perf/sps": {"steps": [10, 20], "values": [5.0]}}}, "unequal lengths"),
+    ({"metrics": {"perf/sps": {"steps": [10], "values": [float("inf")]}}}, "not a finite"),
+    ({"info": None}, "not a table of run facts"),
+    ({"info": []}, "not a table of run facts"),
+    ({"info": {"provenance": "garbage"}}, "not a table of run facts"),
+    ({"result": [1, 2]}, "not a table"),
+])
+def test_damaged_records_are_corrupt_with_the_reason(tmp_path, damage, why):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "config.json").write_text("{}")
+    (d / "run.json").write_text(json.dumps({"status": "COMPLETED",
+                                            "result": damage.get("result", {"steps": 1})}))
+    (d / "metrics.json").write_text(json.dumps(damage.get("metrics", GOOD)))
+    (d / "info.json").write_text(json.dumps(damage.get("info", {"provenance": {}})))
+    status, problem = run_status(d)
+    assert status == "CORRUPT" and why in problem, problem
+
+
+def test_train_on_a_damaged_metrics_record_is_one_clear_error(tmp_path):
+    from mbpaac.train import TrainingError, truncate_metrics
+
+    (tmp_path / "metrics.json").write_text(json.dumps({"perf/sps": 5}))
+    with pytest.raises(TrainingError, match="damaged metrics record"):
+        truncate_metrics(tmp_path, 0)
+
+
+# --- 7. bad values: exit 2, one line naming the value, nothing written ------------------------------
+@pytest.mark.parametrize("updates,key", [
+    ({"lr": float("inf")}, "lr"), ({"rms_eps": float("inf")}, "rms_eps"),
+    ({"seed": 2**31}, "seed"), ({"torch_threads": 100_000}, "torch_threads"),
+    ({"env_threads": 100_000}, "env_threads"),
+    ({"total_steps": 20}, "total_steps"), ({"total_steps": 1000}, "log_every"),
+    ({"bonus": "du", "ddm_batch_size": 10**6}, "ddm_batch_size"),
+    ({"bonus": "du", "max_episode_frames": 8}, "max_episode_frames"),
+])
+def test_bad_values_are_refused_naming_the_key(updates, key):
+    with pytest.raises(C.ConfigError) as e:
+        C.resolve(updates)
+    assert e.value.key == key
+
+
+def test_an_infinite_lr_on_the_command_line_exits_2_with_one_line(tmp_path):
+    d = tmp_path / "bad"
+    out = subprocess.run([*CLI, "train", "--run-dir", str(d), "with", "lr=1e999"], env=ENV,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert len(_error_lines(out.stderr)) == 1 and "'lr'" in out.stderr
+    assert not d.exists()
+
+
+STUDY = """
+title = "t"
+experiment = "atari"
+{top}
+[grid]
+bonus = [ {bonus} ]
+seed = [0]
+{extra}
+[scales.smoke]
+{scale}
+"""
+ONE = '{ label = "PAAC", bonus = "none" }'
+
+
+@pytest.mark.parametrize("parts,key,words", [
+    (dict(top="base = 5"), "base", "expected a table"),
+    (dict(scale="overrides = 5"), "scales.smoke.overrides", "expected a table"),
+    (dict(scale='presets = "smoke"'), "scales.smoke.presets", "expected a list"),
+    (dict(bonus='{ label = "' + "L" * 300 + '", bonus = "none" }'), "grid.bonus",
+     "300 characters"),
+    (dict(bonus=ONE + ', { label = "PAAC", bonus = "icm" }'), "grid.bonus", "names two"),
+    (dict(extra='[[exclude]]\nmatch = { bonus = "none" }'), "exclude", "every run"),
+])
+def test_bad_study_files_are_refused_naming_the_key(tmp_path, parts, key, words):
+    p = tmp_path / "s.toml"
+    p.write_text(STUDY.format(**{"top": "", "bonus": ONE, "extra": "",
+                                 "scale": 'presets = ["smoke"]', **parts}))
+    with pytest.raises(StudyError) as e:
+        expand(load_study(str(p)), "smoke")
+    assert e.value.key == key and words in str(e.value), e.value
+
+
+def test_a_grid_that_is_a_number_is_refused(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('title = "t"\ngrid = 5\n[scales.smoke]\n')
+    with pytest.raises(StudyError) as e:
+        load_study(str(p))
+    assert e.value.key == "grid"
+
+
+@pytest.mark.parametrize("flags,what", [
+    (["--workers", "0"], "--workers 0"), (["--workers", "-3"], "--workers -3"),
+    (["--results", "FILE"], "--results"),
+] + ([] if torch.cuda.is_available() else [(["--gpus", "0"], "--gpus 0")]))
+def test_bad_study_run_flags_exit_2_with_one_line(tmp_path, tiny_regression_study, capsys,
+                                                  flags, what, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "FILE").write_text("x")
+    args = ["study", "run", str(tiny_regression_study), "--no-report", *flags]
+    if "--results" not in flags:
+        args += ["--results", str(tmp_path / "results")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert len(_error_lines(err)) == 1 and what in err, err
+    assert not (tmp_path / "results").exists()
+
+
+def test_report_into_a_file_exits_2(tmp_path, capsys):
+    f = tmp_path / "FILE"
+    f.write_text("x")
+    assert main(["report", "appendix_c", "--scale", "cpu", "--reports", str(f)]) == 2
+    assert "--reports" in capsys.readouterr().err and f.read_text() == "x"
