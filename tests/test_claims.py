@@ -4,6 +4,7 @@ import pandas as pd
 import pytest
 
 from mbpaac.report import claims as C
+from mbpaac.report import metrics as M
 from mbpaac.study.spec import ATARI_CLAIMS
 
 
@@ -19,81 +20,104 @@ def _verdicts(df):
     return dict(zip(df["claim"], df["verdict"]))
 
 
-def test_bonus_ratios_decide_matches_paac_and_du_best():
-    auc = _auc([("Breakout", "DU", 0, 1.3), ("Breakout", "DU", 1, 1.1),
-                ("Breakout", "DL", 0, 0.8), ("Breakout", "AL", 0, 0.9),
-                ("Breakout", "AL", 1, 1.2)])
-    ev = C.Evidence(pd.DataFrame(), auc)
-    v = _verdicts(C.check(["bonus_matches_paac", "du_best"], ev))
-    assert v["6.4: DU's AUC at least matches PAAC's (ratio >= 1)"] == C.SUPPORTED
-    assert v["6.4: DL's AUC at least matches PAAC's (ratio >= 1)"] == C.NOT_SUPPORTED
-    assert v["6.4: AL's AUC at least matches PAAC's (ratio >= 1)"] == C.UNTESTABLE  # seeds split
-    assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.SUPPORTED
-    pending = pd.DataFrame({"name": ["Breakout-DL-s1"], "variant": ["DL"]})
-    ev = C.Evidence(pd.DataFrame(), auc, pending=pending)
-    ev_rows = C.check(["bonus_matches_paac", "du_best"], ev).set_index("claim")["evidence"]
+def test_difference_with_ci_by_hand():
+    # one task, three runs a side: the gap of the means, inside the resamples' range
+    d, lo, hi, n = M.difference_with_ci({"g": np.array([1.0, 2.0, 3.0])})
+    assert (d, n) == (2.0, 3) and 1.0 <= lo < 2.0 < hi <= 3.0
+    d, lo, hi, n = M.difference_with_ci({"g": np.array([5.0, 6.0, 7.0])},
+                                        {"g": np.array([1.0, 1.0, 1.0])})
+    assert (d, n) == (5.0, 3) and 4.0 <= lo < 5.0 < hi <= 6.0
+    # two tasks: the mean over tasks of the per-task gaps (3 and 1)
+    d, *_ = M.difference_with_ci({"a": np.array([4.0, 4, 4]), "b": np.array([2.0, 2, 2])},
+                                 {"a": np.array([1.0, 1, 1]), "b": np.array([1.0, 1, 1])})
+    assert d == 2.0
+    d, lo, hi, n = M.difference_with_ci({"g": np.array([1.0, 3.0])})   # two runs: no interval
+    assert (d, n) == (2.0, 2) and np.isnan(lo) and np.isnan(hi)
+
+
+ONE_SIDE = " (one run a side)"
+
+
+def test_bonus_ratios_decide_matches_paac_and_du_best_by_intervals_over_seeds():
+    auc = _auc([("Breakout", "DU", s, r) for s, r in enumerate([1.3, 1.2, 1.25])]
+               + [("Breakout", "DL", s, r) for s, r in enumerate([0.8, 0.7, 0.75])]
+               + [("Breakout", "AL", s, r) for s, r in enumerate([0.9, 1.1, 1.0])])
+    v = _verdicts(C.check(["bonus_matches_paac", "du_best"], C.Evidence(pd.DataFrame(), auc)))
     matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
-    assert "provisional: Breakout-DL-s1" in ev_rows[matches.format("DL")]
-    assert "provisional" not in ev_rows[matches.format("DU")]      # DL's pending run: not DU's
-    assert "provisional: Breakout-DL-s1" in ev_rows["6.4: DU has the best AUC ratio of the bonuses"]
-    auc.loc[0, "auc_ratio_random_shifted"] = np.nan                 # PAAC at random level
+    assert v[matches.format("DU")] == C.SUPPORTED                   # interval above 1
+    assert v[matches.format("DL")] == C.NOT_SUPPORTED               # interval below 1
+    assert v[matches.format("AL")] == C.UNTESTABLE                  # interval spans 1
+    assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.SUPPORTED
+    pending = pd.DataFrame({"name": ["Breakout-DL-s3"], "variant": ["DL"]})
+    rows = C.check(["bonus_matches_paac", "du_best"],
+                   C.Evidence(pd.DataFrame(), auc, pending=pending)).set_index("claim")
+    assert "provisional: Breakout-DL-s3" in rows.loc[matches.format("DL"), "evidence"]
+    assert "provisional" not in rows.loc[matches.format("DU"), "evidence"]  # DL's run: not DU's
+    assert "[95% CI" in rows.loc[matches.format("AL"), "evidence"]
+    auc.loc[0, "auc_ratio_random_shifted"] = np.nan                  # PAAC at random level
     v = _verdicts(C.check(["du_best"], C.Evidence(pd.DataFrame(), auc)))
     assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.UNTESTABLE
 
 
-def test_auc_claims_weigh_the_ratios_against_the_seed_noise():
-    auc = _auc([("Breakout", "DU", 0, 0.87), ("Breakout", "AL", 0, 0.84),
-                ("Breakout", "DL", 0, 0.95)])
+def test_auc_claims_on_one_or_two_runs_a_side_say_so_in_the_verdict():
+    auc = _auc([("Breakout", "DU", 0, 0.87), ("Breakout", "DU", 1, 0.9),
+                ("Breakout", "AL", 0, 0.5), ("Breakout", "DL", 0, 1.5)])
+    rows = C.check(["bonus_matches_paac", "du_best"],
+                   C.Evidence(pd.DataFrame(), auc, auc_noise=0.10)).set_index("claim")
     matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
-    best = "6.4: DU has the best AUC ratio of the bonuses"
-    # PAAC's seeds differ by 0.10: 1 / 1.1 = 0.909 < DL's 0.95, so DL is within noise of 1
-    ev = C.Evidence(pd.DataFrame(), auc, auc_noise=0.10)
-    rows = C.check(["bonus_matches_paac", "du_best"], ev).set_index("claim")
-    assert rows.loc[matches.format("DU"), "verdict"] == C.NOT_SUPPORTED
-    assert rows.loc[matches.format("DL"), "verdict"] == C.UNTESTABLE
+    # far from 1 either way, and still no verdict from one run: never plain "supported"
+    assert rows.loc[matches.format("AL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
+    assert rows.loc[matches.format("DL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
+    assert rows.loc[matches.format("DU"), "verdict"] == C.UNTESTABLE + " (two runs a side)"
     assert "seed noise 0.100" in rows.loc[matches.format("DL"), "evidence"]
-    assert rows.loc[best, "verdict"] == C.NOT_SUPPORTED                  # DL leads anyway
-    auc.loc[2, "auc_ratio_random_shifted"] = 0.5
-    rows = C.check(["du_best"], C.Evidence(pd.DataFrame(), auc, auc_noise=0.10))
-    assert rows["verdict"][0] == C.NOT_SUPPORTED and "a tie" in rows["evidence"][0]  # 0.87/0.84
-    rows = C.check(["du_best"], C.Evidence(pd.DataFrame(), auc, auc_noise=0.02))
-    assert rows["verdict"][0] == C.SUPPORTED                               # 1.036 > 1.02
-    rows = C.check(["du_best"], C.Evidence(pd.DataFrame(), auc))           # one PAAC seed
-    assert rows["verdict"][0] == C.SUPPORTED and "seed noise" not in rows["evidence"][0]
+    best = rows.loc["6.4: DU has the best AUC ratio of the bonuses"]
+    assert best["verdict"] == C.UNTESTABLE + ONE_SIDE and "DU - DL = -0.615" in best["evidence"]
 
 
-def test_beats_random_needs_the_interval_above_the_random_score():
+def test_five_games_of_one_seed_are_still_one_run_a_side_and_three_seeds_give_an_interval():
+    games = ["Pong", "Breakout", "Seaquest", "Qbert", "Montezuma"]
+    one = _auc([(g, "DU", 0, 1.2) for g in games])
+    row = C.check(["bonus_matches_paac"], C.Evidence(pd.DataFrame(), one)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + ONE_SIDE and "5 games" in row["evidence"]
+    three = _auc([(g, "DU", s, 1.2 + 0.01 * s) for g in games for s in range(3)])
+    row = C.check(["bonus_matches_paac"], C.Evidence(pd.DataFrame(), three)).iloc[0]
+    assert row["verdict"] == C.SUPPORTED and "[95% CI +0.2" in row["evidence"]
+
+
+def test_beats_random_needs_the_interval_above_the_random_score_and_says_one_run():
     done = pd.DataFrame({"name": ["a", "b", "c"], "variant": ["DU", "DL", "DU"],
                          "game": ["Breakout"] * 3})
     returns = {"a": [3.0, 4.0, 5.0, 4.0], "b": [0.0, 4.0, 1.0, 3.0], "c": [9.0]}
     rows = C.check(["beats_random"], C.Evidence(done, eval_returns=returns))
-    assert rows["verdict"].tolist() == [C.SUPPORTED, C.NOT_SUPPORTED, C.UNTESTABLE]
+    assert rows["verdict"].tolist() == [C.SUPPORTED + " (one run)", C.NOT_SUPPORTED + " (one run)",
+                                        C.UNTESTABLE + " (one run)"]
     assert "random 1.7" in rows["evidence"][0]
 
 
-def test_du_best_final_compares_best_runs_and_needs_the_gap_outside_the_noise():
-    done = pd.DataFrame({"name": ["du0", "du1", "paac0", "al0"],
-                         "variant": ["DU", "DU", "PAAC", "AL"], "game": ["Breakout"] * 4})
+def _finals(means: dict[str, list[float]]):
+    """variant -> each run's mean evaluation: a done table and two episodes per run."""
+    names = [(f"{v}{i}", v) for v, m in means.items() for i in range(len(m))]
+    done = pd.DataFrame({"name": [n for n, _ in names], "variant": [v for _, v in names],
+                         "game": ["Breakout"] * len(names)})
+    returns = {f"{v}{i}": [x - 1, x + 1] for v, m in means.items() for i, x in enumerate(m)}
+    return C.Evidence(done, eval_returns=returns)
+
+
+def test_du_best_final_compares_the_methods_over_seeds():
     claim = "6.4: DU's final score is the best of all methods on Breakout (Table 6.2)"
-    clear = {"du0": [9.0, 10.0, 11.0, 10.0], "du1": [1.0, 2.0, 1.0, 2.0],   # du0 is DU's best
-             "paac0": [5.0, 6.0, 5.0, 6.0], "al0": [3.0, 4.0, 3.0, 4.0]}
-    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=clear)).iloc[0]
+    row = C.check(["du_best_final"], _finals({"DU": [10, 11, 12], "PAAC": [5, 6, 5.5],
+                                              "AL": [3, 4, 3.5]})).iloc[0]
     assert (row["claim"], row["verdict"]) == (claim, C.SUPPORTED)
-    # gap 10 - 5.5 = 4.5; Welch by hand: se = sqrt((2/3)/4 + (1/3)/4) = 0.5,
-    # df = 0.25^2 / ((1/6)^2/3 + (1/12)^2/3) = 5.4, t(0.975, 5.4) = 2.514: 4.5 -+ 1.26
-    assert "DU - PAAC = +4.50 [95% CI +3.24, +5.76]" in row["evidence"]
-    noisy = dict(clear, du0=[0.0, 14.0, 2.0, 8.0])       # mean 6 > 5.5, spread far wider
-    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=noisy)).iloc[0]
-    assert row["verdict"] == C.NOT_SUPPORTED and "within noise" in row["evidence"]
-    behind = dict(clear, paac0=[12.0, 13.0, 12.0, 13.0])
-    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=behind)).iloc[0]
-    assert row["verdict"] == C.NOT_SUPPORTED and "DU - PAAC = -2.50" in row["evidence"]
-    row = C.check(["du_best_final"], C.Evidence(done[done.variant == "DU"],
-                                                 eval_returns=clear)).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE
-    one = {k: v[:1] for k, v in clear.items()}                # one episode each: no interval
-    row = C.check(["du_best_final"], C.Evidence(done, eval_returns=one)).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE and "nan" not in row["evidence"]
+    assert "best runs: DU 12.00, PAAC 6.00, AL 4.00" in row["evidence"]
+    assert "DU - PAAC = +5.500" in row["evidence"]
+    row = C.check(["du_best_final"], _finals({"DU": [4, 8, 6], "PAAC": [5, 7, 6]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE and "spans 0" in row["evidence"]
+    row = C.check(["du_best_final"], _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11]})).iloc[0]
+    assert row["verdict"] == C.NOT_SUPPORTED and "PAAC clearly ahead" in row["evidence"]
+    row = C.check(["du_best_final"], _finals({"DU": [10, 11], "AL": [3]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
+    row = C.check(["du_best_final"], _finals({"DU": [10, 11]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE and "needs DU and another" in row["evidence"]
 
 
 def _objects(series):
@@ -101,58 +125,76 @@ def _objects(series):
     return pd.DataFrame(rows, columns=["run", "step", "paddle", "ball"]).set_index(["run", "step"])
 
 
-def test_paddle_by_200k_and_cd_best_read_the_contrast_over_steps():
+def test_paddle_by_200k_is_per_run_and_cd_best_needs_seeds():
     done = pd.DataFrame({"name": ["cd-s0", "fc-s0"], "cfg.ae_arch": ["cd", "fc"]})
     objects = _objects({"cd-s0": [(100_000, 0.2, 0.0), (200_000, 0.7, 0.1), (300_000, 0.8, 0.3)],
                         "fc-s0": [(100_000, 0.1, 0.0), (200_000, 0.2, 0.0), (300_000, 0.3, 0.1)]})
     v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=objects))
-    assert v["verdict"].tolist() == [C.SUPPORTED, C.SUPPORTED]
+    assert v["verdict"].tolist() == [C.SUPPORTED + " (one run)", C.UNTESTABLE + ONE_SIDE]
     assert "first at 200,000" in v["evidence"][0] and "cd 0.55" in v["evidence"][1]
     late = _objects({"cd-s0": [(100_000, 0.2, 0.0), (250_000, 0.6, 0.0)],
                      "fc-s0": [(100_000, 0.1, 0.0), (250_000, 0.9, 0.9)]})
-    v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=late))
-    assert v["verdict"].tolist() == [C.NOT_SUPPORTED, C.NOT_SUPPORTED]
-    pending = pd.DataFrame({"name": ["vcd-s0"], "variant": ["vcd"]})   # a cell not run yet
-    row = C.check(["cd_best"], C.Evidence(done, objects=objects, pending=pending)).iloc[0]
-    assert row["verdict"] == C.SUPPORTED
-    assert row["evidence"].endswith("provisional: vcd-s0 not COMPLETED yet")
+    v = C.check(["paddle_by_200k"], C.Evidence(done, objects=late))
+    assert v["verdict"].tolist() == [C.NOT_SUPPORTED + " (one run)"]
     short = _objects({"cd-s0": [(960, 0.0, 0.0)], "fc-s0": [(960, 0.0, 0.0)]})
     v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=short))
-    assert v["verdict"].tolist() == [C.UNTESTABLE, C.UNTESTABLE]
+    assert v["verdict"].tolist() == [C.UNTESTABLE + " (one run)", C.UNTESTABLE]
+    # three seeds an architecture: CD clearly ahead, then behind
+    runs = [f"{a}-s{s}" for a in ("cd", "fc") for s in range(3)]
+    done = pd.DataFrame({"name": runs, "cfg.ae_arch": [r[:2] for r in runs]})
+    for cd, fc, verdict in ((0.8, 0.3, C.SUPPORTED), (0.3, 0.8, C.NOT_SUPPORTED)):
+        objects = _objects({r: [(300_000, (cd if r[:2] == "cd" else fc) + 0.01 * int(r[-1]),
+                                 0.0)] for r in runs})
+        pending = pd.DataFrame({"name": ["vcd-s0"], "variant": ["vcd"]})
+        row = C.check(["cd_best"], C.Evidence(done, objects=objects, pending=pending)).iloc[0]
+        assert row["verdict"] == verdict
+        assert row["evidence"].endswith("provisional: vcd-s0 not COMPLETED yet")
+
+
+ATT3 = ["attention-s0", "attention-s1", "attention-s2", "mse-s0", "mse-s1", "mse-s2"]
+
+
+def _attention_done(names):
+    return pd.DataFrame({"name": names, "cfg.attention_loss": [n.startswith("att") for n in names]})
 
 
 @pytest.mark.parametrize("att,mse,verdict", [
-    ([(200_000, 0.5, 0.2), (400_000, 0.5, 0.6)], [(200_000, 0.5, 0.1), (400_000, 0.5, 0.2)],
-     C.SUPPORTED),                                   # attention shows the ball, MSE never
-    ([(200_000, 0.5, 0.1), (400_000, 0.5, 0.6)], [(200_000, 0.5, 0.7), (400_000, 0.5, 0.8)],
-     C.NOT_SUPPORTED),                               # MSE first
-    ([(200_000, 0.5, 0.1)], [(200_000, 0.5, 0.1)], C.UNTESTABLE),   # neither yet
+    (200_000, None, C.SUPPORTED),          # attention shows the ball, MSE never (to 400k)
+    (400_000, 200_000, C.NOT_SUPPORTED),   # MSE first
+    (None, None, C.UNTESTABLE),            # neither yet
 ])
-def test_ball_earlier_with_attention(att, mse, verdict):
-    done = pd.DataFrame({"name": ["attention-s0", "mse-s0"], "cfg.attention_loss": [True, False]})
-    ev = C.Evidence(done, objects=_objects({"attention-s0": att, "mse-s0": mse}))
-    assert C.check(["ball_earlier_with_attention"], ev)["verdict"][0] == verdict
+def test_ball_earlier_with_attention_over_seeds(att, mse, verdict):
+    def pts(first):
+        return [(s, 0.5, 0.6 if first is not None and s >= first else 0.1)
+                for s in (200_000, 400_000)]
+
+    objects = _objects({r: pts(att if r.startswith("att") else mse) for r in ATT3})
+    assert C.check(["ball_earlier_with_attention"],
+                   C.Evidence(_attention_done(ATT3), objects=objects))["verdict"][0] == verdict
+    one = _objects({"attention-s0": pts(att), "mse-s0": pts(mse)})
+    row = C.check(["ball_earlier_with_attention"],
+                  C.Evidence(_attention_done(["attention-s0", "mse-s0"]), objects=one)).iloc[0]
+    assert row["verdict"] == (C.UNTESTABLE if verdict == C.UNTESTABLE else C.UNTESTABLE + ONE_SIDE)
 
 
-def test_sharper_with_attention_compares_the_sample_nearest_205k():
-    done = pd.DataFrame({"name": ["attention-s0", "mse-s0"], "cfg.attention_loss": [True, False]})
-    objects = _objects({"attention-s0": [(50_000, 0.0, 0.0), (200_000, 0.8, 0.4)],
-                        "mse-s0": [(50_000, 0.9, 0.9), (200_000, 0.6, 0.2)]})
-    row = C.check(["sharper_with_attention"], C.Evidence(done, objects=objects)).iloc[0]
-    assert row["verdict"] == C.SUPPORTED and "attention 0.60" in row["evidence"]
+def test_sharper_with_attention_compares_the_sample_nearest_205k_over_seeds():
+    objects = _objects({r: [(50_000, 0.0, 0.0), (200_000, (0.8 if r.startswith("att") else 0.6)
+                                                 + 0.01 * int(r[-1]), 0.4)] for r in ATT3})
+    row = C.check(["sharper_with_attention"],
+                  C.Evidence(_attention_done(ATT3), objects=objects)).iloc[0]
+    assert row["verdict"] == C.SUPPORTED and "attention 0.60 (at 200,000)" in row["evidence"]
+    one = _objects({"attention-s0": [(200_000, 1.0, -0.005)], "mse-s0": [(200_000, 0.99, -0.006)]})
+    row = C.check(["sharper_with_attention"],
+                  C.Evidence(_attention_done(["attention-s0", "mse-s0"]), objects=one)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
 
 
-def test_a_contrast_gap_under_the_tie_margin_is_not_sharper_nor_best():
-    """Both paddles learnt, no ball in either: 0.50 against 0.49 is sample noise (TIE)."""
-    done = pd.DataFrame({"name": ["attention-s0", "mse-s0"], "cfg.attention_loss": [True, False]})
-    objects = _objects({"attention-s0": [(200_000, 1.0, -0.005)],
-                        "mse-s0": [(200_000, 0.99, -0.006)]})
-    row = C.check(["sharper_with_attention"], C.Evidence(done, objects=objects)).iloc[0]
-    assert row["verdict"] == C.NOT_SUPPORTED and "a tie" in row["evidence"]
-    done = pd.DataFrame({"name": ["cd-s0", "fc-s0"], "cfg.ae_arch": ["cd", "fc"]})
-    for fc, verdict in ((0.97, C.NOT_SUPPORTED), (0.8, C.SUPPORTED)):
-        objects = _objects({"cd-s0": [(300_000, 1.0, 0.0)], "fc-s0": [(300_000, fc, 0.0)]})
-        assert C.check(["cd_best"], C.Evidence(done, objects=objects))["verdict"][0] == verdict
+def test_verdict_counts_keep_qualified_verdicts_apart():
+    table = pd.DataFrame({"verdict": [C.UNTESTABLE + ONE_SIDE, C.SUPPORTED, C.UNTESTABLE,
+                                      C.UNTESTABLE + ONE_SIDE, C.NOT_SUPPORTED + " (one run)"]})
+    assert C.verdict_counts(table) == ("1 supported, 1 not supported (one run), 1 not testable "
+                                       "at this scale, 2 not testable at this scale (one run a "
+                                       "side)")
 
 
 def test_an_unknown_claim_in_a_study_file_names_the_key(tmp_path):

@@ -699,11 +699,13 @@ def _claims_section(names, done, pending, aucs, out) -> list[str]:
     table = C.check(names, C.Evidence(done, per_run, objects, eval_returns, pending,
                                       auc_noise=noise))
     write_table(table.set_index("claim"), out / "claims.csv")
-    counts = table["verdict"].value_counts()
     return ["## The thesis's claims, checked", "",
             "Each claim of the thesis's section for this experiment, checked against these runs: "
-            f"{C.SUPPORTED}, {C.NOT_SUPPORTED}, or {C.UNTESTABLE} (and why). "
-            "An object counts as reconstructed once its contrast exceeds "
-            f"{C.VISIBLE} (breakout_objects.csv).", "",
+            f"{C.SUPPORTED}, {C.NOT_SUPPORTED}, or {C.UNTESTABLE} (and why). A claim about a "
+            "difference between methods is decided only by a 95% interval over seeds "
+            f"(stratified bootstrap over games) that lies on one side of 0; under "
+            f"{M.RUNS_FOR_INTERVAL} runs a side there is no interval, and the verdict says "
+            "how few runs it rests on. An object counts as reconstructed once its contrast "
+            f"exceeds {C.VISIBLE} (breakout_objects.csv).", "",
             md_table(table.set_index("claim")), "",
-            "Verdicts: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", ""]
+            "Verdicts: " + C.verdict_counts(table) + ".", ""]

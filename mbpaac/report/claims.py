@@ -1,6 +1,14 @@
 """The thesis's Atari claims as checks: each a plain function of the report's tables that
 returns rows (claim, verdict, evidence), verdict one of VERDICTS. No plotting, no I/O.
 
+A claim about a difference (a bonus against PAAC, DU against the rest, attention against
+MSE, CD against the other architectures) is supported or not supported only when a 95%
+interval over seeds (a stratified bootstrap over games where there are several) lies on one
+side of 0; otherwise it is not testable at this scale, with the interval in the evidence.
+Under RUNS_FOR_INTERVAL runs a side there is no interval, and the verdict itself says how
+few ("not testable at this scale (one run a side)"); a claim about single runs says so too
+("supported (one run)").
+
 A study lists the claims its report checks in `[report] claims = [...]` (names of CLAIMS;
 mbpaac.study.spec.ATARI_CLAIMS holds the same names, for validation below the report layer).
 
@@ -24,10 +32,7 @@ from mbpaac.report import metrics as M
 SUPPORTED, NOT_SUPPORTED, UNTESTABLE = "supported", "not supported", "not testable at this scale"
 VERDICTS = (SUPPORTED, NOT_SUPPORTED, UNTESTABLE)
 VISIBLE = 0.5  # an object counts as reconstructed once its contrast exceeds this
-# A gap in mean paddle/ball contrast below this is a tie, not "sharper" or "best": once a
-# run's paddle is learnt its paddle contrast moves by up to ~0.07 between neighbouring samples
-# and its mean paddle/ball contrast by ~0.03 (attention_loss/cpu breakout_objects.csv).
-TIE = 0.05
+RUNS_TEXT = {1: "one run", 2: "two runs"}
 
 
 @dataclass
@@ -52,123 +57,151 @@ def _so_far(ev: Evidence, variants=None) -> str:
     return f"; provisional: {', '.join(p['name'])} not COMPLETED yet"
 
 
-def _row(claim: str, verdict: str, evidence: str) -> dict:
+def _row(claim: str, verdict: str, evidence: str, runs: str | None = None) -> dict:
+    """runs: how little a verdict rests on ("one run a side"), said in the verdict itself."""
     assert verdict in VERDICTS
-    return {"claim": claim, "verdict": verdict, "evidence": evidence}
+    return {"claim": claim, "verdict": verdict + (f" ({runs})" if runs else ""),
+            "evidence": evidence}
 
 
-def _ratios(ev: Evidence) -> dict[str, np.ndarray]:
-    """variant -> per-(game, seed) random-shifted AUC ratios (NaN = undefined)."""
+def _by_interval(claim: str, d: float, lo: float, hi: float, n: int, text: str) -> dict:
+    """A claim that a difference d is > 0 (95% interval over seeds, stratified over games):
+    supported when the interval lies above 0, not supported when below, else not testable;
+    under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict says how many."""
+    if n < M.RUNS_FOR_INTERVAL:
+        return _row(claim, UNTESTABLE, text + ": no interval from so few runs",
+                    f"{RUNS_TEXT.get(n, f'{n} runs')} a side")
+    text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
+    if lo > 0:
+        return _row(claim, SUPPORTED, text)
+    if hi < 0:
+        return _row(claim, NOT_SUPPORTED, text)
+    return _row(claim, UNTESTABLE, text + ": the interval spans 0")
+
+
+def _ratios(ev: Evidence) -> dict[str, dict[str, np.ndarray]]:
+    """variant -> game -> per-seed random-shifted AUC ratios (NaN = undefined)."""
     if ev.auc is None or ev.auc.empty:
         return {}
     a = ev.auc.reset_index() if "variant" not in ev.auc else ev.auc
-    return {v: g["auc_ratio_random_shifted"].to_numpy(float) for v, g in a.groupby("variant")}
-
-
-def _noise(ev: Evidence) -> float | None:
-    return None if ev.auc_noise is None or np.isnan(ev.auc_noise) else float(ev.auc_noise)
+    return {v: {game: gg["auc_ratio_random_shifted"].to_numpy(float)
+                for game, gg in g.groupby("game")} for v, g in a.groupby("variant")}
 
 
 def _noise_text(ev: Evidence) -> str:
-    n = _noise(ev)
-    return "" if n is None else f"; seed noise {n:.3f} (PAAC seed vs seed, auc_paac_seeds.csv)"
+    n = ev.auc_noise
+    return "" if n is None or np.isnan(n) else (f"; seed noise {n:.3f} (PAAC seed vs seed, "
+                                                "auc_paac_seeds.csv)")
+
+
+def _undefined(by_game: dict[str, np.ndarray]) -> bool:
+    return not by_game or any(not len(r) or np.isnan(r).any() for r in by_game.values())
+
+
+def _games(by_game: dict) -> str:
+    return f"{len(by_game)} game{'s' if len(by_game) > 1 else ''}"
 
 
 def bonus_matches_paac(ev: Evidence) -> list[dict]:
-    """6.4: every bonus at least matches PAAC's AUC (Table 6.1: all ratios >= 1). A ratio
-    below 1 by less than the seed noise (r > 1 / (1 + noise)) can't tell: not testable."""
+    """6.4: every bonus at least matches PAAC's AUC (Table 6.1: all ratios >= 1), read as
+    ratio - 1 > 0 with a 95% interval over seeds (stratified over games)."""
     claim = "6.4: {v}'s AUC at least matches PAAC's (ratio >= 1)"
-    noise = _noise(ev)
     rows = []
-    for v, r in _ratios(ev).items():
-        if not len(r) or np.isnan(r).any():
+    for v, by_game in _ratios(ev).items():
+        if _undefined(by_game):
             rows.append(_row(claim.format(v=v), UNTESTABLE, "AUC ratio undefined: PAAC's "
                              "returns are not clearly above random over the span"))
             continue
-        spread = f" (seeds {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else " (one seed)"
-        text = f"ratio {r.mean():.3f}{spread}" + _noise_text(ev) + _so_far(ev, [v, "PAAC"])
-        if len(r) > 1 and r.min() < 1 <= r.max():
-            rows.append(_row(claim.format(v=v), UNTESTABLE, text + ": the seeds disagree"))
-        elif noise is not None and 1 / (1 + noise) < r.mean() < 1:
-            rows.append(_row(claim.format(v=v), UNTESTABLE, text + ": below 1 by less than "
-                             "the seed noise"))
-        else:
-            rows.append(_row(claim.format(v=v), SUPPORTED if r.mean() >= 1 else NOT_SUPPORTED,
-                             text))
+        r = np.concatenate(list(by_game.values()))
+        d, lo, hi, n = M.difference_with_ci({g: x - 1 for g, x in by_game.items()})
+        spread = f" (seeds {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
+        text = f"ratio {1 + d:.3f} over {_games(by_game)}{spread}; ratio - 1 = {d:+.3f}"
+        row = _by_interval(claim.format(v=v), d, lo, hi, n, text + _noise_text(ev))
+        row["evidence"] += _so_far(ev, [v, "PAAC"])
+        rows.append(row)
     return rows
 
 
+def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: str,
+          so_far: str) -> dict:
+    """`mine` beats every other variant: values variant -> game -> per-seed values. Supported
+    when every gap's interval lies above 0, not supported when one lies below (a rival clearly
+    ahead), else not testable; the fewest runs a side decide whether there is an interval."""
+    means = {v: float(np.mean([x.mean() for x in g.values()])) for v, g in values.items()}
+    text = ", ".join(f"{v} {fmt.format(m)}" for v, m in sorted(means.items(), key=lambda x: -x[1]))
+    gaps = {v: M.difference_with_ci(values[mine], values[v]) for v in values if v != mine}
+    n = min(g[3] for g in gaps.values())
+    rival = min(gaps, key=lambda v: gaps[v][0])                  # the closest (or leading) rival
+    d, lo, hi, _ = gaps[rival]
+    text += f"; {mine} - {rival} = {d:+.3f}"
+    if n < M.RUNS_FOR_INTERVAL:
+        return _row(claim, UNTESTABLE, text + ": no interval from so few runs" + so_far,
+                    f"{RUNS_TEXT.get(n, f'{n} runs')} a side")
+    below = [v for v, g in gaps.items() if g[2] < 0]
+    text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
+    if all(g[1] > 0 for g in gaps.values()):
+        return _row(claim, SUPPORTED, text + so_far)
+    if below:
+        return _row(claim, NOT_SUPPORTED, text + f": {', '.join(below)} clearly ahead" + so_far)
+    return _row(claim, UNTESTABLE, text + ": an interval spans 0" + so_far)
+
+
 def du_best(ev: Evidence) -> list[dict]:
-    """6.4: DU has the best AUC ratio of the bonuses (Table 6.1: 1.111); a lead within the
-    seed noise (DU <= runner-up * (1 + noise)) is a tie."""
+    """6.4: DU has the best AUC ratio of the bonuses (Table 6.1: 1.111)."""
     claim = "6.4: DU has the best AUC ratio of the bonuses"
     ratios = _ratios(ev)
     if "DU" not in ratios or len(ratios) < 2:
         return [_row(claim, UNTESTABLE, "needs DU and another bonus with AUC ratios"
                      + _so_far(ev))]
-    if any(np.isnan(r).any() or not len(r) for r in ratios.values()):
+    if any(_undefined(g) for g in ratios.values()):
         return [_row(claim, UNTESTABLE, "some AUC ratios undefined (PAAC at random level)")]
-    means = {v: float(r.mean()) for v, r in ratios.items()}
-    best = max(means, key=means.get)
-    text = ", ".join(f"{v} {m:.3f}" for v, m in sorted(means.items(), key=lambda x: -x[1]))
-    text += _noise_text(ev)
-    runner_up = max(m for v, m in means.items() if v != "DU")
-    noise = _noise(ev)
-    tie = best == "DU" and noise is not None and means["DU"] <= runner_up * (1 + noise)
-    text += ": DU ahead by less than the seed noise, a tie" if tie else ""
-    return [_row(claim, SUPPORTED if best == "DU" and not tie else NOT_SUPPORTED,
-                 text + _so_far(ev))]
+    return [_lead(claim, "DU", ratios, "{:.3f}", _noise_text(ev) + _so_far(ev))]
 
 
 def du_best_final(ev: Evidence) -> list[dict]:
-    """6.4 (Table 6.2): DU's final score beats every other method's, best run against best run
-    as the thesis reports it; "beats" = the Welch 95% interval of the gap in mean evaluation
-    return to the runner-up lies above 0 (a gap within the episodes' noise is not a win)."""
+    """6.4 (Table 6.2): DU's final score beats every other method's. The evidence gives the
+    best run of each method as the thesis's table does; the verdict compares the methods'
+    mean final evaluations over seeds (a 95% interval of each gap)."""
     rows = []
     if ev.done.empty or "variant" not in ev.done:
         return [_row("6.4: DU's final score is the best of all methods (Table 6.2)", UNTESTABLE,
                      "no COMPLETED runs" + _so_far(ev))]
     for game, g in ev.done.groupby("game"):
         claim = f"6.4: DU's final score is the best of all methods on {game} (Table 6.2)"
-        best = {}                                   # variant -> returns of its best run
+        finals: dict[str, list[float]] = {}       # variant -> each run's mean evaluation
         for _, r in g.iterrows():
             x = np.asarray(ev.eval_returns.get(r["name"], []), float)
-            if len(x) and (r["variant"] not in best or x.mean() > best[r["variant"]].mean()):
-                best[r["variant"]] = x
-        if "DU" not in best or len(best) < 2:
+            if len(x):
+                finals.setdefault(r["variant"], []).append(float(x.mean()))
+        if "DU" not in finals or len(finals) < 2:
             rows.append(_row(claim, UNTESTABLE, "needs DU and another method with final "
                              "evaluations" + _so_far(ev)))
             continue
-        order = sorted(best, key=lambda v: -best[v].mean())
-        text = ", ".join(f"{v} {best[v].mean():.2f} ({len(best[v])} ep.)" for v in order)
-        rival = order[1] if order[0] == "DU" else order[0]
-        d, lo, hi = M.mean_diff_ci(best["DU"], best[rival])
-        text += f"; DU - {rival} = {d:+.2f}"
-        if np.isnan(lo):
-            rows.append(_row(claim, UNTESTABLE, text + ": too few episodes for an interval"))
-            continue
-        text += f" [95% CI {lo:+.2f}, {hi:+.2f}]"
-        win = order[0] == "DU" and lo > 0
-        text += "" if win or order[0] != "DU" else ": DU ahead within noise"
-        rows.append(_row(claim, SUPPORTED if win else NOT_SUPPORTED, text + _so_far(ev)))
+        best = ", ".join(f"{v} {max(x):.2f}" for v, x in
+                         sorted(finals.items(), key=lambda kv: -max(kv[1])))
+        values = {v: {game: np.asarray(x)} for v, x in finals.items()}
+        row = _lead(claim, "DU", values, "{:.2f}", _so_far(ev))
+        row["evidence"] = f"best runs: {best}; means over seeds: " + row["evidence"]
+        rows.append(row)
     return rows
 
 
 def beats_random(ev: Evidence) -> list[dict]:
     """6.4.3: with no extrinsic reward, DL and DU still score above random (95% t-interval
-    over the final evaluation's episodes above the thesis's random score)."""
+    over the final evaluation's episodes above the thesis's random score). One row per run."""
     rows = []
     for _, r in ev.done.iterrows():
         game, returns = r["game"], np.asarray(ev.eval_returns.get(r["name"], []), float)
         claim = f"6.4.3: {r['variant']} without game reward beats random on {game}"
         rand = RANDOM_SCORES.get(game)
         if rand is None or len(returns) < 2:
-            rows.append(_row(claim, UNTESTABLE, f"{len(returns)} evaluation episodes"))
+            rows.append(_row(claim, UNTESTABLE, f"{len(returns)} evaluation episodes",
+                             "one run"))
             continue
         m, lo, hi = M.mean_with_ci(returns)
-        text = (f"mean {m:.2f} [95% CI {lo:.2f}, {hi:.2f}] over {len(returns)} episodes vs "
-                f"random {rand}")
-        rows.append(_row(claim, SUPPORTED if lo > rand else NOT_SUPPORTED, text))
+        text = (f"mean {m:.2f} [95% CI {lo:.2f}, {hi:.2f}] over {len(returns)} episodes of "
+                f"{r['name']} vs random {rand}")
+        rows.append(_row(claim, SUPPORTED if lo > rand else NOT_SUPPORTED, text, "one run"))
     return rows
 
 
@@ -190,20 +223,21 @@ def _runs_where(ev: Evidence, key: str, value) -> list[str]:
 
 
 def paddle_by_200k(ev: Evidence) -> list[dict]:
-    """6.1: the CD autoencoder reconstructs the paddle by ~200k steps."""
+    """6.1: the CD autoencoder reconstructs the paddle by ~200k steps. One row per CD run."""
     claim, rows = "6.1: CD reconstructs the paddle by 200k steps", []
     for run in _runs_where(ev, "ae_arch", "cd"):
         first, last = _first_visible(ev, run, "paddle")
         if last is None:
-            rows.append(_row(claim, UNTESTABLE, f"{run}: no reconstruction samples"))
+            rows.append(_row(claim, UNTESTABLE, f"{run}: no reconstruction samples", "one run"))
         elif first is not None:
             rows.append(_row(claim, SUPPORTED if first <= 200_000 else NOT_SUPPORTED,
-                             f"{run}: paddle contrast > {VISIBLE} first at {first:,}"))
+                             f"{run}: paddle contrast > {VISIBLE} first at {first:,}", "one run"))
         elif last < 200_000:
-            rows.append(_row(claim, UNTESTABLE, f"{run}: samples end at {last:,} < 200k"))
+            rows.append(_row(claim, UNTESTABLE, f"{run}: samples end at {last:,} < 200k",
+                             "one run"))
         else:
             rows.append(_row(claim, NOT_SUPPORTED, f"{run}: paddle never above {VISIBLE} "
-                             f"(samples to {last:,})"))
+                             f"(samples to {last:,})", "one run"))
     return rows or [_row(claim, UNTESTABLE, "no CD run")]
 
 
@@ -217,7 +251,8 @@ def _contrast_at(ev: Evidence, run: str, step: int) -> tuple[float, int] | None:
 
 
 def cd_best(ev: Evidence) -> list[dict]:
-    """6.1: CD captures Breakout's moving objects best of the four architectures."""
+    """6.1: CD captures Breakout's moving objects best of the four architectures (mean of
+    paddle and ball contrast at the last sample all runs have, per run; gaps over seeds)."""
     claim = "6.1: CD captures the moving objects best (paddle and ball contrast, last sample)"
     if ev.objects is None or "cfg.ae_arch" not in ev.done:
         return [_row(claim, UNTESTABLE, "no reconstruction samples")]
@@ -228,60 +263,72 @@ def cd_best(ev: Evidence) -> list[dict]:
     if len({a for a, _ in last.values()}) < 2 or "cd" not in {a for a, _ in last.values()}:
         return [_row(claim, UNTESTABLE, "needs CD and another architecture" + _so_far(ev))]
     step = min(s for _, s in last.values())
-    score = {arch: _contrast_at(ev, run, step)[0] for run, (arch, _) in last.items()}
     if step < 200_000:
         return [_row(claim, UNTESTABLE, f"samples end at {step:,} (< 200k, before the thesis "
                      "saw any object)")]
-    best = max(score, key=lambda a: -np.inf if np.isnan(score[a]) else score[a])
-    text = f"at {step:,}: " + ", ".join(f"{a} {c:.2f}" for a, c in sorted(score.items()))
-    runner_up = max((c for a, c in score.items() if a != "cd" and not np.isnan(c)), default=-np.inf)
-    tie = best == "cd" and score["cd"] - runner_up < TIE
-    text += f": CD ahead by under {TIE}, a tie" if tie else ""
-    text += _so_far(ev)
-    return [_row(claim, SUPPORTED if best == "cd" and not tie else NOT_SUPPORTED, text)]
+    per_arch: dict[str, list[float]] = {}
+    for run, (arch, _) in last.items():
+        c = _contrast_at(ev, run, step)[0]
+        if not np.isnan(c):
+            per_arch.setdefault(arch, []).append(c)
+    if "cd" not in per_arch or len(per_arch) < 2:
+        return [_row(claim, UNTESTABLE, f"at {step:,}: no contrast for CD or its rivals")]
+    values = {a: {"Breakout": np.asarray(c)} for a, c in per_arch.items()}
+    row = _lead(claim, "cd", values, "{:.2f}", _so_far(ev))
+    row["evidence"] = f"at {step:,}: " + row["evidence"]
+    return [row]
 
 
-def _attention_pair(ev: Evidence) -> tuple[str, str] | None:
+def _attention_sides(ev: Evidence) -> tuple[list[str], list[str]] | None:
     att, mse = _runs_where(ev, "attention_loss", True), _runs_where(ev, "attention_loss", False)
-    return (att[0], mse[0]) if att and mse else None
+    return (att, mse) if att and mse else None
 
 
 def ball_earlier_with_attention(ev: Evidence) -> list[dict]:
-    """6.2: with the attention loss the ball appears earlier (thesis 1,884k vs 2,028k)."""
+    """6.2: with the attention loss the ball appears earlier (thesis 1,884k vs 2,028k). A run
+    that never shows the ball counts its last sample's step (a lower bound of when it would)."""
     claim = "6.2: the ball is reconstructed earlier with the attention loss"
-    pair = _attention_pair(ev)
-    if pair is None:
+    sides = _attention_sides(ev)
+    if sides is None:
         return [_row(claim, UNTESTABLE, "needs an attention and a plain-MSE run")]
-    (fa, la), (fm, lm) = (_first_visible(ev, r, "ball") for r in pair)
-    if la is None or lm is None:
+    firsts = [[_first_visible(ev, r, "ball") for r in runs] for runs in sides]
+    if any(last is None for side in firsts for _, last in side):
         return [_row(claim, UNTESTABLE, "no reconstruction samples")]
     fmt = lambda f, last: f"{f:,}" if f is not None else f"never (to {last:,})"  # noqa: E731
-    text = f"ball contrast > {VISIBLE} first at: attention {fmt(fa, la)}, MSE {fmt(fm, lm)}"
-    text += _so_far(ev)
-    if fa is None and fm is None:
-        return [_row(claim, UNTESTABLE, text)]
-    if fa is not None and (fm is None or fa < fm):
-        return [_row(claim, SUPPORTED, text)]
-    return [_row(claim, NOT_SUPPORTED, text)]
+    text = (f"ball contrast > {VISIBLE} first at: attention "
+            + ", ".join(fmt(f, la) for f, la in firsts[0]) + "; MSE "
+            + ", ".join(fmt(f, la) for f, la in firsts[1]))
+    if all(f is None for side in firsts for f, _ in side):
+        return [_row(claim, UNTESTABLE, text + ": the ball is in no reconstruction yet"
+                     + _so_far(ev))]
+    step = [np.asarray([f if f is not None else la for f, la in side], float) for side in firsts]
+    d, lo, hi, n = M.difference_with_ci({"Breakout": step[1]}, {"Breakout": step[0]})
+    row = _by_interval(claim, d, lo, hi, n, text + f"; MSE - attention = {d:+,.0f} steps")
+    row["evidence"] += _so_far(ev)
+    return [row]
 
 
 def sharper_with_attention(ev: Evidence) -> list[dict]:
-    """6.2: the attention loss gives sharper reconstructions at ~205k steps (Fig. 6.2)."""
+    """6.2: the attention loss gives sharper reconstructions at ~205k steps (Fig. 6.2): the
+    mean paddle/ball contrast at the sample nearest 205k, attention minus MSE, over seeds."""
     claim = "6.2: sharper reconstructions with the attention loss at ~205k steps"
-    pair = _attention_pair(ev)
-    if pair is None:
+    sides = _attention_sides(ev)
+    if sides is None:
         return [_row(claim, UNTESTABLE, "needs an attention and a plain-MSE run")]
-    at = [_contrast_at(ev, r, 205_000) for r in pair]
-    if any(a is None for a in at):
+    at = [[_contrast_at(ev, r, 205_000) for r in runs] for runs in sides]
+    if any(a is None for side in at for a in side):
         return [_row(claim, UNTESTABLE, "no reconstruction samples")]
-    (ca, sa), (cm, sm) = at
-    if min(sa, sm) < 150_000:
-        return [_row(claim, UNTESTABLE, f"samples end at {min(sa, sm):,}, before ~205k")]
-    text = f"mean paddle/ball contrast: attention {ca:.2f} (at {sa:,}), MSE {cm:.2f} (at {sm:,})"
-    if abs(ca - cm) < TIE:
-        text += f": a tie (gap under {TIE})"
-    text += _so_far(ev)
-    return [_row(claim, SUPPORTED if ca - cm >= TIE else NOT_SUPPORTED, text)]
+    first_step = min(s for side in at for _, s in side)
+    if first_step < 150_000:
+        return [_row(claim, UNTESTABLE, f"samples end at {first_step:,}, before ~205k")]
+    c = [np.asarray([a for a, _ in side]) for side in at]
+    text = "mean paddle/ball contrast: attention " + ", ".join(
+        f"{a:.2f} (at {s:,})" for a, s in at[0]) + "; MSE " + ", ".join(
+        f"{a:.2f} (at {s:,})" for a, s in at[1])
+    d, lo, hi, n = M.difference_with_ci({"Breakout": c[0]}, {"Breakout": c[1]})
+    row = _by_interval(claim, d, lo, hi, n, text + f"; attention - MSE = {d:+.2f}")
+    row["evidence"] += _so_far(ev)
+    return [row]
 
 
 CLAIMS = {"bonus_matches_paac": bonus_matches_paac, "du_best": du_best,
@@ -295,3 +342,11 @@ def check(names: list[str], ev: Evidence) -> pd.DataFrame:
     """The claims `names`, in order: one row per checked statement."""
     rows = [row for name in names for row in CLAIMS[name](ev)]
     return pd.DataFrame(rows, columns=["claim", "verdict", "evidence"])
+
+
+def verdict_counts(table: pd.DataFrame) -> str:
+    """'2 supported, 1 not testable at this scale (one run a side)': each verdict, qualified
+    ones apart, in VERDICTS order (then by qualifier)."""
+    order = lambda v: (next(i for i, b in enumerate(VERDICTS) if v.startswith(b)), v)  # noqa: E731
+    counts = table["verdict"].value_counts()
+    return ", ".join(f"{counts[v]} {v}" for v in sorted(counts.index, key=order))

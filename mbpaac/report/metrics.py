@@ -153,6 +153,37 @@ def performance_profile(scores: dict[str, np.ndarray], taus: np.ndarray, seed: i
     return point, np.asarray(lo), np.asarray(hi)
 
 
+RUNS_FOR_INTERVAL = 3  # runs a side in every task below which a bootstrap gives no interval
+
+
+def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None,
+                       seed: int = 0, n_resamples: int = 2000,
+                       confidence: float = 0.95) -> tuple[float, float, float, int]:
+    """a, b: task -> (num_runs,) values of two sides; b None compares a with 0.
+
+    Returns (d, low, high, n): d the mean over the tasks both sides have of mean(a_t) -
+    mean(b_t), its stratified bootstrap CI (each task's runs of each side resampled on their
+    own), and n the fewest runs of a side in a task. The bounds are nan when n is under
+    RUNS_FOR_INTERVAL: two values resample to their own min..max, which is no interval."""
+    tasks = [t for t in a if len(a[t]) and (b is None or (t in b and len(b[t])))]
+    if not tasks:
+        return float("nan"), float("nan"), float("nan"), 0
+    samples = [np.asarray(a[t], float) for t in tasks]
+    if b is not None:
+        samples += [np.asarray(b[t], float) for t in tasks]
+    k = len(tasks)
+
+    def stat(*s):
+        return float(np.mean([s[i].mean() - (s[k + i].mean() if b is not None else 0.0)
+                              for i in range(k)]))
+
+    d, n = stat(*samples), min(len(s) for s in samples)
+    if n < RUNS_FOR_INTERVAL:
+        return d, float("nan"), float("nan"), n
+    lo, hi = _stratified_bootstrap(samples, stat, seed, n_resamples, confidence)
+    return d, float(lo), float(hi), n
+
+
 def curve_band(ys: np.ndarray, seed: int = 0, n_resamples: int = 1000,
                confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, str]:
     """ys (num_seeds, K) curves on one grid -> (low (K,), high (K,), what the band is):
