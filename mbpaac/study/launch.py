@@ -80,13 +80,13 @@ KEYS = ".keys"  # results/.keys/<run key>/.lock: held by whichever process train
 
 
 def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
-            share: bool = True) -> tuple[str, str, float]:
+            shared: Path | None = None) -> tuple[str, str, float]:
     """Run one spec in this process (a pool worker): returns (name, status, seconds).
 
-    share: one config is trained once (its key's lock, taken before the run's own). A study
-    that meets the key locked by another process skips the run; one that takes the lock and
-    finds the config COMPLETED elsewhere meanwhile copies it in. share=False (`--no-reuse`)
-    trains a copy regardless."""
+    shared: the results/ whose studies share runs. One config is then trained once (its
+    key's lock, taken before the run's own): a study that meets the key locked by another
+    process skips the run, one that takes the lock and finds the config COMPLETED elsewhere
+    meanwhile copies it in. None (`--no-reuse`, a Ray task's scratch dir) trains regardless."""
     os.environ["MBPAAC_PROGRESS"] = "0"
     os.environ["MBPAAC_THREADS"] = str(threads)
     os.environ["MBPAAC_REDO_CORRUPT"] = "1"  # a study redoes what it cannot trust
@@ -108,8 +108,8 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
         return spec.name, NOT_STARTED, 0.0
     _, run = experiments()[experiment]
     key_lock = None
-    if share:
-        results = Path(run_dir).parents[2]
+    if shared is not None:
+        results = Path(shared)
         try:
             key_lock = RunLock(results / KEYS / spec.key).acquire()
         except RunDirError:
@@ -193,21 +193,23 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
                dynamic_ncols=True)
     try:
         if workers == 1 and not slots:
-            _run_inline(experiment, todo, results, threads, out, bar, share)
+            _run_inline(experiment, todo, results, threads, out, bar,
+                        results if share else None)
         else:
-            _run_pool(experiment, todo, results, workers, threads, out, bar, slots, share)
+            _run_pool(experiment, todo, results, workers, threads, out, bar, slots,
+                      results if share else None)
     finally:
         bar.close()
     return out
 
 
-def _run_inline(experiment, todo, results, threads, out, bar, share=True) -> None:
+def _run_inline(experiment, todo, results, threads, out, bar, shared=None) -> None:
     """One run at a time in this process: the run's own SIGINT/SIGTERM handler stops it."""
     old = signal.signal(signal.SIGTERM, _request_stop)
     try:
         for spec in todo:
             name, status, _ = execute(experiment, spec, str(run_dir_of(spec, results)), threads,
-                                      share)
+                                      shared)
             out[name] = status
             bar.update(1)
             if status == "INTERRUPTED" or _stopping.is_set():
@@ -221,7 +223,7 @@ def _run_inline(experiment, todo, results, threads, out, bar, share=True) -> Non
 
 
 def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None,
-              share=True) -> None:
+              shared=None) -> None:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
@@ -260,7 +262,7 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None,
     threading.Thread(target=watch_steps, daemon=True, name="steps-bar").start()
     try:
         futures = [pool.submit(execute, experiment, s, str(run_dir_of(s, results)), threads,
-                               share) for s in todo]
+                               shared) for s in todo]
         for fut in as_completed(futures):
             if fut.cancelled():
                 continue
