@@ -82,7 +82,7 @@ def cmd_play(args: argparse.Namespace) -> int:
 
 def cmd_config(args: argparse.Namespace) -> int:
     for key, spec in C.SCHEMA.items():
-        allowed = f"  [{', '.join(map(str, spec.allowed))}]" if spec.allowed else ""
+        allowed = f"  [{', '.join(map(str, spec.choices()))}]" if spec.allowed else ""
         print(f"{key:28s} {spec.default!r:>14}  {spec.doc}{allowed}")
     return 0
 

@@ -39,6 +39,11 @@ class Key:
     # `inert(cfg)` true leaves it out of that run's key, so such runs keep their identity.
     inert: Any = None
 
+    def choices(self) -> tuple | None:
+        """The allowed values: a tuple, or read from a registry now (`allowed` a callable),
+        so a bonus registered after this module loaded is allowed too."""
+        return self.allowed() if callable(self.allowed) else self.allowed
+
 
 # Short names of the thesis's five games -> ALE ROM ids (any other ALE ROM id works too).
 THESIS_GAMES = {
@@ -56,13 +61,19 @@ RANDOM_SCORES = {"Pong": -20.7, "Breakout": 1.7, "Seaquest": 68.4, "Qbert": 163.
 # (perf/frac_<phase>; `other` = logs, checkpoints). The report reads them from here.
 PHASES = ("act", "env", "bonus", "learn", "ddm", "other")
 
-# Allowed values of the swappable parts come from their registries (mbpaac/registry.py)
-NETWORKS = R.NETWORKS.names()
-AE_ARCHS = R.AUTOENCODERS.names()
-BONUSES = ("none",) + R.BONUSES.names()
+# Allowed values of the swappable parts come from their registries (mbpaac/registry.py),
+# read when a config is checked
+NETWORKS = R.NETWORKS.names
+AE_ARCHS = R.AUTOENCODERS.names
+
+
+def BONUSES() -> tuple[str, ...]:
+    return ("none",) + R.BONUSES.names()
+
+
 DDM_BONUSES = R.BONUSES.tagged("ddm")         # the parts bonus = "mix" can combine
 PRECISIONS = ("auto", "fp32", "bf16")
-OPTIMIZERS = R.OPTIMIZERS.names()
+OPTIMIZERS = R.OPTIMIZERS.names
 
 SCHEMA: dict[str, Key] = {
     # --- environment (thesis 5.2, Appendix A; SPEC "Environment") ---
@@ -246,9 +257,10 @@ def validate(cfg: dict) -> None:
     """Check every value of a full config; raise ConfigError naming the first bad key."""
     check_keys(cfg)
     for key, spec in SCHEMA.items():
-        if spec.allowed is not None and cfg[key] not in spec.allowed:
+        allowed = spec.choices()
+        if allowed is not None and cfg[key] not in allowed:
             raise ConfigError(key, f"{cfg[key]!r} is not allowed; allowed: "
-                              f"{', '.join(map(str, spec.allowed))}")
+                              f"{', '.join(map(str, allowed))}")
     for key in _POSITIVE_INT:
         if cfg[key] < 1:
             raise ConfigError(key, f"must be a positive integer, got {cfg[key]}")

@@ -20,10 +20,10 @@ def _cfg(**kw):
 
 # --- registries ------------------------------------------------------------------------------
 def test_config_allowed_values_are_the_registries_names():
-    assert C.SCHEMA["bonus"].allowed == ("none",) + R.BONUSES.names()
-    assert C.SCHEMA["ae_arch"].allowed == R.AUTOENCODERS.names()
-    assert C.SCHEMA["network"].allowed == R.NETWORKS.names()
-    assert C.SCHEMA["optimizer"].allowed == R.OPTIMIZERS.names()
+    assert C.SCHEMA["bonus"].choices() == ("none",) + R.BONUSES.names()
+    assert C.SCHEMA["ae_arch"].choices() == R.AUTOENCODERS.names()
+    assert C.SCHEMA["network"].choices() == R.NETWORKS.names()
+    assert C.SCHEMA["optimizer"].choices() == R.OPTIMIZERS.names()
     assert {"icm", "rnd", "disagreement", "mix"} <= set(R.BONUSES)
     assert R.BONUSES.tagged("ddm") == ("al", "dl", "du", "bdu")
 

@@ -81,23 +81,36 @@ class IntrinsicModel:
 
 class TransitionBonus(IntrinsicModel):
     """Bonus of (s_t, a_t, s_{t+1}) from torch modules in `self.nets`, trained by `self.opt`
-    once per rollout on its valid transitions. Subclasses define `forward`: one pass over the
-    rollout gives both the bonus and the training loss (the nets do not change in between)."""
+    once per rollout on its valid transitions (s_{t+1} of the same episode).
+
+    A subclass defines two methods (README "Adding a bonus", `examples/novelty_plugin/`):
+        score(obs, actions, obs_next) -> (B,) raw bonus        (called under no_grad)
+        loss(obs, actions, obs_next, step, log) -> scalar      (valid transitions, with grad)
+    `intrinsic_reward` scores the rollout and `observe` trains on it, each from the rollout
+    alone. A subclass whose bonus and loss come from one pass defines `forward` instead (the
+    field's baselines do); `intrinsic_reward` then hands that pass's loss to the `observe` of
+    the same rollout and step, and any other `observe` computes it afresh."""
+
+    _fused_loss: tuple[int, torch.Tensor] | None = None  # (step, loss) of the fused pass
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor, obs_next: torch.Tensor,
                 log) -> tuple[torch.Tensor, torch.Tensor]:
         """obs, obs_next (B, 4, 84, 84) uint8, actions (B,) -> ((B,) raw bonus, (B,) training
-        loss per transition, with grad)."""
-        raise NotImplementedError
+        loss per transition, with grad). Optional: the fused form of score + loss."""
+        raise NotImplementedError(f"{type(self).__name__} defines neither score and loss "
+                                  "nor forward")
 
     def score(self, obs, actions, obs_next) -> torch.Tensor:
         """(B,) raw bonus, no grad."""
-        with torch.no_grad():
-            return self.forward(obs, actions, obs_next, None)[0]
+        return self.forward(obs, actions, obs_next, None)[0]
 
     def loss(self, obs, actions, obs_next, step, log) -> torch.Tensor:
         """The mean training loss over a batch of valid transitions (scalar, with grad)."""
         return self.forward(obs, actions, obs_next, log)[1].mean()
+
+    @property
+    def fused(self) -> bool:
+        return type(self).forward is not TransitionBonus.forward
 
     def before_score(self, roll) -> None:
         """Hook: update running statistics from the rollout before it is scored."""
@@ -106,19 +119,36 @@ class TransitionBonus(IntrinsicModel):
         """Hook: the paper's normalisation of the (T, N) raw bonus (identity by default)."""
         return bonus
 
+    @staticmethod
+    def _transitions(roll):
+        """(obs, actions, obs_next) of the rollout's T*N transitions, flat."""
+        T = roll.actions.shape[0]
+        return roll.obs[:T].flatten(0, 1), roll.actions.flatten(), roll.obs[1:].flatten(0, 1)
+
     def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
         T, N = roll.actions.shape
         self.before_score(roll)
-        bonus, per_sample = self.forward(roll.obs[:T].flatten(0, 1), roll.actions.flatten(),
-                                         roll.obs[1:].flatten(0, 1), log)
         valid = ~roll.dones                  # s_{t+1} of the same episode
-        keep = valid.flatten().float()
-        # the loss observe() trains on: this same pass, valid transitions only
-        self._loss = (per_sample * keep).sum() / keep.sum().clamp_min(1)
+        if self.fused:
+            bonus, per_sample = self.forward(*self._transitions(roll), log)
+            keep = valid.flatten().float()
+            self._fused_loss = (step, (per_sample * keep).sum() / keep.sum().clamp_min(1))
+        else:
+            with torch.no_grad():
+                bonus = self.score(*self._transitions(roll))
         return self.finish(self.shape_bonus(bonus.detach().view(T, N)), valid, step)
 
     def observe(self, roll, step: int, log) -> None:
-        loss, self._loss = self._loss, None
+        fused, self._fused_loss = self._fused_loss, None
+        if fused is not None and fused[0] == step:   # this rollout's pass, from intrinsic_reward
+            loss = fused[1]
+        else:
+            keep = ~roll.dones.flatten()
+            obs, actions, obs_next = self._transitions(roll)
+            if not keep.any():
+                self.end_observe(roll, step, log, prefix=self.name)
+                return
+            loss = self.loss(obs[keep], actions[keep], obs_next[keep], step, log)
         check_finite(f"{self.name} loss", loss.detach(), step)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()

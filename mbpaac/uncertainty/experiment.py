@@ -37,8 +37,9 @@ def resolve(updates: dict | None) -> dict:
     C.check_keys(updates, SCHEMA)
     cfg = {**DEFAULTS, **updates}
     for key, spec in SCHEMA.items():
-        if spec.allowed is not None and cfg[key] not in spec.allowed:
-            raise C.ConfigError(key, f"{cfg[key]!r}; allowed: {', '.join(spec.allowed)}")
+        allowed = spec.choices()
+        if allowed is not None and cfg[key] not in allowed:
+            raise C.ConfigError(key, f"{cfg[key]!r}; allowed: {', '.join(allowed)}")
     for key in ("n_train", "n_test", "steps", "grid_points"):
         if cfg[key] < 1:
             raise C.ConfigError(key, f"must be a positive integer, got {cfg[key]}")

@@ -92,7 +92,7 @@ def test_P_end_to_end_paac(benchmark, tmp_path):
 
 
 # every registered bonus but "mix" (a sum of the DDM's, priced by its parts)
-@pytest.mark.parametrize("bonus", [b for b in C.BONUSES if b not in ("none", "mix")])
+@pytest.mark.parametrize("bonus", [b for b in C.BONUSES() if b not in ("none", "mix")])
 def test_mbpaac_per_bonus(benchmark, tmp_path, bonus):
     kw = {"heads": 10} if bonus == "bdu" else {}
     # DDM rounds from the start, so the measured windows hold the steady 1-round-per-5120 mix

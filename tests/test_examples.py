@@ -1,0 +1,73 @@
+"""The README's code examples are real files under examples/: imported, registered and trained
+here, and quoted by the README verbatim (so a recipe cannot go stale)."""
+import json
+import tomllib
+from pathlib import Path
+
+import torch
+
+from mbpaac import config as C
+from mbpaac import registry as R
+from mbpaac.experiment import run_training
+
+ROOT = Path(__file__).resolve().parents[1]
+PLUGIN = ROOT / "examples" / "novelty_plugin"
+
+
+def _entry_point() -> tuple[str, str]:
+    meta = tomllib.loads((PLUGIN / "pyproject.toml").read_text())
+    (name, target), = meta["project"]["entry-points"]["mbpaac.bonus"].items()
+    return name, target
+
+
+def test_the_readme_quotes_the_example_bonus_and_its_entry_point():
+    readme = (ROOT / "README.md").read_text()
+    source = (PLUGIN / "pixel_novelty.py").read_text()
+    body = source[source.index("import torch"):]
+    assert body in readme, "README 'Adding a bonus' no longer quotes examples/novelty_plugin"
+    name, target = _entry_point()
+    assert f'{name} = "{target}"' in readme
+
+
+def test_the_example_bonus_registers_from_its_entry_point_and_trains(tmp_path, tiny,
+                                                                     monkeypatch):
+    name, target = _entry_point()
+    monkeypatch.syspath_prepend(str(PLUGIN))
+    monkeypatch.setattr(R.BONUSES, "_entries", dict(R.BONUSES._entries))
+    R.BONUSES.register(name, target, "examples/novelty_plugin")
+    assert name in C.SCHEMA["bonus"].choices()            # an allowed value once registered
+    d = tmp_path / "run"
+    run = run_training({**tiny, "bonus": name, "eval_episodes": 0}, d)
+    assert run.status == "COMPLETED"
+    metrics = json.loads((d / "metrics.json").read_text())
+    assert len(metrics["novelty/loss"]["steps"]) >= 2      # trained and logged, each window
+    opt = torch.load(d / "checkpoint.pt", weights_only=False)["ddm"]["opt"]
+    assert [v["step"] for v in opt["state"].values()] == [20, 20]  # one step a rollout: 400 / 20
+
+
+def test_a_two_method_bonus_trains_in_observe_without_a_preceding_intrinsic_reward(
+        monkeypatch):
+    import numpy as np
+    import pytest
+
+    from mbpaac.curiosity.base import TransitionBonus
+    from mbpaac.train import Rollout
+
+    monkeypatch.syspath_prepend(str(PLUGIN))
+    from pixel_novelty import PixelNovelty
+
+    cfg = C.resolve({"n_envs": 2, "device": "cpu"})
+    bonus = PixelNovelty(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
+    roll = Rollout(5, 2, torch.device("cpu"))
+    roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(0))
+    bonus.observe(roll, 10, lambda *a: None)               # no intrinsic_reward before it
+    assert [v["step"] for v in bonus.opt.state_dict()["state"].values()] == [1, 1]
+    i_t = bonus.intrinsic_reward(roll, 20, None)
+    assert i_t.shape == (5, 2) and (i_t > 0).all()
+
+    class Neither(TransitionBonus):
+        pass
+
+    with pytest.raises(NotImplementedError, match="neither score and loss nor forward"):
+        Neither(cfg, 4, torch.device("cpu"), np.random.default_rng(0)).intrinsic_reward(
+            roll, 0, None)
