@@ -23,6 +23,7 @@ import torch
 from tqdm import tqdm
 
 from mbpaac.config import EVAL_SEED_OFFSET, PHASES
+from mbpaac.cpu import tune_allocator
 from mbpaac.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
@@ -396,6 +397,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
+        tune_allocator()  # large tensors from the heap, not fresh pages (mbpaac/cpu.py)
         torch.set_num_threads(cfg["torch_threads"] or os.cpu_count() or 1)
     rng = seed_everything(cfg["seed"])
     envs = AtariVec(cfg)

@@ -514,3 +514,13 @@ def test_the_tpm_scores_in_fp32_whatever_the_ddm_precision():
     in_fp32 = model.score(batch)
     for name in ("dl", "du"):
         assert torch.allclose(in_bf16[name], in_fp32[name], rtol=1e-6, atol=0), name
+
+
+def test_the_cpu_allocator_setting_is_taken_where_glibc_runs():
+    import platform
+
+    from mbpaac.cpu import tune_allocator
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("mallopt is glibc's")
+    assert tune_allocator() is True  # both mallopt calls accepted (a value out of range is not)
