@@ -7,7 +7,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -23,26 +22,10 @@ from mbpaac.study.launch import KEYS, launch_local, run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
 from mbpaac.study.status import run_status
 from mbpaac.tracking import RecordWriteError
-
-ENV = {**os.environ, "MBPAAC_PROGRESS": "0"}
-CLI = [sys.executable, "-m", "mbpaac.cli"]
-
-
-def _with(cfg: dict) -> list[str]:
-    return ["with", *(f"{k}={v!r}" for k, v in cfg.items())]
-
+from test_faults import CLI, ENV, _wait, _with  # tests/ is on sys.path (pytest prepends it)
 
 def _steps(run_dir: Path, key: str) -> list[int]:
     return json.loads((run_dir / "metrics.json").read_text())[key]["steps"]
-
-
-def _wait(predicate, seconds: float, what: str):
-    deadline = time.time() + seconds
-    while time.time() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {seconds}s waiting for {what}")
 
 
 def _error_lines(stderr: str) -> list[str]:

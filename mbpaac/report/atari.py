@@ -708,4 +708,5 @@ def _claims_section(names, done, pending, aucs, out) -> list[str]:
             "how few runs it rests on. An object counts as reconstructed once its contrast "
             f"exceeds {C.VISIBLE} (breakout_objects.csv).", "",
             md_table(table.set_index("claim")), "",
-            "Verdicts: " + C.verdict_counts(table) + ".", ""]
+            "Verdicts: " + (C.verdict_counts(table) or "none (no COMPLETED run to check)") + ".",
+            ""]
