@@ -108,12 +108,12 @@ class StopRequest:
             if self.depth == 0:
                 self.signal = None
 
-    def check(self, step: int, where: str) -> None:
+    def check(self, where: str) -> None:
         """Raise Interrupted if a stop was requested (before the loop has anything to save)."""
         if self.signal is not None:
             name = signal.Signals(self.signal).name
-            print(f"{name} {where}: stopped at step {step:,}; rerun to resume", flush=True)
-            raise Interrupted(f"{name} at step {step}")
+            print(f"{name} {where}: stopped before training; rerun to resume", flush=True)
+            raise Interrupted(f"{name} {where}")
 
 
 STOP = StopRequest()
@@ -389,7 +389,7 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True,
     before every checkpoint, so a checkpoint never runs ahead of the metrics on disk."""
     flush = flush or (lambda: None)
     with STOP.installed() as stop:
-        stop.check(0, "before training started")
+        stop.check("during start-up")
         return _train(cfg, Path(run_dir), log, progress, flush, stop)
 
 
@@ -452,7 +452,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
         for hook in CHECKPOINT_HOOKS:
             hook(run_dir)
 
-    stop.check(step, "during start-up")
+    stop.check("during start-up")
     T, N = cfg["t_max"], cfg["n_envs"]
     roll = Rollout(T, N, device)
     to_device = HostToDevice((N, 4, 84, 84), torch.uint8, device)
