@@ -32,6 +32,17 @@ def _wait(predicate, seconds: float, what: str):
     raise AssertionError(f"timed out after {seconds}s waiting for {what}")
 
 
+def _sigterm_and_wait(proc, seconds: float, what: str) -> None:
+    """SIGTERM `proc`; fail (killing it) unless it exits 130 within `seconds`."""
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=seconds)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError(f"SIGTERM {what} did not stop the run within {seconds} s")
+    assert proc.returncode == 130, proc.stderr.read()[-2000:]
+
+
 def _metric_steps(run_dir: Path, key: str) -> list[int]:
     path = run_dir / "metrics.json"
     if not path.exists():
@@ -86,13 +97,7 @@ def test_sigterm_checkpoints_marks_interrupted_and_a_rerun_resumes(tmp_path, tin
     proc = subprocess.Popen(args, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     _wait(lambda: len(_metric_steps(d, "losses/policy_loss")) >= 2, 120, "first log windows")
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        raise AssertionError("SIGTERM did not stop the run within 30 s")
-    assert proc.returncode == 130, proc.stderr.read()[-2000:]
+    _sigterm_and_wait(proc, 30, "after two log windows")
     assert run_status(d)[0] == "INTERRUPTED"
     step = torch.load(d / "checkpoint.pt", weights_only=False)["step"]
     assert 0 < step < 4000  # checkpointed where it stopped, not at a periodic checkpoint

@@ -22,7 +22,7 @@ from mbpaac.study.launch import KEYS, launch_local, run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
 from mbpaac.study.status import run_status
 from mbpaac.tracking import RecordWriteError
-from test_faults import CLI, ENV, _wait, _with  # tests/ is on sys.path (pytest prepends it)
+from test_faults import CLI, ENV, _sigterm_and_wait, _wait, _with  # tests/ is on sys.path (pytest prepends it)
 
 def _steps(run_dir: Path, key: str) -> list[int]:
     return json.loads((run_dir / "metrics.json").read_text())[key]["steps"]
@@ -146,13 +146,7 @@ def test_sigterm_during_start_up_ends_interrupted_within_seconds(tmp_path, tiny)
     proc = subprocess.Popen([*CLI, "train", "--run-dir", str(d), *_with(tiny)], env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait(lambda: (d / ".lock").exists(), 120, "the run to take its directory")
-    proc.send_signal(signal.SIGTERM)  # the run's start-up: sacred's start, imports, envs
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        raise AssertionError("SIGTERM during start-up did not stop the run within 20 s")
-    assert proc.returncode == 130, proc.stderr.read()[-2000:]
+    _sigterm_and_wait(proc, 20, "during start-up")  # sacred's start, imports, envs
     assert run_status(d)[0] == "INTERRUPTED"
 
 
