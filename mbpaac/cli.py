@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=cmd_play)
     p = sub.add_parser("config", help="list every config key with default and description")
     p.set_defaults(func=cmd_config)
-    from mbpaac.study.cli import add_study_parser  # a missing import fails loudly here
+    from mbpaac.study_cli import add_study_parser  # a missing import fails loudly here
 
     add_study_parser(sub)
     args = parser.parse_args(argv)

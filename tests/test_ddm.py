@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import torch
 
+from mbpaac import bonus_scale as S
 from mbpaac import config as C
 from mbpaac.ddm import bonuses as B
 from mbpaac.ddm.attention import attention_weights, reconstruction_loss
@@ -215,22 +216,22 @@ def test_normalisers_adjustment_and_clip():
     assert B.dl_bonus(torch.tensor([2.0]), 8.0).item() == pytest.approx(0.25)
     adj = B.stochastic_adjustment(torch.tensor([0.1, 1.0, 1.5, 10.0]), mean_ae_loss=1.0)
     assert adj.tolist() == pytest.approx([0.5, 1.0, 1.5, 2.0])
-    i = B.scaled_bonus(torch.tensor([0.5, 2.0, -3.0]), beta=0.1, clip=0.1)
+    i = S.scaled_bonus(torch.tensor([0.5, 2.0, -3.0]), beta=0.1, clip=0.1)
     assert torch.allclose(i, torch.tensor([0.05, 0.1, -0.1]))
 
 
 def test_beta_schedule_start_middle_end():
-    assert B.beta_schedule(0, 0.1, 1e-4, 1000) == pytest.approx(0.1)
-    assert B.beta_schedule(500, 0.1, 1e-4, 1000) == pytest.approx((0.1 + 1e-4) / 2)
-    assert B.beta_schedule(1000, 0.1, 1e-4, 1000) == pytest.approx(1e-4)
-    assert B.beta_schedule(5000, 0.1, 1e-4, 1000) == pytest.approx(1e-4)
+    assert S.beta_schedule(0, 0.1, 1e-4, 1000) == pytest.approx(0.1)
+    assert S.beta_schedule(500, 0.1, 1e-4, 1000) == pytest.approx((0.1 + 1e-4) / 2)
+    assert S.beta_schedule(1000, 0.1, 1e-4, 1000) == pytest.approx(1e-4)
+    assert S.beta_schedule(5000, 0.1, 1e-4, 1000) == pytest.approx(1e-4)
     # the thesis code: max(1e-4, 0.1 - step / 40e6) = a linear fall to 1e-4 over 3.996M steps
     # (0.05 at 2M, the floor from ~4M on), not over 40M
     for step in (0, 1_000_000, 2_000_000, 3_996_000, 4_000_000, 20_000_000, 80_000_000):
         code = max(1e-4, 0.1 - step / 40e6)
-        assert B.beta_schedule(step, 0.1, 1e-4, 3_996_000) == pytest.approx(code, rel=1e-9)
-    assert B.beta_schedule(2_000_000, 0.1, 1e-4, 3_996_000) == pytest.approx(0.05)
-    assert B.beta_schedule(20_000_000, 0.1, 1e-4, 3_996_000) == pytest.approx(1e-4)
+        assert S.beta_schedule(step, 0.1, 1e-4, 3_996_000) == pytest.approx(code, rel=1e-9)
+    assert S.beta_schedule(2_000_000, 0.1, 1e-4, 3_996_000) == pytest.approx(0.05)
+    assert S.beta_schedule(20_000_000, 0.1, 1e-4, 3_996_000) == pytest.approx(1e-4)
 
 
 def test_the_thesis_code_preset_uses_the_codes_beta():
@@ -239,7 +240,7 @@ def test_the_thesis_code_preset_uses_the_codes_beta():
     runs = {r.name: r.config for r in expand(load_study("thesis_code"), "paper")}
     code = runs["code-s0"]
     for step in (1_000_000, 3_000_000, 40_000_000):
-        beta = B.beta_schedule(step, code["beta_start"], code["beta_end"], code["beta_horizon"])
+        beta = S.beta_schedule(step, code["beta_start"], code["beta_end"], code["beta_horizon"])
         assert beta == pytest.approx(max(1e-4, 0.1 - step / 40e6))
 
 

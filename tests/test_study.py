@@ -446,7 +446,7 @@ def test_an_interrupt_stops_a_multi_study_run_before_the_next_study(tmp_path, mo
 
 
 def test_a_niced_run_whose_autogroup_is_not_niced_is_told_how_to_yield():
-    from mbpaac.study.cli import nice_hint
+    from mbpaac.study_cli import nice_hint
 
     hint = nice_hint(10, "/autogroup-81 nice 0\n", 4242)
     assert hint is not None and "echo 10 > /proc/4242/autogroup" in hint
@@ -459,7 +459,7 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
     """A bf16 CPU trains the DDM ~4x faster than an AVX2 one: a timing run on this CPU wins
     over a newer one on another, and rates from another CPU say so."""
     from mbpaac.machine import cpu_model
-    from mbpaac.study.cli import measured_rates
+    from mbpaac.study_cli import measured_rates
 
     def timing_run(name, cpu, sps, study="timing"):
         d = tmp_path / study / "cpu" / name

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mbpaac.ddm import bonuses as B
+from mbpaac import bonus_scale as B
 
 
 class BonusError(RuntimeError):

@@ -1,5 +1,5 @@
-"""Curiosity bonuses (thesis 4.2, eqs. 4.2-4.5), the stochastic-environment adjustment
-(4.2.1), beta's schedule and the bonus-augmented return (Algorithm 1, line 17).
+"""Curiosity bonuses (thesis 4.2, eqs. 4.2-4.5) and the stochastic-environment adjustment
+(4.2.1); beta's schedule and the clip every bonus shares are in `mbpaac.bonus_scale`.
 
 Pure functions on (B,) or (T, h, B, |z|) tensors; the DDM wrapper calls them once per rollout.
 """
@@ -33,15 +33,3 @@ def stochastic_adjustment(ae_loss: torch.Tensor, mean_ae_loss: float, low: float
                           high: float = 2.0) -> torch.Tensor:
     """(B,) factor clip(L_AE(x_t) / mean L_AE, 0.5, 2.0) for DL/DU/BDU (4.2.1, thesis code)."""
     return (ae_loss / mean_ae_loss).clamp(low, high)
-
-
-def beta_schedule(step: int, start: float, end: float, horizon: int) -> float:
-    """Linear from `start` at step 0 to `end` at `horizon`, then held (text: horizon = the run;
-    thesis code: max(1e-4, 0.1 - step / 40e6), i.e. horizon 40M with end 1e-4)."""
-    frac = min(1.0, step / horizon)
-    return start + (end - start) * frac
-
-
-def scaled_bonus(bonus: torch.Tensor, beta: float, clip: float) -> torch.Tensor:
-    """i_t = clip(beta * bonus, -c, c) (thesis code)."""
-    return (beta * bonus).clamp(-clip, clip)
