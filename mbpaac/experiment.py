@@ -33,7 +33,7 @@ SETTINGS.CONFIG.READ_ONLY_CONFIG = False
 # No heartbeat thread: the training loop flushes the record itself (every log window and before
 # every checkpoint). Sacred drops a falsy `--beat-interval 0` option silently (`if value:`),
 # so the default interval is what turns its timer off; a timer thread writing metrics.json
-# beside the loop's own flushes corrupted a record in December.
+# beside the loop's own flushes can tear a record (two writers of one file).
 SETTINGS.DEFAULT_BEAT_INTERVAL = 0.0
 
 ex = Experiment("mbpaac", save_git_info=False)

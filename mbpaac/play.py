@@ -42,7 +42,7 @@ def load_policy(run_dir: Path):
         raise PlayError(f"{run_dir}: run is {status}, not COMPLETED; finish it first "
                         f"(rerun it to resume)")
     if not path.exists():
-        raise PlayError(f"{path}: missing (runs recorded before policy.pt existed have none; "
+        raise PlayError(f"{path}: missing (a run writes it with every checkpoint; "
                         "rerun the run to make one)")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=False)

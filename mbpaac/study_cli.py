@@ -9,10 +9,10 @@ from pathlib import Path
 
 from mbpaac.study.spec import StudyError, expand, list_studies, load_study
 
-# Fallback agent steps/s per bonus when no measured rate is found (the 2-core dev CPU's
-# timing study of December: PAAC 1,020, AL 161, DL 215, DU 184, BDU 160).
+# Fallback agent steps/s per bonus when no measured rate is found: a 2-core AVX512-BF16 CPU's
+# timing study (PAAC 1,020, AL 161, DL 215, DU 184, BDU 160) and, for the baselines (one pass
+# per rollout), the AVX2 EPYC's (PAAC 823 there).
 FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
-                # the baselines, first timed on the AVX2 EPYC (PAAC 823 there), one pass per rollout: Dec. 14
                 "icm": 434, "rnd": 465, "disagreement": 474}
 
 
@@ -101,7 +101,7 @@ def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float]
                              f"(not this machine's {here}: its rates may differ)")
         return rates, f"{Path(results) / 'timing' / scale}: {'; '.join(parts)}" + (
             f"; built-in figures for {', '.join(missing)}" if missing else "")
-    return dict(FALLBACK_SPS), "built-in December timing figures (no timing results found)"
+    return dict(FALLBACK_SPS), "built-in timing figures of a 2-core CPU (no timing results found)"
 
 
 def estimate_seconds(experiment: str, cfg: dict, rates: dict[str, float] | None = None) -> float:

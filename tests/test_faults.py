@@ -322,7 +322,7 @@ def test_tensorboard_after_a_kill_and_resume_holds_each_step_once(tmp_path, tiny
 
 def test_no_sacred_heartbeat_thread_writes_beside_the_training_loop(tmp_path, tiny, monkeypatch):
     """The loop flushes the record itself; a second writer (sacred's timer thread, which a
-    falsy --beat-interval 0 option never turned off) corrupted a metrics.json in December."""
+    falsy --beat-interval 0 option never turns off) can tear a metrics.json."""
     import threading
 
     from sacred.utils import IntervalTimer

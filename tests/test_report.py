@@ -103,12 +103,11 @@ def test_compute_table_sums_the_log_windows_and_says_who_had_the_machine(tmp_pat
         m = json.loads((d / "metrics.json").read_text())
         m["perf/sps"] = log([50.0] * 5 + [25.0] * 5)         # 5 windows of 2 s, 5 of 4 s: 30 s
         m["perf/cpu_percent"] = log([180.0] * 10)
-        if i == 0:  # a run from before others' load was logged
-            pass
-        elif i == 2:  # resumed under newer code: logged in its last 4 windows only, all quiet
+        # run 0 logs no others' load at all (the compute table says "not logged")
+        if i == 2:  # others' load logged in its last 4 windows only, all quiet
             m["perf/others_cpu_percent"] = {"values": [0.0] * 4, "steps": steps[6:],
                                             "timestamps": [""] * 4}
-        else:  # one window with another process on 0.5 of 2 cores in run 1, none elsewhere
+        elif i != 0:  # one window with another process on 0.5 of 2 cores in run 1, none elsewhere
             m["perf/others_cpu_percent"] = log([100.0 if (i == 1 and k == 3) else 0.0 for k in range(10)])
         (d / "metrics.json").write_text(json.dumps(m))
         (d / "info.json").write_text(json.dumps({"provenance": {"cpu_count": 2, "gpu": None}}))
