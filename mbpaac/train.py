@@ -39,25 +39,29 @@ CHECKPOINT_HOOKS: list[Callable[[Path], None]] = []
 
 
 class PhaseClock:
-    """Wall time of each phase of the loop, logged as a fraction of the log window
-    (`perf/frac_<phase>`): where the time goes, per run. On CUDA these are host times; the
-    loss and bonus read-backs synchronise every rollout, so they stay close to device time."""
+    """Wall time of each named phase of the loop, logged as a fraction of the log window
+    (`perf/frac_<phase>`): where the time goes, per run. `with clock.phase("env"):` charges
+    what runs inside the block to that phase (Sample Factory's Timing); `other` is the rest of
+    the window (logging, checkpoints, evaluations). On CUDA these are host times; the loss and
+    bonus read-backs synchronise every rollout, so they stay close to device time."""
 
     PHASES = PHASES
 
     def __init__(self):
         self.spent = dict.fromkeys(self.PHASES, 0.0)
-        self.last = time.perf_counter()
 
-    def lap(self, phase: str) -> None:
-        now = time.perf_counter()
-        self.spent[phase] += now - self.last
-        self.last = now
+    @contextlib.contextmanager
+    def phase(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.spent[name] += time.perf_counter() - t0
 
-    def flush(self, log: LogFn, step: int, now: float, window_s: float) -> None:
-        """Log the window that ends at `now` (the same clock reading as the window's sps)."""
-        self.spent["other"] += now - self.last
-        self.last = now
+    def flush(self, log: LogFn, step: int, window_s: float) -> None:
+        """Log the window of `window_s` seconds that ends now (the window of its sps)."""
+        self.spent["other"] = max(0.0, window_s - sum(v for k, v in self.spent.items()
+                                                      if k != "other"))
         for phase, spent in self.spent.items():
             log(f"perf/frac_{phase}", spent / window_s, step)
         self.spent = dict.fromkeys(self.PHASES, 0.0)
@@ -478,37 +482,37 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
     try:
         while step < cfg["total_steps"]:
             for t in range(T):
-                actions, _ = learner.act(roll.obs[t])
-                clock.lap("act")
-                obs, reward, done = envs.step(actions.cpu().numpy())
-                roll.actions[t] = actions
-                to_device(obs, roll.obs[t + 1])
-                roll.rewards[t].copy_(torch.from_numpy(reward))
-                roll.dones[t].copy_(torch.from_numpy(done))
-                step += N
-                episodes.add(step, envs.pop_finished())
-                clock.lap("env")
+                with clock.phase("act"):
+                    actions, _ = learner.act(roll.obs[t])
+                with clock.phase("env"):
+                    obs, reward, done = envs.step(actions.cpu().numpy())
+                    roll.actions[t] = actions
+                    to_device(obs, roll.obs[t + 1])
+                    roll.rewards[t].copy_(torch.from_numpy(reward))
+                    roll.dones[t].copy_(torch.from_numpy(done))
+                    step += N
+                    episodes.add(step, envs.pop_finished())
             rewards = roll.rewards if cfg["extrinsic"] else torch.zeros_like(roll.rewards)
             if bonus_model is not None:
-                rewards = rewards + bonus_model.intrinsic_reward(roll, step, log)
-                clock.lap("bonus")
-            with torch.no_grad():
-                _, bootstrap = net(roll.obs[T])
-            returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
-            stats = learner.update(roll.obs[:T], roll.actions, returns, step)
+                with clock.phase("bonus"):
+                    rewards = rewards + bonus_model.intrinsic_reward(roll, step, log)
+            with clock.phase("learn"):
+                with torch.no_grad():
+                    _, bootstrap = net(roll.obs[T])
+                returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
+                stats = learner.update(roll.obs[:T], roll.actions, returns, step)
             if not math.isfinite(stats["loss"]):
                 raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {step}")
-            clock.lap("learn")
             if bonus_model is not None:
-                bonus_model.observe(roll, step, log)  # replay + the DDM's training rounds
-                clock.lap("ddm")
+                with clock.phase("ddm"):  # replay + the DDM's training rounds
+                    bonus_model.observe(roll, step, log)
             roll.obs[0] = roll.obs[T]
             bar.update(T * N)
 
             if step >= next_log:
                 now = time.perf_counter()
                 sps = (step - window_step) / (now - window_t)
-                clock.flush(log, step, now, now - window_t)
+                clock.flush(log, step, now - window_t)
                 window_t, window_step = now, step
                 for k in ("policy_loss", "value_loss", "entropy", "lr", "grad_norm"):
                     log(f"losses/{k}" if "loss" in k else f"charts/{k}", stats[k], step)
@@ -541,7 +545,6 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
                 name = signal.Signals(stop.signal).name
                 print(f"{name}: checkpointed at step {step:,} in {run_dir}; rerun to resume")
                 raise Interrupted(f"{name} at step {step}")
-            clock.lap("other")
         if finished_before is None:  # else the run resumed after its final checkpoint
             episodes.flush(log, step)
             checkpoint()

@@ -149,3 +149,19 @@ def test_periodic_evaluation_logs_with_the_final_protocol_and_leaves_training_al
     # the evaluations draw from their own RNG stream: training is step-for-step the same
     assert m["losses/policy_loss"]["values"] == ref["losses/policy_loss"]["values"]
     assert C.run_key(C.resolve(cfg)) == C.run_key(C.resolve({**cfg, "eval_every": 0}))
+
+
+def test_the_phase_clock_charges_each_block_to_its_phase_and_the_rest_to_other(monkeypatch):
+    from mbpaac import train as T
+
+    now = iter([0.0, 2.0, 2.0, 5.0])         # act 0 -> 2 s, env 2 -> 5 s
+    monkeypatch.setattr(T.time, "perf_counter", lambda: next(now))
+    clock, logged = T.PhaseClock(), {}
+    with clock.phase("act"):
+        pass
+    with clock.phase("env"):
+        pass
+    clock.flush(lambda k, v, s: logged.__setitem__(k, v), 100, window_s=10.0)
+    assert logged["perf/frac_act"] == 0.2 and logged["perf/frac_env"] == 0.3
+    assert logged["perf/frac_other"] == 0.5 and logged["perf/frac_ddm"] == 0.0
+    assert sum(logged.values()) == 1.0 and clock.spent["act"] == 0.0  # the next window afresh
