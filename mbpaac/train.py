@@ -33,6 +33,9 @@ from mbpaac.tracking import write_failed
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"  # the one before, kept for when the newest cannot be read
 POLICY = "policy.pt"  # the policy alone (weights + what rebuilds it): small, committed
+# what a checkpoint holds; "bonus" is the intrinsic-reward model's state (None for PAAC)
+CHECKPOINT_KEYS = frozenset({"step", "net", "optimizer", "torch_rng", "np_rng", "cuda_rng",
+                             "episodes", "bonus"})
 LogFn = Callable[[str, float, int], None]
 # Called with the run directory after every checkpoint (the Ray launcher ships it home).
 CHECKPOINT_HOOKS: list[Callable[[Path], None]] = []
@@ -414,6 +417,11 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
 
     step, ckpt_path = 0, run_dir / CHECKPOINT
     state = load_checkpoint(run_dir, device)
+    missing = sorted(CHECKPOINT_KEYS - set(state)) if state is not None else []
+    if missing:
+        raise TrainingError(f"{ckpt_path}: a checkpoint without {', '.join(missing)} (written "
+                            "by another version of mbpaac); delete it and metrics.json to "
+                            "restart the run, or resume it with that version")
     if state is not None:
         net.load_state_dict(state["net"])
         learner.optimizer.load_state_dict(state["optimizer"])
@@ -423,7 +431,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
         rng.bit_generator.state = state["np_rng"]
         episodes.load(state["episodes"])
         if bonus_model is not None:
-            bonus_model.load_state_dict(state["ddm"])
+            bonus_model.load_state_dict(state["bonus"])
         step = state["step"]
         truncate_metrics(run_dir, step)
         print(f"resumed from {ckpt_path} at step {step:,}")
@@ -450,7 +458,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
             "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state,
             "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else None,
             "episodes": episodes.state(),
-            "ddm": bonus_model.state_dict() if bonus_model is not None else None,
+            "bonus": bonus_model.state_dict() if bonus_model is not None else None,
         })
         save_policy(run_dir / POLICY, net, cfg, envs.n_actions, step)
         for hook in CHECKPOINT_HOOKS:

@@ -41,7 +41,7 @@ def test_the_example_bonus_registers_from_its_entry_point_and_trains(tmp_path, t
     assert run.status == "COMPLETED"
     metrics = json.loads((d / "metrics.json").read_text())
     assert len(metrics["novelty/loss"]["steps"]) >= 2      # trained and logged, each window
-    opt = torch.load(d / "checkpoint.pt", weights_only=False)["ddm"]["opt"]
+    opt = torch.load(d / "checkpoint.pt", weights_only=False)["bonus"]["opt"]
     assert [v["step"] for v in opt["state"].values()] == [20, 20]  # one step a rollout: 400 / 20
 
 

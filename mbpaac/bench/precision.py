@@ -28,16 +28,16 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
     from mbpaac.train import load_checkpoint
 
     state = load_checkpoint(Path(run_dir), torch.device("cpu"))
-    if state is None or state.get("ddm") is None:
+    if state is None or state.get("bonus") is None:
         raise SystemExit(f"{run_dir}: no MB-PAAC checkpoint (needs a DDM)")
     if state["step"] < MIN_STEPS:
         raise SystemExit(f"{run_dir}: checkpoint at step {state['step']:,}; needs a DDM "
                          f"trained >= {MIN_STEPS:,} steps")
     cfg = json.loads((Path(run_dir) / "config.json").read_text())
     cfg = C.resolve({k: v for k, v in cfg.items() if k in C.SCHEMA} | {"device": "cpu"})
-    n_actions = int(state["ddm"]["tpm"]["body.0.weight"].shape[1] - 2 * cfg["latent_dim"])
+    n_actions = int(state["bonus"]["tpm"]["body.0.weight"].shape[1] - 2 * cfg["latent_dim"])
     model = CuriosityModel(cfg, n_actions, torch.device("cpu"), np.random.default_rng(seed))
-    model.load_state_dict(state["ddm"])
+    model.load_state_dict(state["bonus"])
     gen = torch.Generator().manual_seed(seed)
     xp, x, a, xn, *_ = model.replay.sample(samples, gen)
     model.tpm.eval()
