@@ -38,6 +38,29 @@ class Key:
     # A key that computes nothing in some runs (the DDM's init in a run without the DDM):
     # `inert(cfg)` true leaves it out of that run's key, so such runs keep their identity.
     inert: Any = None
+    # the range of a number: low <= v (low < v when `above`), v <= high (v < high when `below`)
+    low: float | None = None
+    high: float | None = None
+    above: bool = False
+    below: bool = False
+
+    def problem(self, value: Any) -> str | None:
+        """What is wrong with `value` for this key alone (its type checked already), or None."""
+        allowed = self.choices()
+        if allowed is not None and value not in allowed:
+            return f"{value!r} is not allowed; allowed: {', '.join(map(str, allowed))}"
+        if isinstance(self.default, float) and not math.isfinite(value):
+            return f"must be a finite number, got {value}"
+        too_low = self.low is not None and (value <= self.low if self.above else value < self.low)
+        too_high = self.high is not None and (value >= self.high if self.below
+                                              else value > self.high)
+        if not (too_low or too_high):
+            return None
+        if self.low == 1 and self.high is None and isinstance(self.default, int):
+            return f"must be a positive integer, got {value}"
+        span = [f"{'>' if self.above else '>='} {self.low}"] if self.low is not None else []
+        span += [f"{'<' if self.below else '<='} {self.high}"] if self.high is not None else []
+        return f"must be {' and '.join(span)}, got {value}"
 
     def choices(self) -> tuple | None:
         """The allowed values: a tuple, or read from a registry now (`allowed` a callable),
@@ -75,51 +98,60 @@ DDM_BONUSES = R.BONUSES.tagged("ddm")         # the parts bonus = "mix" can comb
 PRECISIONS = ("auto", "fp32", "bf16")
 OPTIMIZERS = R.OPTIMIZERS.names
 
+MAX_THREADS = 256             # torch_threads / env_threads: beyond any CPU this runs on
+SEED_LIMIT = 2**31 - 1        # the ALE vector env's seeds are 32-bit signed
+EVAL_SEED_OFFSET = 2_000_000  # periodic evaluations seed their envs seed + 2M + step
+
 SCHEMA: dict[str, Key] = {
     # --- environment (thesis 5.2, Appendix A; SPEC "Environment") ---
     "game": Key("Breakout", "ALE game: a thesis short name (Pong, Breakout, Seaquest, Qbert, "
                 "MontezumaRevenge) or any ALE ROM id such as 'space_invaders'"),
-    "n_envs": Key(32, "number of parallel environments n_e"),
-    "env_threads": Key(0, "C++ threads stepping the envs (0 = one per core)"),
-    "frame_skip": Key(4, "action repeat, max over the last 2 frames [frames]"),
-    "noop_max": Key(30, "random no-ops at each reset, at most [actions]"),
-    "repeat_action_probability": Key(0.0, "sticky actions; thesis code 0.0, ALE v5 uses 0.25"),
+    "n_envs": Key(32, "number of parallel environments n_e", low=1),
+    "env_threads": Key(0, "C++ threads stepping the envs (0 = one per core)",
+                       low=0, high=MAX_THREADS),
+    "frame_skip": Key(4, "action repeat, max over the last 2 frames [frames]", low=1),
+    "noop_max": Key(30, "random no-ops at each reset, at most [actions]", low=0),
+    "repeat_action_probability": Key(0.0, "sticky actions; thesis code 0.0, ALE v5 uses 0.25",
+                                     low=0.0, high=1.0, below=True),
     "fire_reset": Key(False, "press FIRE on reset (the thesis code did not)"),
-    "max_episode_frames": Key(108_000, "episode truncation [emulator frames] (30 min)"),
+    "max_episode_frames": Key(108_000, "episode truncation [emulator frames] (30 min)", low=1),
     # --- PAAC (thesis 2.4.3, Appendix B; SPEC "PAAC") ---
     "network": Key("nips", "policy/value network", NETWORKS),
     "init": Key("torch", "policy-net init: torch = U(+-1/sqrt(fan_in)) as the PAAC/thesis code; "
                 "orthogonal = gain sqrt 2 torso, 0.01 policy, 1 value, zero biases (A2C practice)",
                 ("torch", "orthogonal")),
-    "t_max": Key(5, "rollout length per update [steps per env]"),
-    "gamma": Key(0.99, "discount factor"),
+    "t_max": Key(5, "rollout length per update [steps per env]", low=1),
+    "gamma": Key(0.99, "discount factor", low=0.0, high=1.0),
     "lr": Key(0.0224, "RMSProp initial learning rate, annealed linearly to 0 over "
-              "lr_annealing_steps"),
+              "lr_annealing_steps", low=0.0, above=True),
     "lr_annealing_steps": Key(0, "agent steps over which lr falls linearly to 0 (0 = "
                               "total_steps; the thesis code: 80M in every run, Pong's 40M "
-                              "ones included)", neutral=0),
+                              "ones included)", neutral=0, low=0),
     "optimizer": Key("rmsprop_tf", "policy optimiser: rmsprop_tf = TensorFlow's RMSProp as Appendix "
                      "B names it (mean square starts at 1, eps inside the sqrt); rmsprop_torch = "
                      "torch.optim.RMSprop (eps outside, starts at 0)", OPTIMIZERS),
-    "rms_alpha": Key(0.99, "RMSProp decay"),
-    "rms_eps": Key(0.1, "RMSProp epsilon"),
-    "entropy_coef": Key(0.01, "entropy regularisation weight"),
+    "rms_alpha": Key(0.99, "RMSProp decay", low=0.0, high=1.0),
+    "rms_eps": Key(0.1, "RMSProp epsilon", low=0.0),
+    "entropy_coef": Key(0.01, "entropy regularisation weight", low=0.0),
     "value_coef": Key(0.25, "weight of the summed squared value error: the code's "
-                      "0.5 * tf.nn.l2_loss(R - V) = 0.25 * sum (A2C recipe: 0.5)"),
-    "clip_norm": Key(40.0, "global gradient-norm clip"),
-    "total_steps": Key(80_000_000, "training budget [agent steps, summed over envs]"),
-    "seed": Key(0, "seed of torch, numpy and the environments"),
+                      "0.5 * tf.nn.l2_loss(R - V) = 0.25 * sum (A2C recipe: 0.5)", low=0.0),
+    "clip_norm": Key(40.0, "global gradient-norm clip", low=0.0, above=True),
+    "total_steps": Key(80_000_000, "training budget [agent steps, summed over envs]", low=1),
+    "seed": Key(0, "seed of torch, numpy and the environments", low=0),
     "device": Key("auto", "torch device: auto (cuda if present, else cpu), cpu, cuda, cuda:N"),
-    "torch_threads": Key(0, "torch intra-op threads on CPU (0 = one per core)"),
+    "torch_threads": Key(0, "torch intra-op threads on CPU (0 = one per core)",
+                         low=0, high=MAX_THREADS),
     # --- tracking ---
-    "log_every": Key(10_000, "scalar logging interval [agent steps]"),
+    "log_every": Key(10_000, "scalar logging interval [agent steps]", low=1),
     "max_episodes_per_log": Key(64, "at most this many episode returns are logged per "
-                                "log_every window (a uniform subsample; bounds metrics.json)"),
-    "checkpoint_every": Key(500_000, "checkpoint interval [agent steps]"),
-    "eval_episodes": Key(30, "episodes of the final evaluation (stochastic policy, no-op starts)"),
-    "eval_max_frames": Key(108_000, "truncation of evaluation episodes [emulator frames]"),
+                                "log_every window (a uniform subsample; bounds metrics.json)",
+                      low=1),
+    "checkpoint_every": Key(500_000, "checkpoint interval [agent steps]", low=1),
+    "eval_episodes": Key(30, "episodes of the final evaluation (stochastic policy, no-op starts)",
+                         low=0),
+    "eval_max_frames": Key(108_000, "truncation of evaluation episodes [emulator frames]", low=1),
     "eval_every": Key(0, "periodic evaluation interval [agent steps], the final evaluation's "
-                      "protocol; 0 = off (the thesis: final evaluation only)", neutral=0),
+                      "protocol; 0 = off (the thesis: final evaluation only)", neutral=0, low=0),
     # --- deep dynamics model (thesis 4.1, 5.3, 5.4; SPEC "Deep dynamics model") ---
     "bonus": Key("none", "intrinsic reward: none (plain PAAC); the DDM's al, dl, du, bdu, or mix "
                  "(a weighted sum, bonus_mix); the field's icm, rnd, disagreement; plugins "
@@ -128,85 +160,61 @@ SCHEMA: dict[str, Key] = {
                      "each part normalised as when alone (7.3.3)", neutral=""),
     "extrinsic": Key(True, "learn from the game reward (False: intrinsic reward only, 6.4.3)"),
     "ae_arch": Key("cd", "autoencoder architecture", AE_ARCHS),
-    "latent_dim": Key(256, "autoencoder latent size |z|"),
+    "latent_dim": Key(256, "autoencoder latent size |z|", low=1),
     "ddm_init": Key("keras", "autoencoder init: keras = glorot_uniform weights and zero biases "
                     "on every AE layer (the code's Keras-1 layers); torch = torch's defaults. "
                     "The TPM always gets U(+-1/sqrt(fan_in)) weights and biases (the code's "
                     "`fc`, torch's default)", ("keras", "torch"), inert=lambda c: not uses_ddm(c)),
     "attention_loss": Key(True, "difference-based attention loss (eq. 4.1); False = plain MSE"),
-    "attention_mu": Key(4.0, "attention weight mu: unchanged pixels mu, changed 2*mu"),
+    "attention_mu": Key(4.0, "attention weight mu: unchanged pixels mu, changed 2*mu",
+                        low=0.0, above=True),
     "attention_signed": Key(False, "thesis-code variant: factor 2*(ceil(x_{t+1} - x_t) + 1), "
                             "i.e. only pixels that get brighter (an object moves in) count"),
-    "ddm_lr": Key(5e-4, "Adam learning rate of AE and TPM"),
-    "tpm_width": Key(512, "TPM hidden width (text 512, thesis code 1024)"),
-    "tpm_dropout": Key(0.05, "TPM dropout rate (text 0.05, thesis code 0.1)"),
+    "ddm_lr": Key(5e-4, "Adam learning rate of AE and TPM", low=0.0, above=True),
+    "tpm_width": Key(512, "TPM hidden width (text 512, thesis code 1024)", low=1),
+    "tpm_dropout": Key(0.05, "TPM dropout rate (text 0.05, thesis code 0.1)",
+                       low=0.0, high=1.0, below=True),
     "tpm_head_tanh": Key(True, "tanh on the TPM output layer (as the thesis code)"),
-    "heads": Key(1, "bootstrap heads of the TPM (BDU: 10)"),
-    "mc_passes": Key(30, "MC-dropout passes T for DU/BDU"),
-    "du_scale": Key(1.0, "multiplier of the DU/BDU std (thesis code: 2.0)"),
-    "replay_capacity": Key(16_000, "replay FIFO size [observations] (text 16k, code 64k)"),
-    "ddm_warmup": Key(16_000, "agent steps before the first DDM training round"),
-    "ddm_every": Key(5_120, "DDM training interval [agent steps]"),
-    "ddm_batches": Key(100, "minibatches per DDM training round"),
-    "ddm_batch_size": Key(32, "transitions per DDM minibatch"),
+    "heads": Key(1, "bootstrap heads of the TPM (BDU: 10)", low=1),
+    "mc_passes": Key(30, "MC-dropout passes T for DU/BDU", low=1),
+    "du_scale": Key(1.0, "multiplier of the DU/BDU std (thesis code: 2.0)", low=0.0, above=True),
+    "replay_capacity": Key(16_000, "replay FIFO size [observations] (text 16k, code 64k)", low=1),
+    "ddm_warmup": Key(16_000, "agent steps before the first DDM training round", low=0),
+    "ddm_every": Key(5_120, "DDM training interval [agent steps]", low=1),
+    "ddm_batches": Key(100, "minibatches per DDM training round", low=1),
+    "ddm_batch_size": Key(32, "transitions per DDM minibatch", low=1),
     "ddm_precision": Key("auto", "DDM compute precision: auto (bf16 where supported), fp32, "
                          "bf16; losses and bonuses are accumulated in fp32", PRECISIONS),
     "stochastic_adjust": Key(False, "multiply DL/DU/BDU by clip(L_AE / mean L_AE, 0.5, 2) (4.2.1)"),
-    "beta_start": Key(0.1, "bonus scale beta at step 0"),
-    "beta_end": Key(1e-4, "bonus scale beta at the end of the schedule"),
+    "beta_start": Key(0.1, "bonus scale beta at step 0", low=0.0),
+    "beta_end": Key(1e-4, "bonus scale beta at the end of the schedule", low=0.0),
     "beta_horizon": Key(0, "steps over which beta falls linearly (0 = total_steps, the text; "
-                        "thesis code max(1e-4, 0.1 - step/40e6) = horizon 3_996_000)"),
-    "bonus_clip": Key(0.1, "clip of beta*bonus to [-c, c] (thesis code)"),
-    "sample_every": Key(250_000, "interval of AE/DDM image samples [agent steps]"),
+                        "thesis code max(1e-4, 0.1 - step/40e6) = horizon 3_996_000)", low=0),
+    "bonus_clip": Key(0.1, "clip of beta*bonus to [-c, c] (thesis code)", low=0.0, above=True),
+    "sample_every": Key(250_000, "interval of AE/DDM image samples [agent steps]", low=1),
     "ddm_replay": Key("uniform", "DDM replay sampling: uniform (the thesis) or prioritised by "
                       "each transition's last TPM loss (Schaul et al. 2015; 7.3.1)",
                       ("uniform", "prioritised"), neutral="uniform"),
     "replay_alpha": Key(0.6, "prioritised replay: priority exponent alpha (Schaul's 0.6)",
-                        neutral=0.6),
+                        neutral=0.6, low=0.0, above=True),
     # --- the field's baselines (bonus = icm, rnd, disagreement); trained once per rollout ---
-    "icm_lr": Key(1e-3, "ICM Adam learning rate (Pathak et al. 2017)", neutral=1e-3),
+    "icm_lr": Key(1e-3, "ICM Adam learning rate (Pathak et al. 2017)", neutral=1e-3,
+                  low=0.0, above=True),
     "icm_forward_weight": Key(0.2, "ICM beta: loss = (1 - beta) L_inverse + beta L_forward",
-                              neutral=0.2),
-    "rnd_lr": Key(1e-4, "RND predictor Adam learning rate (Burda et al. 2018)", neutral=1e-4),
+                              neutral=0.2, low=0.0, high=1.0),
+    "rnd_lr": Key(1e-4, "RND predictor Adam learning rate (Burda et al. 2018)", neutral=1e-4,
+                  low=0.0, above=True),
     "rnd_update_fraction": Key(0.25, "RND: fraction of each rollout the predictor trains on",
-                               neutral=0.25),
+                               neutral=0.25, low=0.0, above=True, high=1.0),
     "rnd_gamma": Key(0.99, "RND: discount of the intrinsic return whose std normalises the "
-                     "bonus", neutral=0.99),
-    "ensemble_size": Key(5, "disagreement: forward models k (Pathak et al. 2019)", neutral=5),
-    "disagreement_lr": Key(1e-4, "disagreement Adam learning rate", neutral=1e-4),
+                     "bonus", neutral=0.99, low=0.0, high=1.0),
+    "ensemble_size": Key(5, "disagreement: forward models k (Pathak et al. 2019)", neutral=5,
+                         low=2),
+    "disagreement_lr": Key(1e-4, "disagreement Adam learning rate", neutral=1e-4,
+                           low=0.0, above=True),
 }
 
 DEFAULTS: dict[str, Any] = {k: v.default for k, v in SCHEMA.items()}
-MAX_THREADS = 256             # torch_threads / env_threads: beyond any CPU this runs on
-SEED_LIMIT = 2**31 - 1        # the ALE vector env's seeds are 32-bit signed
-EVAL_SEED_OFFSET = 2_000_000  # periodic evaluations seed their envs seed + 2M + step
-
-_POSITIVE_INT = ("n_envs", "t_max", "total_steps", "log_every", "checkpoint_every",
-                 "latent_dim", "tpm_width", "heads", "replay_capacity", "ddm_every",
-                 "ddm_batches", "ddm_batch_size", "sample_every", "max_episode_frames",
-                 "eval_max_frames", "frame_skip", "max_episodes_per_log")
-# (key, lower bound, upper bound or None, "(" = strictly above the lower bound, "[" = at least)
-_RANGES = (("gamma", 0.0, 1.0, "["), ("lr", 0.0, None, "("), ("ddm_lr", 0.0, None, "("),
-           ("rms_alpha", 0.0, 1.0, "["), ("rms_eps", 0.0, None, "["),
-           ("entropy_coef", 0.0, None, "["), ("value_coef", 0.0, None, "["),
-           ("clip_norm", 0.0, None, "("), ("beta_start", 0.0, None, "["),
-           ("beta_end", 0.0, None, "["), ("bonus_clip", 0.0, None, "("),
-           ("attention_mu", 0.0, None, "("), ("du_scale", 0.0, None, "("),
-           ("replay_alpha", 0.0, None, "("), ("icm_lr", 0.0, None, "("),
-           ("icm_forward_weight", 0.0, 1.0, "["), ("rnd_lr", 0.0, None, "("),
-           ("rnd_update_fraction", 0.0, 1.0, "("), ("rnd_gamma", 0.0, 1.0, "["),
-           ("disagreement_lr", 0.0, None, "("))
-_NONNEG_INT = ("noop_max", "env_threads", "torch_threads", "eval_episodes", "eval_every",
-               "ddm_warmup", "lr_annealing_steps",
-               "beta_horizon", "seed")
-
-
-def known_games() -> list[str]:
-    """The thesis short names plus every ROM id that ale-py ships."""
-    from ale_py import roms  # light: lists ROM files
-
-    return sorted(THESIS_GAMES) + sorted(roms.get_all_rom_ids())
-
 
 def rom_id(game: str) -> str:
     """Map a game name to its ALE ROM id, or raise ConfigError naming the allowed values."""
@@ -244,12 +252,23 @@ def check_keys(updates: dict, schema: dict[str, Key] | None = None) -> None:
                               f"{type(value).__name__} {value!r}")
 
 
+def resolve_with(schema: dict[str, Key], updates: dict | None) -> dict:
+    """schema's defaults overridden by `updates`: unknown keys, wrong types and values that
+    break a key's own constraint (allowed values, range) fail here, naming the key."""
+    updates = dict(updates or {})
+    check_keys(updates, schema)
+    cfg = {**{k: v.default for k, v in schema.items()}, **updates}
+    for key, spec in schema.items():
+        why = spec.problem(cfg[key])
+        if why:
+            raise ConfigError(key, why)
+    return cfg
+
+
 def resolve(updates: dict | None = None) -> dict:
     """Defaults overridden by `updates`, validated. Returns a new dict."""
-    updates = dict(updates or {})
-    check_keys(updates)
-    cfg = {**DEFAULTS, **updates}
-    validate(cfg)
+    cfg = resolve_with(SCHEMA, updates)
+    _check_together(cfg)
     return cfg
 
 
@@ -257,28 +276,14 @@ def validate(cfg: dict) -> None:
     """Check every value of a full config; raise ConfigError naming the first bad key."""
     check_keys(cfg)
     for key, spec in SCHEMA.items():
-        allowed = spec.choices()
-        if allowed is not None and cfg[key] not in allowed:
-            raise ConfigError(key, f"{cfg[key]!r} is not allowed; allowed: "
-                              f"{', '.join(map(str, allowed))}")
-    for key in _POSITIVE_INT:
-        if cfg[key] < 1:
-            raise ConfigError(key, f"must be a positive integer, got {cfg[key]}")
-    for key in _NONNEG_INT:
-        if cfg[key] < 0:
-            raise ConfigError(key, f"must be >= 0, got {cfg[key]}")
-    for key, spec in SCHEMA.items():  # inf and nan pass every range test below
-        if isinstance(spec.default, float) and not math.isfinite(cfg[key]):
-            raise ConfigError(key, f"must be a finite number, got {cfg[key]}")
-    for key in ("torch_threads", "env_threads"):
-        if cfg[key] > MAX_THREADS:
-            raise ConfigError(key, f"at most {MAX_THREADS} threads, got {cfg[key]} "
-                              "(0 = one per core)")
-    for key, low, high, what in _RANGES:
-        v = cfg[key]
-        if not (v > low if what == "(" else v >= low) or (high is not None and v > high):
-            span = f"{'>' if what == '(' else '>='} {low}" + (f" and <= {high}" if high else "")
-            raise ConfigError(key, f"must be {span}, got {v}")
+        why = spec.problem(cfg[key])
+        if why:
+            raise ConfigError(key, why)
+    _check_together(cfg)
+
+
+def _check_together(cfg: dict) -> None:
+    """The rules that tie keys together (each key's own constraint is checked already)."""
     rom_id(cfg["game"])
     rollout = cfg["n_envs"] * cfg["t_max"]
     if cfg["total_steps"] < rollout:
@@ -302,10 +307,6 @@ def validate(cfg: dict) -> None:
             raise ConfigError("max_episode_frames", f"{cfg['max_episode_frames']} frames leave "
                               "no (x_{t-1}, x_t, x_{t+1}) transition in an episode for the DDM; "
                               f"allowed: >= frame_skip x (noop_max + 3) = {shortest}")
-    if not 0.0 <= cfg["tpm_dropout"] < 1.0:
-        raise ConfigError("tpm_dropout", f"must lie in [0, 1), got {cfg['tpm_dropout']}")
-    if not 0.0 <= cfg["repeat_action_probability"] < 1.0:
-        raise ConfigError("repeat_action_probability", "must lie in [0, 1)")
     _check_mix(cfg)
     parts = mix_parts(cfg)
     if cfg["heads"] > 1 and "bdu" not in parts:
@@ -315,9 +316,6 @@ def validate(cfg: dict) -> None:
         raise ConfigError("heads", "bonus='bdu' needs heads >= 2 (the thesis used 10)")
     if {"du", "bdu"} & set(parts) and cfg["mc_passes"] < 2:
         raise ConfigError("mc_passes", f"DU/BDU need T >= 2 MC passes, got {cfg['mc_passes']}")
-    if cfg["ensemble_size"] < 2:
-        raise ConfigError("ensemble_size", f"disagreement needs k >= 2 models, got "
-                          f"{cfg['ensemble_size']}")
     if not cfg["extrinsic"] and cfg["bonus"] == "none":
         raise ConfigError("extrinsic", "extrinsic=False needs a bonus other than 'none' "
                           "(there would be no reward at all)")

@@ -16,33 +16,25 @@ from mbpaac.uncertainty.data import ACTIVATION_NAMES, RANGES, ModelSpec, OptionE
 SCHEMA: dict[str, C.Key] = {
     "name": C.Key("relu_mc", "model label used in tables and figures"),
     "activation": C.Key("relu", "hidden activation", ACTIVATION_NAMES),
-    "dropout": C.Key(0.03, "dropout rate on both hidden layers (text 0.03, code 0.05)"),
-    "heads": C.Key(1, "bootstrap heads (1 = none)"),
-    "passes": C.Key(100, "MC-dropout passes T (1 = dropout off at prediction)"),
-    "seed": C.Key(0, "seed of data, init and minibatches"),
-    "n_train": C.Key(100, "training points"),
-    "n_test": C.Key(500, "held-out points from the data intervals (NLL, RMSE)"),
+    "dropout": C.Key(0.03, "dropout rate on both hidden layers (text 0.03, code 0.05)",
+                     low=0.0, high=1.0, below=True),
+    "heads": C.Key(1, "bootstrap heads (1 = none)", low=1),
+    "passes": C.Key(100, "MC-dropout passes T (1 = dropout off at prediction)", low=1),
+    "seed": C.Key(0, "seed of data, init and minibatches", low=0),
+    "n_train": C.Key(100, "training points", low=1),
+    "n_test": C.Key(500, "held-out points from the data intervals (NLL, RMSE)", low=1),
     "ranges": C.Key("text", "x range preset: text (0,0.6)u(0.8,1) or code (-2.5,-1)u(0.8,2)",
                     tuple(RANGES)),
-    "steps": C.Key(6000, "Adam steps (one random head per step)"),
-    "lr": C.Key(3e-3, "Adam learning rate"),
-    "grid_points": C.Key(400, "points of the prediction grid"),
-    "grid_margin": C.Key(1.0, "grid extends this many data spans beyond the data"),
+    "steps": C.Key(6000, "Adam steps (one random head per step)", low=1),
+    "lr": C.Key(3e-3, "Adam learning rate", low=0.0, above=True),
+    "grid_points": C.Key(400, "points of the prediction grid", low=1),
+    "grid_margin": C.Key(1.0, "grid extends this many data spans beyond the data", low=0.0),
 }
 DEFAULTS = {k: v.default for k, v in SCHEMA.items()}
 
 
 def resolve(updates: dict | None) -> dict:
-    updates = dict(updates or {})
-    C.check_keys(updates, SCHEMA)
-    cfg = {**DEFAULTS, **updates}
-    for key, spec in SCHEMA.items():
-        allowed = spec.choices()
-        if allowed is not None and cfg[key] not in allowed:
-            raise C.ConfigError(key, f"{cfg[key]!r}; allowed: {', '.join(allowed)}")
-    for key in ("n_train", "n_test", "steps", "grid_points"):
-        if cfg[key] < 1:
-            raise C.ConfigError(key, f"must be a positive integer, got {cfg[key]}")
+    cfg = C.resolve_with(SCHEMA, updates)  # each key's own constraint
     try:
         _spec(cfg).check()
     except OptionError as e:

@@ -1,0 +1,40 @@
+"""Each config key carries its own constraint (`Key.low/high/above/below/allowed`), checked
+by one function for the training config and the Appendix C experiment alike."""
+import pytest
+
+from mbpaac import config as C
+from mbpaac.uncertainty import experiment as regression
+
+
+@pytest.mark.parametrize("key,value,why", [
+    (C.Key(5, "n", low=1), 0, "must be a positive integer, got 0"),
+    (C.Key(5, "n", low=0), -1, "must be >= 0, got -1"),
+    (C.Key(0.5, "p", low=0.0, high=1.0, below=True), 1.0, "must be >= 0.0 and < 1.0, got 1.0"),
+    (C.Key(0.5, "lr", low=0.0, above=True), 0.0, "must be > 0.0, got 0.0"),
+    (C.Key(0.5, "lr", low=0.0, above=True), float("inf"), "must be a finite number, got inf"),
+    (C.Key("a", "kind", ("a", "b")), "c", "'c' is not allowed; allowed: a, b"),
+])
+def test_a_keys_own_constraint_by_hand(key, value, why):
+    assert key.problem(value) == why
+
+
+@pytest.mark.parametrize("key,value", [(C.Key(5, "n", low=1), 1),
+                                       (C.Key(0.5, "p", low=0.0, high=1.0, below=True), 0.0),
+                                       (C.Key(0.5, "p", low=0.0, high=1.0), 1.0)])
+def test_values_at_an_inclusive_bound_pass(key, value):
+    assert key.problem(value) is None
+
+
+def test_every_number_key_of_both_experiments_declares_a_range():
+    """A number without a range is a check someone forgot (ratios, rates, counts)."""
+    for schema in (C.SCHEMA, regression.SCHEMA):
+        for name, key in schema.items():
+            if isinstance(key.default, (int, float)) and not isinstance(key.default, bool):
+                assert key.allowed is not None or key.low is not None, name
+
+
+def test_the_regression_experiment_checks_through_the_same_function():
+    with pytest.raises(C.ConfigError, match="'steps': must be a positive integer"):
+        regression.resolve({"steps": 0})
+    with pytest.raises(C.ConfigError, match="'lr': must be > 0.0"):
+        regression.resolve({"lr": 0.0})
