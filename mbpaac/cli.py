@@ -47,12 +47,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"{cfg['game']}-{cfg['bonus']}-s{cfg['seed']}-{C.run_key(cfg)}")
     from mbpaac.curiosity.base import BonusError
     from mbpaac.experiment import run_training
+    from mbpaac.runtime import Runtime
     from mbpaac.rundir import RunDirError
     from mbpaac.train import TrainingError
 
     print(f"run directory: {run_dir}", file=sys.stderr)
     try:
-        run = run_training(updates, run_dir)
+        run = run_training(updates, run_dir, Runtime(redo_corrupt=args.redo_corrupt))
     except (C.ConfigError, RunDirError) as e:
         return _fail(str(e))
     except KeyboardInterrupt as e:  # SIGTERM / Ctrl-C: checkpointed, INTERRUPTED
@@ -93,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("train", help="train one run (sacred 'with key=value' overrides)")
     p.add_argument("--run-dir", type=Path, help="run directory (default results/adhoc/...)")
+    p.add_argument("--redo-corrupt", action="store_true", help="an unreadable newest "
+                   "checkpoint: resume from the one before (or restart) with a warning")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="with key=value ...")
     p.set_defaults(func=cmd_train)
     p = sub.add_parser("play", help="watch a trained run's agent play (and record an MP4)")

@@ -9,6 +9,7 @@ same config in the same directory again resumes from the checkpoint.
 """
 from __future__ import annotations
 
+import contextvars
 import json
 import os
 import platform
@@ -24,6 +25,7 @@ from sacred.utils import apply_backspaces_and_linefeeds  # noqa: E402
 from mbpaac import config as C  # noqa: E402
 from mbpaac.machine import cpu_model  # noqa: E402
 from mbpaac.rundir import RunLock, config_differences, stored_status  # noqa: E402
+from mbpaac.runtime import Runtime  # noqa: E402
 from mbpaac.tracking import RunDirObserver  # noqa: E402
 
 SETTINGS.CAPTURE_MODE = "sys"
@@ -37,6 +39,8 @@ SETTINGS.CONFIG.READ_ONLY_CONFIG = False
 SETTINGS.DEFAULT_BEAT_INTERVAL = 0.0
 
 ex = Experiment("mbpaac", save_git_info=False)
+# run_training's Runtime for the sacred main below (sacred hands a main its config and _run only)
+RUNTIME: contextvars.ContextVar[Runtime] = contextvars.ContextVar("runtime")
 ex.captured_out_filter = apply_backspaces_and_linefeeds
 ex.add_config(dict(C.DEFAULTS))
 
@@ -81,7 +85,6 @@ def train(_config, _run):
     _run.info["env"] = env_settings(cfg)
     _run.info["provenance"] = provenance()
     run_dir = Path(_run.observers[0].dir) if _run.observers else Path("results/adhoc/unobserved")
-    progress = os.environ.get("MBPAAC_PROGRESS", "1") != "0"
     # metrics reach metrics.json (and the heartbeat run.json) at every log window and
     # before every checkpoint, from this thread: sacred's timer thread is off (beat 0)
     observer = _run.observers[0] if _run.observers else None
@@ -94,7 +97,7 @@ def train(_config, _run):
             observer.check()  # a record that did not reach disk stops the run
 
     try:
-        return train_loop(cfg, run_dir, _run.log_scalar, progress=progress, flush=flush)
+        return train_loop(cfg, run_dir, _run.log_scalar, RUNTIME.get(), flush=flush)
     finally:
         _run._emit_heartbeat()
 
@@ -108,8 +111,10 @@ class AlreadyCompleted:
         self.skipped = True
 
 
-def run_training(updates: dict | None, run_dir: str | os.PathLike):
-    """Validate `updates`, then run (or resume) the experiment in `run_dir`.
+def run_training(updates: dict | None, run_dir: str | os.PathLike,
+                 runtime: Runtime | None = None):
+    """Validate `updates`, then run (or resume) the experiment in `run_dir`; `runtime` says
+    how (progress bar, fallback on a corrupt checkpoint, checkpoint callbacks).
 
     Raises ConfigError before anything is written when a key or value is bad, or when
     run_dir holds a run of another config (runtime keys aside); RunDirError when another live
@@ -130,14 +135,18 @@ def run_training(updates: dict | None, run_dir: str | os.PathLike):
     from mbpaac.train import STOP
 
     # from here on a SIGTERM or Ctrl-C is held until the loop can stop (INTERRUPTED)
-    with STOP.installed(), RunLock(run_dir):
-        if stored_status(run_dir) == "COMPLETED":
-            print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
-            return AlreadyCompleted(run_dir)
-        observer = RunDirObserver(run_dir)
-        ex.observers = [observer]
-        try:
-            return ex.run(config_updates=cfg)
-        finally:
-            ex.observers = []
-            observer.release_reserve()
+    token = RUNTIME.set(runtime or Runtime())
+    try:
+        with STOP.installed(), RunLock(run_dir):
+            if stored_status(run_dir) == "COMPLETED":
+                print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
+                return AlreadyCompleted(run_dir)
+            observer = RunDirObserver(run_dir)
+            ex.observers = [observer]
+            try:
+                return ex.run(config_updates=cfg)
+            finally:
+                ex.observers = []
+                observer.release_reserve()
+    finally:
+        RUNTIME.reset(token)

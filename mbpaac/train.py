@@ -28,6 +28,7 @@ from mbpaac.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
 from mbpaac.rundir import metrics_problem
+from mbpaac.runtime import Runtime
 from mbpaac.tracking import write_failed
 
 CHECKPOINT = "checkpoint.pt"
@@ -37,8 +38,6 @@ POLICY = "policy.pt"  # the policy alone (weights + what rebuilds it): small, co
 CHECKPOINT_KEYS = frozenset({"step", "net", "optimizer", "torch_rng", "np_rng", "cuda_rng",
                              "episodes", "bonus"})
 LogFn = Callable[[str, float, int], None]
-# Called with the run directory after every checkpoint (the Ray launcher ships it home).
-CHECKPOINT_HOOKS: list[Callable[[Path], None]] = []
 
 
 class PhaseClock:
@@ -172,10 +171,12 @@ def save_policy(path: Path, net: torch.nn.Module, cfg: dict, n_actions: int, ste
     os.replace(tmp, path)
 
 
-def load_checkpoint(run_dir: Path, device: torch.device) -> dict | None:
+def load_checkpoint(run_dir: Path, device: torch.device,
+                    redo_corrupt: bool = False) -> dict | None:
     """The newest readable checkpoint of run_dir, or None if there is none. An unreadable
-    newest one is one clear error naming the file and what to do (MBPAAC_REDO_CORRUPT=1, as
-    `study run` sets it: fall back to checkpoint.prev.pt, or start over, with a warning)."""
+    newest one is one clear error naming the file and what to do (redo_corrupt, as `study
+    run` and `train --redo-corrupt` set it: fall back to checkpoint.prev.pt, or start over,
+    with a warning)."""
     path, prev = run_dir / CHECKPOINT, run_dir / PREVIOUS
     if not path.exists():
         return _load_fallback(run_dir, device)
@@ -185,14 +186,14 @@ def load_checkpoint(run_dir: Path, device: torch.device) -> dict | None:
         what = f"{path}: unreadable checkpoint ({e.__class__.__name__})"
         fix = (f"delete it to resume from the previous checkpoint {prev.name}" if prev.exists()
                else "delete it (and metrics.json) to restart the run from step 0")
-        if os.environ.get("MBPAAC_REDO_CORRUPT") != "1":
-            raise TrainingError(f"{what}; {fix}") from None
+        if not redo_corrupt:
+            raise TrainingError(f"{what}; {fix} (or rerun with --redo-corrupt)") from None
         print(f"warning: {what}; " + ("resuming from " + prev.name if prev.exists()
                                       else "restarting from step 0"), flush=True)
         os.replace(path, path.with_suffix(".corrupt"))
         if prev.exists():
             os.replace(prev, path)
-            return load_checkpoint(run_dir, device)
+            return load_checkpoint(run_dir, device, redo_corrupt)
         for f in ("metrics.json",):
             if (run_dir / f).exists():
                 os.replace(run_dir / f, run_dir / (f + ".corrupt"))
@@ -388,7 +389,7 @@ class LiveScalars:
         self.writer.close()
 
 
-def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True,
+def train(cfg: dict, run_dir: Path, log: LogFn, runtime: Runtime | None = None,
           flush: Callable[[], None] | None = None) -> dict:
     """Train one run to cfg['total_steps'], resuming from run_dir/checkpoint.pt if present.
 
@@ -397,10 +398,10 @@ def train(cfg: dict, run_dir: Path, log: LogFn, progress: bool = True,
     flush = flush or (lambda: None)
     with STOP.installed() as stop:
         stop.check("during start-up")
-        return _train(cfg, Path(run_dir), log, progress, flush, stop)
+        return _train(cfg, Path(run_dir), log, runtime or Runtime(), flush, stop)
 
 
-def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, stop) -> dict:
+def _train(cfg: dict, run_dir: Path, log: LogFn, runtime: Runtime, record_flush, stop) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
@@ -416,7 +417,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
     episodes = EpisodeLog(cfg["max_episodes_per_log"], rng)
 
     step, ckpt_path = 0, run_dir / CHECKPOINT
-    state = load_checkpoint(run_dir, device)
+    state = load_checkpoint(run_dir, device, runtime.redo_corrupt)
     missing = sorted(CHECKPOINT_KEYS - set(state)) if state is not None else []
     if missing:
         raise TrainingError(f"{ckpt_path}: a checkpoint without {', '.join(missing)} (written "
@@ -443,9 +444,8 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
         truncate_metrics(run_dir, 0)
     live = LiveScalars(run_dir, step if state is not None else None)
     log = live.wrap(log)
-    if bonus_model is not None:
-        bonus_model.on_sample = live.images
-        bonus_model.stop_requested = lambda: stop.signal is not None  # a DDM round stops early
+    if bonus_model is not None:  # TensorBoard's images; a stop cuts a DDM round short
+        bonus_model.attach(on_sample=live.images, stop_requested=lambda: stop.signal is not None)
 
     def flush() -> None:
         record_flush()
@@ -461,7 +461,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
             "bonus": bonus_model.state_dict() if bonus_model is not None else None,
         })
         save_policy(run_dir / POLICY, net, cfg, envs.n_actions, step)
-        for hook in CHECKPOINT_HOOKS:
+        for hook in runtime.on_checkpoint:
             hook(run_dir)
 
     stop.check("during start-up")
@@ -480,7 +480,8 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, progress: bool, record_flush, s
     every_eval = cfg["eval_every"] if cfg["eval_episodes"] else 0
     next_eval = (step // every_eval + 1) * every_eval if every_eval else None
     window_t, window_step = time.perf_counter(), step
-    bar = tqdm(total=cfg["total_steps"], initial=step, disable=not progress, unit="step",
+    off = None if runtime.progress is None else not runtime.progress  # None: a terminal's
+    bar = tqdm(total=cfg["total_steps"], initial=step, disable=off, unit="step",
                unit_scale=True, dynamic_ncols=True, mininterval=2.0)
     stats: dict[str, float] = {}
     clock = PhaseClock()

@@ -1,9 +1,7 @@
-import os
 from types import SimpleNamespace
 
 import pytest
 
-os.environ.setdefault("MBPAAC_PROGRESS", "0")
 
 # A tiny but real training config: a few hundred steps on Breakout.
 TINY = dict(game="Breakout", n_envs=4, total_steps=400, log_every=40, checkpoint_every=200,

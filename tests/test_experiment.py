@@ -80,7 +80,7 @@ def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):
     args = [sys.executable, "-m", "mbpaac.cli", "train", "--run-dir", str(d), "with",
             "n_envs=4", "total_steps=4000", "checkpoint_every=400", "log_every=80",
             "eval_episodes=1", "eval_max_frames=1000", "device='cpu'", "torch_threads=1"]
-    env = {**os.environ, "MBPAAC_PROGRESS": "0"}
+    env = dict(os.environ)
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline:

@@ -19,7 +19,7 @@ from mbpaac.study.launch import pending, run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
 from mbpaac.study.status import run_status
 
-ENV = {**os.environ, "MBPAAC_PROGRESS": "0"}
+ENV = dict(os.environ)
 CLI = [sys.executable, "-m", "mbpaac.cli"]
 
 
@@ -114,10 +114,10 @@ def test_sigkill_right_after_a_checkpoint_leaves_no_gap_in_the_metrics(tmp_path,
     killed = tmp_path / "killed"
     code = textwrap.dedent(f"""
         import os, signal
-        from mbpaac import train as T
         from mbpaac.experiment import run_training
-        T.CHECKPOINT_HOOKS.append(lambda d: os.kill(os.getpid(), signal.SIGKILL))
-        run_training({cfg!r}, {str(killed)!r})""")
+        from mbpaac.runtime import Runtime
+        kill = lambda d: os.kill(os.getpid(), signal.SIGKILL)
+        run_training({cfg!r}, {str(killed)!r}, Runtime(progress=False, on_checkpoint=(kill,)))""")
     out = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, timeout=120)
     assert out.returncode == -signal.SIGKILL
     assert torch.load(killed / "checkpoint.pt", weights_only=False)["step"] == 600
@@ -280,8 +280,8 @@ def test_a_zeroed_checkpoint_is_one_clear_error_and_a_study_falls_back_to_the_pr
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert "checkpoint.pt: unreadable checkpoint" in out.stderr
     assert "delete it to resume from the previous checkpoint checkpoint.prev.pt" in out.stderr
-    redo = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(cfg)], timeout=120,
-                          env={**ENV, "MBPAAC_REDO_CORRUPT": "1"}, capture_output=True, text=True)
+    redo = subprocess.run([*CLI, "train", "--run-dir", str(d), "--redo-corrupt", *_with(cfg)],
+                          timeout=120, env=ENV, capture_output=True, text=True)
     assert redo.returncode == 0, redo.stderr[-2000:]
     assert "resuming from checkpoint.prev.pt" in redo.stdout + redo.stderr
     assert run_status(d)[0] == "COMPLETED"
@@ -320,19 +320,20 @@ def test_tensorboard_after_a_kill_and_resume_holds_each_step_once(tmp_path, tiny
     assert steps == _metric_steps(d, "losses/policy_loss")
 
 
-def test_no_sacred_heartbeat_thread_writes_beside_the_training_loop(tmp_path, tiny, monkeypatch):
+def test_no_sacred_heartbeat_thread_writes_beside_the_training_loop(tmp_path, tiny):
     """The loop flushes the record itself; a second writer (sacred's timer thread, which a
     falsy --beat-interval 0 option never turns off) can tear a metrics.json."""
     import threading
 
     from sacred.utils import IntervalTimer
 
-    from mbpaac import train as T
+    from mbpaac.runtime import Runtime
 
     seen = []
-    monkeypatch.setattr(T, "CHECKPOINT_HOOKS", [lambda d: seen.append(
-        [type(t).__name__ for t in threading.enumerate() if isinstance(t, IntervalTimer)])])
-    run = run_training({**tiny, "total_steps": 400, "checkpoint_every": 200}, tmp_path / "r")
+    timers = lambda d: seen.append(  # noqa: E731
+        [type(t).__name__ for t in threading.enumerate() if isinstance(t, IntervalTimer)])
+    run = run_training({**tiny, "total_steps": 400, "checkpoint_every": 200}, tmp_path / "r",
+                       Runtime(on_checkpoint=(timers,)))
     assert run.status == "COMPLETED" and seen and all(timers == [] for timers in seen), seen
 
 

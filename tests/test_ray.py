@@ -52,7 +52,7 @@ def test_ray_launcher_runs_a_study_and_matches_the_local_launcher(tmp_path, tiny
            f"--launcher ray --no-report --results {remote}")
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     out = subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True, text=True,
-                         timeout=300, env={**env, "MBPAAC_PROGRESS": "0"})
+                         timeout=300, env=env)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
     for spec in runs:
         a, b = run_dir_of(spec, local), run_dir_of(spec, remote)
@@ -100,7 +100,7 @@ seed = [0]
            f"{os.path.join(os.path.dirname(sys.executable), 'ray')} stop --force >/dev/null 2>&1; true")
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     proc = subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True,
-                          text=True, timeout=400, env={**env, "MBPAAC_PROGRESS": "0"})
+                          text=True, timeout=400, env=env)
     assert ckpt.exists(), ("no checkpoint reached results/ before the driver died:\n"
                            + proc.stdout[-2000:] + proc.stderr[-3000:])
     left = (tmp_path / "left.txt").read_text() if (tmp_path / "left.txt").exists() else "?"

@@ -173,7 +173,7 @@ def test_sigkill_mid_study_then_rerun_completes_every_run_once(tmp_path):
     res = tmp_path / "results"
     args = [sys.executable, "-m", "mbpaac.cli", "study", "run", str(toml), "--scale", "smoke",
             "--workers", "1", "--no-report", "--results", str(res)]
-    env = {**os.environ, "MBPAAC_PROGRESS": "0"}
+    env = dict(os.environ)
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     runs = expand(load_study(str(toml)), "smoke")

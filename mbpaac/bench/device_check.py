@@ -53,6 +53,7 @@ def time_settings(cfg: dict, workdir: Path) -> list[dict]:
     import torch
 
     from mbpaac import config as C
+    from mbpaac.runtime import Runtime
     from mbpaac.train import train
 
     rows = []
@@ -63,7 +64,7 @@ def time_settings(cfg: dict, workdir: Path) -> list[dict]:
             torch.cuda.reset_peak_memory_stats()
         t0 = time.perf_counter()
         result = train(run_cfg, workdir / label, lambda k, v, s: logged.append((k, v, s)),
-                       progress=False)
+                       Runtime(progress=False))
         rows.append({"setting": label, "bonus": run_cfg["bonus"], "steps": result["steps"],
                      "wall_s": time.perf_counter() - t0, "steps_per_s": steady_sps(logged),
                      "ddm_dtype": result["ddm_dtype"],
@@ -85,12 +86,11 @@ def kill_and_resume(cfg: dict, workdir: Path) -> dict:
     run_training(du, ref)
     code = textwrap.dedent(f"""
         import os, signal
-        from mbpaac import train as T
         from mbpaac.experiment import run_training
-        T.CHECKPOINT_HOOKS.append(lambda d: os.kill(os.getpid(), signal.SIGKILL))
-        run_training({du!r}, {str(killed)!r})""")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=1800,
-                         env={**os.environ, "MBPAAC_PROGRESS": "0"})
+        from mbpaac.runtime import Runtime
+        kill = lambda d: os.kill(os.getpid(), signal.SIGKILL)
+        run_training({du!r}, {str(killed)!r}, Runtime(progress=False, on_checkpoint=(kill,)))""")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=1800)
     killed_ok = out.returncode == -signal.SIGKILL
     run = run_training(du, killed)
     steps_of = lambda d: json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]  # noqa: E731
@@ -176,7 +176,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default="auto")
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
-    os.environ.setdefault("MBPAAC_PROGRESS", "0")
     import torch
 
     device = args.device

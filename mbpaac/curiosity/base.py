@@ -6,8 +6,8 @@ The loop knows five calls (Dopamine's small agent interface):
     model.intrinsic_reward(roll, step, log)  (T, N) i_t for the rollout just collected
     model.observe(roll, step, log)           learn from the rollout (train, log, sample)
     model.state_dict() / load_state_dict(s)  everything a checkpoint needs
-and two attributes: `dtype` (the compute precision, recorded in the run's result) and
-`on_sample` (an optional image sink for TensorBoard). `roll` holds obs (T+1, N, 4, 84, 84)
+`model.attach(on_sample, stop_requested)` (an image sink for TensorBoard; whether the run is
+asked to stop) and one attribute, `dtype` (the compute precision, recorded in the result). `roll` holds obs (T+1, N, 4, 84, 84)
 uint8, actions (T, N) long and dones (T, N) bool; done at t means obs[t+1] is a reset frame.
 
 Every bonus goes through the same beta schedule and clip (`finish`), so bonuses compare like
@@ -48,6 +48,13 @@ class IntrinsicModel:
         self.last: dict[str, torch.Tensor | float] = {}
         self.next_log = 0
         self.on_sample = None  # optional (tag, frames (n, 84, 84) uint8, step)
+        self.stop_requested = lambda: False  # a long training step may stop between parts
+
+    def attach(self, on_sample=None, stop_requested=None) -> None:
+        """What the loop offers a bonus: an image sink `on_sample(tag, frames, step)` for
+        TensorBoard, and `stop_requested()`, true once the run is asked to stop."""
+        self.on_sample = on_sample
+        self.stop_requested = stop_requested or (lambda: False)
 
     def begin(self, obs0: torch.Tensor) -> None:
         self.prev_done = torch.ones(self.cfg["n_envs"], dtype=torch.bool, device=self.device)

@@ -101,9 +101,9 @@ class CuriosityModel(IntrinsicModel):
         self.cache: dict[str, torch.Tensor] = {}
         # prev_done (the base's) is all True at begin() and never restored from a checkpoint
         self.need_ae_loss = "al" in self.parts or cfg["stochastic_adjust"]
-        # a round interrupted by a stop request (SIGTERM, Ctrl-C) between minibatches: its
-        # losses and heads so far, checkpointed, so the resumed run finishes the same round
-        self.stop_requested = lambda: False
+        # a round interrupted by a stop request (SIGTERM, Ctrl-C; `stop_requested`, see
+        # attach) between minibatches: its losses and heads so far, checkpointed, so the
+        # resumed run finishes the same round
         self.round: dict | None = None
 
     # --- helpers --------------------------------------------------------------------------

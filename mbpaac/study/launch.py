@@ -21,6 +21,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from mbpaac.rundir import RunDirError, RunLock, owner
+from mbpaac.runtime import Runtime
 from mbpaac.study.spec import RunSpec, experiments
 from mbpaac.study.status import run_progress, run_status
 
@@ -80,16 +81,16 @@ KEYS = ".keys"  # results/.keys/<run key>/.lock: held by whichever process train
 
 
 def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
-            shared: Path | None = None) -> tuple[str, str, float]:
+            shared: Path | None = None, on_checkpoint=()) -> tuple[str, str, float]:
     """Run one spec in this process (a pool worker): returns (name, status, seconds).
 
     shared: the results/ whose studies share runs. One config is then trained once (its
     key's lock, taken before the run's own): a study that meets the key locked by another
     process skips the run, one that takes the lock and finds the config COMPLETED elsewhere
     meanwhile copies it in. None (`--no-reuse`, a Ray task's scratch dir) trains regardless."""
-    os.environ["MBPAAC_PROGRESS"] = "0"
-    os.environ["MBPAAC_THREADS"] = str(threads)
-    os.environ["MBPAAC_REDO_CORRUPT"] = "1"  # a study redoes what it cannot trust
+    # no bar per run (the study has its own), and a study redoes what it cannot trust
+    runtime = Runtime(progress=False, threads=threads, redo_corrupt=True,
+                      on_checkpoint=tuple(on_checkpoint))
     import logging
 
     import torch
@@ -122,7 +123,7 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
                 return spec.name, "COMPLETED", 0.0
     _busy.set()
     try:
-        result = run(updates, run_dir)
+        result = run(updates, run_dir, runtime)
         status = result.status
     except KeyboardInterrupt:  # SIGTERM / Ctrl-C: checkpointed, INTERRUPTED on disk
         _stopping.set()

@@ -43,7 +43,6 @@ def _remote_run(experiment: str, spec: RunSpec, sink, threads: int) -> tuple[str
     """Body of the Ray task: train in scratch space, ship checkpoints and the result home."""
     import ray
 
-    from mbpaac import train as T
     from mbpaac.study.launch import execute
 
     blob = ray.get(sink.latest.remote(spec.key))
@@ -52,11 +51,7 @@ def _remote_run(experiment: str, spec: RunSpec, sink, threads: int) -> tuple[str
         if blob:
             unpack(blob, run_dir)
         hook = lambda d: ray.get(sink.store.remote(spec.key, pack(d)))  # noqa: E731
-        T.CHECKPOINT_HOOKS.append(hook)
-        try:
-            _, status, _ = execute(experiment, spec, str(run_dir), threads)
-        finally:
-            T.CHECKPOINT_HOOKS.remove(hook)
+        _, status, _ = execute(experiment, spec, str(run_dir), threads, on_checkpoint=[hook])
         return status, pack(run_dir)
 
 

@@ -64,13 +64,13 @@ class StudyError(ValueError):
 
 
 def experiments():
-    """experiment name -> (resolve(updates) -> cfg, run function(updates, run_dir))."""
+    """experiment name -> (resolve(updates) -> cfg, run(updates, run_dir, runtime))."""
     from mbpaac.uncertainty import experiment as regression
 
-    def atari_run(updates, run_dir):
+    def atari_run(updates, run_dir, runtime):
         from mbpaac.experiment import run_training
 
-        return run_training(updates, run_dir)
+        return run_training(updates, run_dir, runtime)
 
     return {"atari": (C.resolve, atari_run), "regression": (regression.resolve,
                                                             regression.run_regression)}

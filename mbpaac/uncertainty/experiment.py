@@ -5,12 +5,14 @@ metrics.json (training loss) and samples.npz (data, grid, predictive mean and st
 """
 from __future__ import annotations
 
+import contextvars
 import os
 from pathlib import Path
 
 import numpy as np
 
 from mbpaac import config as C
+from mbpaac.runtime import Runtime
 from mbpaac.uncertainty.data import ACTIVATION_NAMES, RANGES, ModelSpec, OptionError
 
 SCHEMA: dict[str, C.Key] = {
@@ -50,7 +52,7 @@ def _spec(cfg: dict) -> ModelSpec:
 def _main(_config, _run):
     import torch
 
-    torch.set_num_threads(int(os.environ.get("MBPAAC_THREADS", "1")))
+    torch.set_num_threads(_THREADS.get())
     from mbpaac.experiment import provenance
 
     from mbpaac.uncertainty.regression import run_model
@@ -68,7 +70,12 @@ def _main(_config, _run):
     return res.metrics
 
 
-def run_regression(updates: dict | None, run_dir: str | os.PathLike):
+# run_regression's thread count for the sacred main (sacred hands a main its config and _run)
+_THREADS: contextvars.ContextVar[int] = contextvars.ContextVar("threads", default=1)
+
+
+def run_regression(updates: dict | None, run_dir: str | os.PathLike,
+                   runtime: Runtime | None = None):
     """Validate, then run one regression model in `run_dir` (sacred FileStorage layout)."""
     from mbpaac.experiment import SETTINGS  # noqa: F401  (shared sacred settings)
     from mbpaac.tracking import RunDirObserver
@@ -79,4 +86,8 @@ def run_regression(updates: dict | None, run_dir: str | os.PathLike):
     ex.add_config(dict(DEFAULTS))
     ex.main(_main)
     ex.observers = [RunDirObserver(run_dir)]
-    return ex.run(config_updates=cfg)
+    token = _THREADS.set((runtime or Runtime()).threads)
+    try:
+        return ex.run(config_updates=cfg)
+    finally:
+        _THREADS.reset(token)

@@ -21,6 +21,7 @@ from mbpaac import config as C
 from mbpaac.envs import AtariVec
 from mbpaac.registry import NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
+from mbpaac.runtime import Runtime
 from mbpaac.train import train
 
 N, T = 32, 5
@@ -74,7 +75,7 @@ def _run_sps(tmp_path, name, **kw):
     logged = []
     cfg = _cfg(game="Breakout", total_steps=kw.pop("total_steps", 24_000), log_every=4_000,
                eval_episodes=0, checkpoint_every=10**8, **kw)
-    train(cfg, tmp_path / name, lambda k, v, s: logged.append((k, v, s)), progress=False)
+    train(cfg, tmp_path / name, lambda k, v, s: logged.append((k, v, s)), Runtime(progress=False))
     sps = [v for k, v, s in logged if k == "perf/sps"][1:]
     return float(stats.hmean(sps))  # equal-step windows: total steps / total time
 
