@@ -324,9 +324,15 @@ def _check_together(cfg: dict) -> None:
         raise ConfigError("device", f"{dev!r}; allowed: auto, cpu, cuda, cuda:N")
 
 
+def is_ddm_bonus(bonus: str) -> bool:
+    """Whether `bonus` is computed by the thesis's deep dynamics model (AL, DL, DU, BDU or a
+    mix of them): the one place that says so."""
+    return bonus == "mix" or bonus in DDM_BONUSES
+
+
 def uses_ddm(cfg: dict) -> bool:
-    """Whether the run trains the deep dynamics model (a DDM bonus or a mix of them)."""
-    return cfg["bonus"] == "mix" or cfg["bonus"] in DDM_BONUSES
+    """Whether the run trains the deep dynamics model."""
+    return is_ddm_bonus(cfg["bonus"])
 
 
 def mix_parts(cfg: dict) -> dict[str, float]:

@@ -18,13 +18,12 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from mbpaac.config import DDM_BONUSES, PHASES, RANDOM_SCORES  # noqa: E402
+from mbpaac.config import PHASES, RANDOM_SCORES, is_ddm_bonus  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.common import header, machine, md_table, write_table  # noqa: E402
 from mbpaac.report.load import load_metric, metric_names  # noqa: E402
 
 BASELINE = "PAAC"
-DDM_FAMILY = (*DDM_BONUSES, "mix")  # bonuses computed by the thesis's DDM (warm-up, rounds)
 
 
 def _save(fig, path: Path) -> None:
@@ -432,7 +431,7 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
             d = r["dir"]
             # steady state: drop the first window (start-up) and, with a DDM, every window
             # that does not lie wholly after its warm-up (no training rounds yet)
-            warmup = r["cfg.ddm_warmup"] if r["cfg.bonus"] in DDM_FAMILY else 0
+            warmup = r["cfg.ddm_warmup"] if is_ddm_bonus(r["cfg.bonus"]) else 0
             start = r["cfg.log_every"] + warmup
             steady = lambda m: m[m.index > start]  # noqa: E731
             s = steady(load_metric(d, "perf/sps"))
@@ -618,7 +617,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
         write_table(timing, out / "timing.csv")
         text += ["## Timing (Figs. 6.10, 6.11)", ""]
         if "slowdown_vs_PAAC" in timing:
-            ddm = sorted(set(done.loc[done["cfg.bonus"].isin(DDM_FAMILY), "variant"]))
+            ddm = sorted(set(done.loc[done["cfg.bonus"].map(is_ddm_bonus), "variant"]))
             others = timing.loc[timing.index.isin(ddm), "slowdown_vs_PAAC"]
             if len(others):
                 text += [f"Mean slowdown of MB-PAAC ({', '.join(others.index)}) vs PAAC here: "
