@@ -22,7 +22,8 @@ from mbpaac.study.launch import KEYS, launch_local, run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
 from mbpaac.study.status import run_status
 from mbpaac.tracking import RecordWriteError
-from test_faults import CLI, ENV, _sigterm_and_wait, _wait, _with  # tests/ is on sys.path (pytest prepends it)
+from test_faults import CLI, ENV, _sigterm_and_wait, _wait, _with
+from test_faults import PAIR as FAULTS_PAIR  # tests/ is on sys.path (pytest prepends it)
 
 def _steps(run_dir: Path, key: str) -> list[int]:
     return json.loads((run_dir / "metrics.json").read_text())[key]["steps"]
@@ -150,20 +151,7 @@ def test_sigterm_during_start_up_ends_interrupted_within_seconds(tmp_path, tiny)
     assert run_status(d)[0] == "INTERRUPTED"
 
 
-PAIR = """
-title = "long pair"
-experiment = "atari"
-[base]
-game = "Breakout"
-n_envs = 4
-total_steps = 40_000
-log_every = 400
-checkpoint_every = 1_000_000
-eval_episodes = 1
-[grid]
-seed = [0, 1]
-[scales.smoke]
-"""
+PAIR = FAULTS_PAIR.replace("seed = [0, 1, 2]", "seed = [0, 1]")  # two runs, two workers
 
 
 def test_ctrl_c_right_after_the_workers_take_their_runs_stops_the_study(tmp_path):
