@@ -144,7 +144,7 @@ SCHEMA: dict[str, Key] = {
     # --- tracking ---
     "log_every": Key(10_000, "scalar logging interval [agent steps]", low=1),
     "max_episodes_per_log": Key(64, "at most this many episode returns are logged per "
-                                "log_every window (a uniform subsample; bounds metrics.json)",
+                                "log_every window (a uniform subsample; bounds the metrics record)",
                       low=1),
     "checkpoint_every": Key(500_000, "checkpoint interval [agent steps]", low=1),
     "eval_episodes": Key(30, "episodes of the final evaluation (stochastic policy, no-op starts)",

@@ -3,8 +3,9 @@
     from mbpaac.experiment import run_training
     run = run_training({"game": "Breakout", "total_steps": 200_000}, "results/adhoc/b1")
 
-The run directory holds sacred's config.json, run.json (status, result), metrics.json and
-info.json (env settings, versions, machine), plus checkpoint.pt (not for git). Starting the
+The run directory holds sacred's config.json, run.json (status, result) and info.json (env
+settings, versions, machine), the metric series in metrics/ (mbpaac/metricstore.py), plus
+checkpoint.pt (not for git). Starting the
 same config in the same directory again resumes from the checkpoint.
 """
 from __future__ import annotations
@@ -34,7 +35,7 @@ SETTINGS.DISCOVER_DEPENDENCIES = "none"
 SETTINGS.CONFIG.READ_ONLY_CONFIG = False
 # No heartbeat thread: the training loop flushes the record itself (every log window and before
 # every checkpoint). Sacred drops a falsy `--beat-interval 0` option silently (`if value:`),
-# so the default interval is what turns its timer off; a timer thread writing metrics.json
+# so the default interval is what turns its timer off; a timer thread writing run.json
 # beside the loop's own flushes can tear a record (two writers of one file).
 SETTINGS.DEFAULT_BEAT_INTERVAL = 0.0
 
@@ -85,8 +86,8 @@ def train(_config, _run):
     _run.info["env"] = env_settings(cfg)
     _run.info["provenance"] = provenance()
     run_dir = Path(_run.observers[0].dir) if _run.observers else Path("results/adhoc/unobserved")
-    # metrics reach metrics.json (and the heartbeat run.json) at every log window and
-    # before every checkpoint, from this thread: sacred's timer thread is off (beat 0)
+    # metrics reach metrics/ (and the heartbeat run.json) at every log window and before
+    # every checkpoint, from this thread: sacred's timer thread is off (beat 0)
     observer = _run.observers[0] if _run.observers else None
     if observer is not None:
         observer.check()  # run.json / config.json of the start reached disk
@@ -97,7 +98,7 @@ def train(_config, _run):
             observer.check()  # a record that did not reach disk stops the run
 
     try:
-        return train_loop(cfg, run_dir, _run.log_scalar, RUNTIME.get(), flush=flush)
+        return train_loop(cfg, run_dir, RUNTIME.get(), flush=flush)
     finally:
         _run._emit_heartbeat()
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import fcntl
 import json
-import math
 import os
 from pathlib import Path
 
@@ -92,25 +91,3 @@ def config_differences(run_dir: str | os.PathLike, cfg: dict, ignore=()) -> list
         raise RunDirError(f"{path}: not a config record; delete the run directory to start "
                           "it afresh")
     return sorted(k for k in cfg if k not in ignore and k in stored and stored[k] != cfg[k])
-
-
-def metrics_problem(metrics) -> str | None:
-    """What is wrong with a parsed metrics.json, or None: it must map each key to a series
-    {"steps": [...], "values": [...]} (timestamps optional) of equal lengths, with integer
-    steps and finite numbers as values (a run stops on a non-finite loss, so an inf or NaN in
-    a record is damage, not data)."""
-    if not isinstance(metrics, dict):
-        return "not a table of series"
-    for key, series in metrics.items():
-        if not isinstance(series, dict) or not isinstance(series.get("steps"), list) \
-                or not isinstance(series.get("values"), list):
-            return f"series {key!r} is not {{steps: [...], values: [...]}}"
-        n = len(series["steps"])
-        if len(series["values"]) != n or len(series.get("timestamps", series["steps"])) != n:
-            return f"series {key!r} has steps, values and timestamps of unequal lengths"
-        if not all(isinstance(s, int) and not isinstance(s, bool) for s in series["steps"]):
-            return f"series {key!r} has a step that is not an integer"
-        for v in series["values"]:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                return f"series {key!r} holds {v!r}, not a finite number"
-    return None

@@ -1,4 +1,5 @@
-"""`mbpaac study list | show | run` and `mbpaac report`: thin wrappers over the study layer."""
+"""`mbpaac study list | show | status | run | rehearse | agent` and `mbpaac report`: thin
+wrappers over the study layer."""
 from __future__ import annotations
 
 import fnmatch
@@ -21,6 +22,7 @@ def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
     after start-up and the DDM warm-up; None for a run that can't tell."""
     import json
 
+    from mbpaac import metricstore
     from mbpaac.study.status import run_status
 
     if run_status(d)[0] != "COMPLETED":
@@ -28,8 +30,8 @@ def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
     try:
         cfg = json.loads((d / "config.json").read_text())
         run = json.loads((d / "run.json").read_text())
-        sps = json.loads((d / "metrics.json").read_text())["perf/sps"]["values"]
-    except (OSError, ValueError, KeyError):
+        sps = metricstore.series(d, "perf/sps")[1]
+    except (OSError, ValueError, KeyError):  # (MetricsDamaged is a ValueError)
         return None
     if str(cfg.get("device", "auto")) not in ("auto", device) or len(sps) < 3:
         return None
@@ -139,6 +141,102 @@ def cmd_show(args) -> int:
         print(f"  {r.dirname:48s} steps={steps:>12,}  ~{_fmt(est)}")
     where = "this machine's CPU" if st.experiment == "regression" else f"rates from {source}"
     print(f"{len(runs)} runs; estimated {_fmt(total)} in total, one run at a time ({where})")
+    rehearsal = rehearsal_path(Path(args.results), st.name, args.scale)
+    table = _rehearsal_table(rehearsal, runs)
+    if table is not None:
+        print(f"\nFrom the rehearsal of every run ({rehearsal}):")
+        print(table)
+    elif st.experiment == "atari":
+        print(f"(no rehearsal yet: `mbpaac study rehearse {st.name} --scale {args.scale}` "
+              "measures each run's memory, disk and hours)")
+    return 0
+
+
+def rehearsal_path(results: Path, study: str, scale: str) -> Path:
+    return Path(results) / "rehearsal" / study / f"{scale}.json"
+
+
+def _rehearsal_table(path: Path, runs=None) -> str | None:
+    """The stored rehearsal's cost table as text (None when there is none, or it is of
+    other runs than `runs`: the study changed since)."""
+    import pandas as pd
+
+    from mbpaac.study import rehearse
+
+    data = rehearse.load(path)
+    if not data or (runs is not None and [r["run"] for r in data["runs"]] != [r.name for r in runs]):
+        return None
+    t = pd.DataFrame(data["runs"]).set_index("run")
+    shown = pd.DataFrame({
+        "steps/s": t["sps"].round(0).astype(int),
+        "s/DDM round": t["ddm_round_s"].round(1),
+        "peak RSS MB": t["peak_rss_mb"].round(0).astype(int),
+        "checkpoint MB": t["checkpoint_mb"].round(1),
+        "record MB": t["record_mb"].round(1),
+        "hours": t["full_hours"].round(1),
+        "memory GB": t["full_memory_gb"].round(2),
+        "disk GB": t["full_disk_gb"].round(2),
+        **{c: t[c].round(1) for c in t.columns if c.startswith("hours on ")},
+        "killed+resumed": t["resumed"]})
+    head = (f"rehearsed {data['steps']:,} steps a run on {data['device']}, {data['when']}; "
+            "the full runs extrapolated (steps/s, hours, memory, disk: on that machine): "
+            f"all {len(t)} runs {t['full_hours'].sum():,.0f} hours, "
+            f"{t['full_disk_gb'].sum():.1f} GB of disk")
+    return head + "\n" + shown.to_string()
+
+
+def cmd_rehearse(args) -> int:
+    """Run every run of the study at its scale's config for --steps agent steps in a scratch
+    folder (one DU run killed after its first checkpoint and resumed); print and store each
+    run's cost (results/rehearsal/<study>/<scale>.json, read by `study show`)."""
+    import datetime
+    import json
+    import shutil
+    import tempfile
+
+    from tqdm import tqdm
+
+    from mbpaac.machine import cpu_model
+    from mbpaac.study import rehearse
+
+    st = load_study(args.study)
+    if st.experiment != "atari":
+        raise UsageError(f"study {st.name}: only Atari studies are rehearsed (a "
+                         f"{st.experiment} run is seconds long: run it)")
+    runs = expand(st, args.scale)
+    if args.only:
+        runs = [r for r in runs if any(fnmatch.fnmatch(r.name, p) for p in args.only)]
+    if args.steps < 800:
+        raise UsageError(f"--steps {args.steps}: at least 800 (four log windows of a rollout)")
+    scratch = Path(args.scratch) if args.scratch else Path(tempfile.mkdtemp(prefix="rehearse-"))
+    if args.scratch and scratch.exists() and any(scratch.iterdir()):
+        raise UsageError(f"--scratch {scratch}: not empty (the rehearsal starts every run afresh)")
+    bar = tqdm(total=len(runs), unit="run", desc="rehearse", dynamic_ncols=True)
+    try:
+        costs = rehearse.rehearse(runs, scratch, args.steps,
+                                  progress=lambda c: (bar.set_postfix_str(c.run), bar.update()))
+    except rehearse.RehearsalError as e:
+        print(f"mbpaac: rehearsal failed: {e} (scratch kept: {scratch})", file=sys.stderr)
+        return 1
+    finally:
+        bar.close()
+    for check in sorted(Path(args.results).glob("device_check/cuda*.json")):  # GPU checks
+        try:
+            rates = {r["bonus"]: r["steps_per_s"] for r in json.loads(check.read_text())["rows"]}
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        for c in costs:
+            if c.bonus in rates:
+                c.device_hours[check.stem] = c.total_steps / rates[c.bonus] / 3600
+    if not args.scratch:
+        shutil.rmtree(scratch, ignore_errors=True)
+    out = rehearsal_path(Path(args.results), st.name, args.scale)
+    meta = {"study": st.name, "scale": args.scale, "steps": args.steps,
+            "device": f"{cpu_model()} ({os.cpu_count()} cores)",
+            "when": datetime.date.today().isoformat()}
+    rehearse.save(costs, out, meta)
+    print(_rehearsal_table(out))
+    print(f"rehearsal of {len(costs)} runs: all COMPLETED; table stored in {out}")
     return 0
 
 
@@ -258,7 +356,7 @@ def cmd_agent(args) -> int:
     st = load_study(args.study)
     if st.experiment != "atari":
         return 0
-    runs, _ = load_runs(st, args.scale, Path(args.results))
+    runs, _, _ = load_runs(st, args.scale, Path(args.results))
     for game, row in best_runs(runs).items():
         run_dir = Path(row["dir"])
         out = run_dir / AGENT_FILMSTRIP
@@ -474,6 +572,8 @@ def add_study_parser(sub) -> None:
                             ("status", cmd_status, "each run's status, step, steps/s and ETA ('all': "
                             "every study at the scale, and the campaign's total)"),
                             ("run", cmd_run, "run the study (skips COMPLETED runs), then its report"),
+                            ("rehearse", cmd_rehearse, "run every run at its config for a few "
+                             "thousand steps in a scratch folder: steps/s, memory, disk, hours"),
                             ("agent", cmd_agent, "film each game's best run (agent.png, shown "
                              "in the report) from its policy.pt")):
         q = ssub.add_parser(name, help=hlp)
@@ -498,8 +598,13 @@ def add_study_parser(sub) -> None:
             q.add_argument("--no-reuse", action="store_true",
                            help="train even where another study holds a COMPLETED run of "
                                 "the same config (by default its record is copied in)")
+        if name in ("run", "rehearse"):
             q.add_argument("--only", action="append", metavar="PATTERN", help="run only the "
                            "runs whose name matches this glob (e.g. 'PAAC-*'); repeatable")
+        if name == "rehearse":
+            q.add_argument("--steps", type=int, default=3200, help="agent steps per run")
+            q.add_argument("--scratch", default=None, help="folder for the runs (default: a "
+                           "temporary one, removed after)")
         q.set_defaults(func=_guard(func))
     p = sub.add_parser("tensorboard", help="serve a study's live scalars and DDM images")
     p.add_argument("study")

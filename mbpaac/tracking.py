@@ -1,4 +1,8 @@
-"""Run tracking: a sacred FileStorageObserver that writes into one named directory."""
+"""Run tracking: a sacred FileStorageObserver that writes into one named directory.
+
+Sacred keeps the run's record (config.json, run.json with status and result, info.json); the
+metric series go to the run's metrics folder (mbpaac/metricstore.py), not through sacred,
+whose observer would rewrite every series in one metrics.json at every window."""
 from __future__ import annotations
 
 import json
@@ -11,12 +15,11 @@ from pathlib import Path
 warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
 from sacred.observers import FileStorageObserver  # noqa: E402
 
-RUN_FILES = ("run.json", "config.json", "metrics.json", "info.json")
 RESERVE, RESERVE_BYTES = ".reserve", 64 * 1024  # disk space held back for the final record
 
 
 class RecordWriteError(OSError):
-    """A record file (run.json, metrics.json, a checkpoint, ...) could not be written: the run
+    """A record file (run.json, a metrics file, a checkpoint, ...) could not be written: the run
     must stop, since what it would go on to compute could not be kept. One line: file, errno."""
 
 
@@ -69,8 +72,9 @@ class RunDirObserver(FileStorageObserver):
     _write_lock = threading.RLock()  # one writer at a time, whichever thread calls
 
     def log_metrics(self, metrics_by_name, info):
-        with self._write_lock:  # read-append-write of metrics.json is one step
-            super().log_metrics(metrics_by_name, info)
+        """Nothing: the series are the metric store's (a `_run.log_scalar` is a bug)."""
+        if metrics_by_name:
+            raise RuntimeError("metrics go to mbpaac.metricstore, not sacred's log_scalar")
 
     def save_json(self, obj, filename):
         from sacred.serializer import flatten
@@ -81,10 +85,7 @@ class RunDirObserver(FileStorageObserver):
             try:
                 fd, tmp = tempfile.mkstemp(prefix=f".{filename}.", suffix=".tmp", dir=self.dir)
                 with os.fdopen(fd, "w") as f:
-                    if filename == "metrics.json":  # the big one: compact
-                        json.dump(flatten(obj), f, sort_keys=True, separators=(",", ":"))
-                    else:
-                        json.dump(flatten(obj), f, sort_keys=True, indent=2)
+                    json.dump(flatten(obj), f, sort_keys=True, indent=2)
                     f.flush()
                     os.fsync(f.fileno())
                 os.chmod(tmp, 0o644)

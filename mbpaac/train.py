@@ -1,15 +1,16 @@
 """The training loop: env -> rollout -> learner, with checkpoints and bounded logging.
 
-`train(cfg, run_dir, log_scalar)` knows nothing of sacred; the experiment wraps it. One
+`train(cfg, run_dir)` knows nothing of sacred; the experiment wraps it. It appends the run's
+metric series to `<run>/metrics/` (mbpaac/metricstore.py). One
 iteration collects t_max steps from n_envs games, computes n-step returns (plus the DDM's
 curiosity bonus when `bonus != none`) and makes one PAAC update.
 """
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
+import shutil
 import signal
 import threading
 import time
@@ -27,7 +28,8 @@ from mbpaac.cpu import tune_allocator
 from mbpaac.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
-from mbpaac.rundir import metrics_problem
+from mbpaac import metricstore
+from mbpaac.metricstore import MetricStore
 from mbpaac.runtime import Runtime
 from mbpaac.tracking import write_failed
 
@@ -185,7 +187,7 @@ def load_checkpoint(run_dir: Path, device: torch.device,
     except Exception as e:  # truncated, zeroed, or not a checkpoint at all
         what = f"{path}: unreadable checkpoint ({e.__class__.__name__})"
         fix = (f"delete it to resume from the previous checkpoint {prev.name}" if prev.exists()
-               else "delete it (and metrics.json) to restart the run from step 0")
+               else "delete it (and the metrics folder) to restart the run from step 0")
         if not redo_corrupt:
             raise TrainingError(f"{what}; {fix} (or rerun with --redo-corrupt)") from None
         print(f"warning: {what}; " + ("resuming from " + prev.name if prev.exists()
@@ -194,9 +196,11 @@ def load_checkpoint(run_dir: Path, device: torch.device,
         if prev.exists():
             os.replace(prev, path)
             return load_checkpoint(run_dir, device, redo_corrupt)
-        for f in ("metrics.json",):
-            if (run_dir / f).exists():
-                os.replace(run_dir / f, run_dir / (f + ".corrupt"))
+        folder = run_dir / metricstore.FOLDER
+        if folder.exists():  # set aside, not deleted: the run restarts from step 0
+            aside = folder.with_name(folder.name + ".corrupt")
+            shutil.rmtree(aside, ignore_errors=True)
+            os.replace(folder, aside)
         return None
 
 
@@ -220,42 +224,19 @@ def _load_fallback(run_dir: Path, device: torch.device) -> dict | None:
     return None
 
 
-def last_metric_step(run_dir: Path) -> int:
-    """The largest step in metrics.json (0 when there is none or it cannot be read)."""
-    try:
-        metrics = json.loads((run_dir / "metrics.json").read_text())
-        if metrics_problem(metrics):
-            return 0
-        return max((max(s["steps"], default=0) for s in metrics.values()), default=0)
-    except (OSError, ValueError, TypeError, KeyError, AttributeError):
-        return 0
-
-
-def truncate_metrics(run_dir: Path, step: int) -> None:
-    """Drop metric points logged after `step` (work lost since the last checkpoint)."""
-    path = run_dir / "metrics.json"
-    if not path.exists():
-        return
-    try:
-        metrics = json.loads(path.read_text())
-        why = metrics_problem(metrics)
-    except ValueError as e:
-        why = f"unreadable ({e.__class__.__name__})"
+def open_metrics(run_dir: Path, step: int) -> MetricStore:
+    """The run's metric store, cut to the points logged before the checkpoint at `step`."""
+    why = metricstore.problem(run_dir)
     if why:
-        raise TrainingError(f"{path}: damaged metrics record ({why}); delete it to resume "
-                            f"with the curve restarting at step {step:,}, or delete the run "
-                            "directory to redo the run")
-    for series in metrics.values():
-        keep = [i for i, s in enumerate(series["steps"]) if s <= step]
-        for field in ("values", "steps", "timestamps"):
-            series[field] = [series[field][i] for i in keep]
-    tmp = path.with_suffix(".tmp")
+        raise TrainingError(f"damaged metrics record ({why}); delete {run_dir / metricstore.FOLDER} "
+                            f"to resume with the curve restarting at step {step:,}, or delete the "
+                            "run directory to redo the run")
+    store = MetricStore(run_dir)
     try:
-        tmp.write_text(json.dumps(metrics, sort_keys=True, indent=2))
+        store.truncate(step)
     except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise write_failed(path, e) from None
-    os.replace(tmp, path)
+        raise write_failed(run_dir / metricstore.FOLDER, e) from None
+    return store
 
 
 class HostToDevice:
@@ -366,8 +347,6 @@ class LiveScalars:
         from torch.utils.tensorboard import SummaryWriter
 
         if resumed_at is None and (run_dir / TENSORBOARD).exists():  # a start from step 0
-            import shutil
-
             shutil.rmtree(run_dir / TENSORBOARD)
         self.writer = SummaryWriter(str(run_dir / TENSORBOARD),
                                     purge_step=None if resumed_at is None else resumed_at + 1)
@@ -389,19 +368,20 @@ class LiveScalars:
         self.writer.close()
 
 
-def train(cfg: dict, run_dir: Path, log: LogFn, runtime: Runtime | None = None,
+def train(cfg: dict, run_dir: Path, runtime: Runtime | None = None,
           flush: Callable[[], None] | None = None) -> dict:
     """Train one run to cfg['total_steps'], resuming from run_dir/checkpoint.pt if present.
 
-    `flush` writes the logged metrics to the run record; it is called at every log window and
-    before every checkpoint, so a checkpoint never runs ahead of the metrics on disk."""
+    The metrics reach run_dir/metrics/ at every log window and before every checkpoint, so a
+    checkpoint never runs ahead of them on disk; `flush` (the run record's heartbeat) is
+    called right after."""
     flush = flush or (lambda: None)
     with STOP.installed() as stop:
         stop.check("during start-up")
-        return _train(cfg, Path(run_dir), log, runtime or Runtime(), flush, stop)
+        return _train(cfg, Path(run_dir), runtime or Runtime(), flush, stop)
 
 
-def _train(cfg: dict, run_dir: Path, log: LogFn, runtime: Runtime, record_flush, stop) -> dict:
+def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
@@ -421,7 +401,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, runtime: Runtime, record_flush,
     missing = sorted(CHECKPOINT_KEYS - set(state)) if state is not None else []
     if missing:
         raise TrainingError(f"{ckpt_path}: a checkpoint without {', '.join(missing)} (written "
-                            "by another version of mbpaac); delete it and metrics.json to "
+                            "by another version of mbpaac); delete it and the metrics folder to "
                             "restart the run, or resume it with that version")
     if state is not None:
         net.load_state_dict(state["net"])
@@ -434,25 +414,30 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, runtime: Runtime, record_flush,
         if bonus_model is not None:
             bonus_model.load_state_dict(state["bonus"])
         step = state["step"]
-        truncate_metrics(run_dir, step)
+        store = open_metrics(run_dir, step)
         print(f"resumed from {ckpt_path} at step {step:,}")
     else:  # a killed run that never checkpointed starts over: drop its earlier points
-        logged = last_metric_step(run_dir)
+        logged = metricstore.last_step(run_dir)
         if logged:
             print(f"warning: {run_dir} has no checkpoint; restarting from step 0 (its metrics "
                   f"up to step {logged:,} are dropped)", flush=True)
-        truncate_metrics(run_dir, 0)
+        store = open_metrics(run_dir, 0)
     live = LiveScalars(run_dir, step if state is not None else None)
-    log = live.wrap(log)
+    log = live.wrap(store.log)
     if bonus_model is not None:  # TensorBoard's images; a stop cuts a DDM round short
         bonus_model.attach(on_sample=live.images, stop_requested=lambda: stop.signal is not None)
 
     def flush() -> None:
+        store.flush(step)
         record_flush()
         live.flush()
 
     def checkpoint() -> None:
-        flush()  # metrics first: a kill after the checkpoint leaves no gap in the record
+        # metrics first (the windows since the last checkpoint merged into one segment): a
+        # kill after the checkpoint leaves no gap in the record
+        store.checkpoint(step)
+        record_flush()
+        live.flush()
         save_checkpoint(ckpt_path, {
             "step": step, "net": net.state_dict(), "optimizer": learner.optimizer.state_dict(),
             "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state,
@@ -557,6 +542,7 @@ def _train(cfg: dict, run_dir: Path, log: LogFn, runtime: Runtime, record_flush,
         if finished_before is None:  # else the run resumed after its final checkpoint
             episodes.flush(log, step)
             checkpoint()
+        store.finish(step)  # the whole run's series as one record file
     finally:
         bar.close()
         envs.close()

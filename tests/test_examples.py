@@ -9,6 +9,7 @@ import torch
 from mbpaac import config as C
 from mbpaac import registry as R
 from mbpaac.experiment import run_training
+import records  # tests/records.py: a run's metric series
 
 ROOT = Path(__file__).resolve().parents[1]
 PLUGIN = ROOT / "examples" / "novelty_plugin"
@@ -39,7 +40,7 @@ def test_the_example_bonus_registers_from_its_entry_point_and_trains(tmp_path, t
     d = tmp_path / "run"
     run = run_training({**tiny, "bonus": name, "eval_episodes": 0}, d)
     assert run.status == "COMPLETED"
-    metrics = json.loads((d / "metrics.json").read_text())
+    metrics = records.load(d)
     assert len(metrics["novelty/loss"]["steps"]) >= 2      # trained and logged, each window
     opt = torch.load(d / "checkpoint.pt", weights_only=False)["bonus"]["opt"]
     assert [v["step"] for v in opt["state"].values()] == [20, 20]  # one step a rollout: 400 / 20

@@ -12,10 +12,11 @@ import torch
 from mbpaac import config as C
 from mbpaac.experiment import run_training
 from mbpaac.train import CHECKPOINT, PAAC
+import records  # tests/records.py: a run's metric series
 
 
 def _metrics(run_dir: Path) -> dict:
-    m = json.loads((run_dir / "metrics.json").read_text())
+    m = records.load(run_dir)
     return {k: (v["steps"], v["values"]) for k, v in m.items() if not k.startswith("perf/")}
 
 
@@ -46,7 +47,7 @@ def test_run_directory_is_a_sacred_run(tmp_path, tiny):
     assert "torch" in extra["provenance"]["packages"]
     assert (d / CHECKPOINT).exists()
     assert run.result["device"] == "cpu"
-    m = json.loads((d / "metrics.json").read_text())
+    m = records.load(d)
     assert m["perf/frac_bonus"]["values"][0] == m["perf/frac_ddm"]["values"][0] == 0.0  # PAAC
     assert m["perf/frac_env"]["values"][0] > 0 and m["perf/frac_learn"]["values"][0] > 0
     # the machine's other load beside the run, per window, in the units of its own CPU use
@@ -96,7 +97,7 @@ def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):
     assert "resumed from" in out.stdout + out.stderr
     run = json.loads((d / "run.json").read_text())
     assert run["status"] == "COMPLETED" and run["result"]["steps"] == 4000
-    steps = json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]
+    steps = records.load(d)["losses/policy_loss"]["steps"]
     assert steps == sorted(steps) and len(steps) == len(set(steps))  # no duplicated window
 
 
@@ -142,10 +143,10 @@ def test_periodic_evaluation_logs_with_the_final_protocol_and_leaves_training_al
     cfg = {**tiny, "eval_episodes": 2, "eval_max_frames": 400}
     run_training({**cfg, "eval_every": 200}, tmp_path / "with")
     run_training(cfg, tmp_path / "without")
-    m = json.loads((tmp_path / "with" / "metrics.json").read_text())
+    m = records.load(tmp_path / "with")
     assert m["eval/return_mean"]["steps"] == [200, 400]
     assert len(m["eval/return"]["values"]) == 4  # 2 episodes per evaluation
-    ref = json.loads((tmp_path / "without" / "metrics.json").read_text())
+    ref = records.load(tmp_path / "without")
     # the evaluations draw from their own RNG stream: training is step-for-step the same
     assert m["losses/policy_loss"]["values"] == ref["losses/policy_loss"]["values"]
     assert C.run_key(C.resolve(cfg)) == C.run_key(C.resolve({**cfg, "eval_every": 0}))

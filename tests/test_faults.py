@@ -18,6 +18,7 @@ from mbpaac.rundir import RunLock, owner
 from mbpaac.study.launch import pending, run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
 from mbpaac.study.status import run_status
+import records  # tests/records.py: a run's metric series
 
 ENV = dict(os.environ)
 CLI = [sys.executable, "-m", "mbpaac.cli"]
@@ -44,10 +45,7 @@ def _sigterm_and_wait(proc, seconds: float, what: str) -> None:
 
 
 def _metric_steps(run_dir: Path, key: str) -> list[int]:
-    path = run_dir / "metrics.json"
-    if not path.exists():
-        return []
-    return json.loads(path.read_text()).get(key, {}).get("steps", [])
+    return records.steps(run_dir, key)  # (files reach the folder whole: safe mid-run)
 
 
 def _with(cfg: dict) -> list[str]:
@@ -131,7 +129,8 @@ def test_sigkill_right_after_a_checkpoint_leaves_no_gap_in_the_metrics(tmp_path,
 def test_another_config_on_a_run_dir_is_refused_and_a_completed_run_is_not_redone(tmp_path, tiny):
     d = tmp_path / "run"
     assert run_training(tiny, d).status == "COMPLETED"
-    before = {f: (d / f).read_text() for f in ("config.json", "metrics.json", "run.json")}
+    files = ("config.json", "run.json", *(p.relative_to(d) for p in (d / "metrics").iterdir()))
+    before = {f: (d / f).read_bytes() for f in files}
     for change, key in (({"seed": 5}, "seed"), ({"game": "Pong"}, "game")):
         out = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with({**tiny, **change})],
                              env=ENV, capture_output=True, text=True, timeout=120)
@@ -139,8 +138,10 @@ def test_another_config_on_a_run_dir_is_refused_and_a_completed_run_is_not_redon
     again = subprocess.run([*CLI, "train", "--run-dir", str(d), *_with(tiny)], env=ENV,
                            capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and "already COMPLETED" in again.stderr
-    after = {f: (d / f).read_text() for f in before}
+    after = {f: (d / f).read_bytes() for f in before}
     assert after == before  # no re-evaluation, no extra episode/count point
+    # a finished run's series are its one record file, nothing beside it
+    assert [p.name[0] for p in (d / "metrics").iterdir()] == ["r"]
 
 
 # --- 8. values refused up front --------------------------------------------------------------
@@ -294,8 +295,10 @@ def test_damaged_records_are_corrupt_with_a_hint_not_a_crash(tmp_path, damage):
     (d / "config.json").write_text("[]" if damage == "list_config" else "{}")
     (d / "run.json").write_text("null" if damage == "null_run" else
                                 json.dumps({"status": "COMPLETED", "result": {"steps": 1}}))
-    (d / "metrics.json").write_text('{"a": {"values": [1' if damage == "truncated_metrics"
-                                    else "{}")
+    if damage == "truncated_metrics":  # a record file cut short (not a Parquet file)
+        records.write(d, {"a": {"steps": [1, 2], "values": [1.0, 2.0]}})
+        (path,) = (d / "metrics").iterdir()
+        path.write_bytes(path.read_bytes()[:-20])
     status, problem = run_status(d)
     assert status == "CORRUPT" and "delete the run directory" in problem
 
@@ -322,7 +325,7 @@ def test_tensorboard_after_a_kill_and_resume_holds_each_step_once(tmp_path, tiny
 
 def test_no_sacred_heartbeat_thread_writes_beside_the_training_loop(tmp_path, tiny):
     """The loop flushes the record itself; a second writer (sacred's timer thread, which a
-    falsy --beat-interval 0 option never turns off) can tear a metrics.json."""
+    falsy --beat-interval 0 option never turns off) can tear a run.json."""
     import threading
 
     from sacred.utils import IntervalTimer
@@ -350,7 +353,7 @@ def test_concurrent_record_writes_never_leave_a_torn_file(tmp_path):
     def writer():
         try:
             for _ in range(15):
-                obs.save_json(big, "metrics.json")
+                obs.save_json(big, "info.json")
         except Exception as e:  # the old fixed-name .tmp: FileNotFoundError on the rename
             errors.append(e)
 
@@ -360,5 +363,5 @@ def test_concurrent_record_writes_never_leave_a_torn_file(tmp_path):
     for t in threads:
         t.join()
     assert errors == []
-    assert json.loads((tmp_path / "run" / "metrics.json").read_text()) == big
+    assert json.loads((tmp_path / "run" / "info.json").read_text()) == big
     assert not list((tmp_path / "run").glob("*.tmp"))

@@ -24,9 +24,10 @@ from mbpaac.study.status import run_status
 from mbpaac.tracking import RecordWriteError
 from test_faults import CLI, ENV, _sigterm_and_wait, _wait, _with
 from test_faults import PAIR as FAULTS_PAIR  # tests/ is on sys.path (pytest prepends it)
+import records  # tests/records.py: a run's metric series
 
 def _steps(run_dir: Path, key: str) -> list[int]:
-    return json.loads((run_dir / "metrics.json").read_text())[key]["steps"]
+    return records.steps(run_dir, key)
 
 
 def _error_lines(stderr: str) -> list[str]:
@@ -36,24 +37,24 @@ def _error_lines(stderr: str) -> list[str]:
 # --- 1. a record that does not reach disk stops the run ------------------------------------------
 def test_a_failed_metrics_write_fails_the_run_instead_of_completing_it(tmp_path, tiny,
                                                                        monkeypatch):
-    import mbpaac.tracking as tracking
+    import mbpaac.metricstore as store
 
-    real, calls = tracking.json.dump, []
+    real, calls = store.pq.write_table, []
 
-    def full_once(obj, f, **kw):  # the disk is full for the third write of metrics.json
-        if kw.get("separators") == (",", ":"):  # metrics.json is written compact
-            calls.append(1)
-            if len(calls) == 3:
-                raise OSError(errno.ENOSPC, "No space left on device")
-        return real(obj, f, **kw)
+    def full_once(table, where, **kw):  # the disk is full for the third metrics file
+        calls.append(1)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(table, where, **kw)
 
-    monkeypatch.setattr(tracking.json, "dump", full_once)
+    monkeypatch.setattr(store.pq, "write_table", full_once)
     d = tmp_path / "run"
-    with pytest.raises(RecordWriteError, match=r"metrics.json: not written \(\[Errno 28\]"):
+    with pytest.raises(RecordWriteError, match=r"metrics/w00000002-0+120.parquet: not written "
+                                               r"\(\[Errno 28\]"):
         run_training({**tiny, "eval_episodes": 0}, d)
     assert run_status(d)[0] == "FAILED"
-    assert not list(d.glob("*.tmp")) and not list(d.glob(".*.tmp"))
-    monkeypatch.setattr(tracking.json, "dump", real)
+    assert not list(d.rglob("*.tmp"))
+    monkeypatch.setattr(store.pq, "write_table", real)
     assert run_training({**tiny, "eval_episodes": 0}, d).status == "COMPLETED"
     assert _steps(d, "losses/policy_loss") == list(range(40, 401, 40))  # every point, once
 
@@ -252,36 +253,43 @@ def test_a_symlinked_run_directory_is_not_written_through(tmp_path, tiny_regress
 
 
 # --- 6. damaged records --------------------------------------------------------------------------------
-GOOD = {"perf/sps": {"steps": [10, 20], "values": [5.0, 6.0], "timestamps": ["a", "b"]}}
+GOOD = {"key": ["perf/sps"] * 2, "step": [10, 20], "value": [5.0, 6.0]}
 
 
 @pytest.mark.parametrize("damage,why", [
-    ({"metrics": {"perf/sps": 5}}, "is not {steps"),
-    ({"metrics": {"perf/sps": {"steps": [10, 20], "values": [5.0]}}}, "unequal lengths"),
-    ({"metrics": {"perf/sps": {"steps": [10], "values": [float("inf")]}}}, "not a finite"),
+    ({"metrics": {**GOOD, "value": ["5", "6"]}}, "not (key: string, step: int64, value: double)"),
+    ({"metrics": {"key": ["perf/sps"], "steps": [10], "value": [5.0]}}, "columns ['key', 'steps'"),
+    ({"metrics": {**GOOD, "value": [5.0, float("inf")]}}, "holds inf, not a finite"),
+    ({"metrics": {**GOOD, "value": [float("nan"), 1.0]}}, "holds nan, not a finite"),
+    ({"metrics": {**GOOD, "step": [-10, 20]}}, "a negative step"),
+    ({"metrics": {**GOOD, "value": [None, 1.0]}}, "an empty (null) cell"),
     ({"info": None}, "not a table of run facts"),
     ({"info": []}, "not a table of run facts"),
     ({"info": {"provenance": "garbage"}}, "not a table of run facts"),
     ({"result": [1, 2]}, "not a table"),
 ])
 def test_damaged_records_are_corrupt_with_the_reason(tmp_path, damage, why):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     d = tmp_path / "r"
-    d.mkdir()
+    (d / "metrics").mkdir(parents=True)
     (d / "config.json").write_text("{}")
     (d / "run.json").write_text(json.dumps({"status": "COMPLETED",
                                             "result": damage.get("result", {"steps": 1})}))
-    (d / "metrics.json").write_text(json.dumps(damage.get("metrics", GOOD)))
+    pq.write_table(pa.table(damage.get("metrics", GOOD)), d / "metrics" / "r00000000-000000000020.parquet")
     (d / "info.json").write_text(json.dumps(damage.get("info", {"provenance": {}})))
     status, problem = run_status(d)
     assert status == "CORRUPT" and why in problem, problem
 
 
 def test_train_on_a_damaged_metrics_record_is_one_clear_error(tmp_path):
-    from mbpaac.train import TrainingError, truncate_metrics
+    from mbpaac.train import TrainingError, open_metrics
 
-    (tmp_path / "metrics.json").write_text(json.dumps({"perf/sps": 5}))
-    with pytest.raises(TrainingError, match="damaged metrics record"):
-        truncate_metrics(tmp_path, 0)
+    (tmp_path / "metrics").mkdir()
+    (tmp_path / "metrics" / "w00000000-000000000010.parquet").write_text("not parquet")
+    with pytest.raises(TrainingError, match="damaged metrics record .*unreadable"):
+        open_metrics(tmp_path, 0)
 
 
 # --- 7. bad values: exit 2, one line naming the value, nothing written ------------------------------

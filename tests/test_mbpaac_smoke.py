@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from mbpaac.experiment import run_training
+import records  # tests/records.py: a run's metric series
 
 SMOKE = dict(game="Breakout", n_envs=4, total_steps=1600, ddm_warmup=320, ddm_every=320,
              ddm_batches=12, ddm_batch_size=8, replay_capacity=2048, mc_passes=4,
@@ -20,7 +21,7 @@ def test_mbpaac_trains_and_ddm_losses_fall(tmp_path, bonus, extra):
     d = tmp_path / "run"
     run = run_training({**SMOKE, "bonus": bonus, **extra}, d)
     assert run.status == "COMPLETED"
-    m = json.loads((d / "metrics.json").read_text())
+    m = records.load(d)
     ae = m["ddm/ae_loss"]["values"]
     tpm = m["ddm/tpm_loss"]["values"]
     assert len(ae) >= 3 and all(np.isfinite(ae)) and all(np.isfinite(tpm))
@@ -91,8 +92,7 @@ def test_the_baselines_study_runs_every_bonus_at_smoke_scale_and_reports(tmp_pat
         name = r.config["bonus"]
         if name in ("none", "du"):
             continue
-        m = json.loads((s.results / "baselines" / "smoke" / r.dirname
-                        / "metrics.json").read_text())
+        m = records.load(s.results / "baselines" / "smoke" / r.dirname)
         assert f"{name}/bonus_mean" in m and f"{name}/loss" in m, sorted(m)
         assert all(np.isfinite(m[f"{name}/loss"]["values"]))
         assert max(m[f"{name}/bonus_mean"]["values"]) > 0     # a bonus that says something
@@ -109,5 +109,5 @@ def test_mixed_bonus_and_prioritised_replay_train(tmp_path, extra):
     d = tmp_path / "run"
     run = run_training({**SMOKE, **extra}, d)
     assert run.status == "COMPLETED"
-    m = json.loads((d / "metrics.json").read_text())
+    m = records.load(d)
     assert all(np.isfinite(m["ddm/tpm_loss"]["values"])) and max(m["ddm/bonus_mean"]["values"]) > 0

@@ -1,5 +1,6 @@
 """Report metrics against hand-worked values, and reports built from fabricated results."""
 import json
+import shutil
 import textwrap
 
 import numpy as np
@@ -9,6 +10,7 @@ from scipy import stats
 from mbpaac.report import build_report
 from mbpaac.report import metrics as M
 from mbpaac.study.spec import expand, load_study
+import records  # tests/records.py: a run's metric series
 
 
 def test_auc_and_normalised_auc_by_hand():
@@ -89,8 +91,7 @@ def fabricate(tmp_path, skip=()):
         (d / "config.json").write_text(json.dumps(spec.config))
         (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
             "eval_mean": 10 * level, "steps": 1000, "device": "cpu"}}))
-        (d / "metrics.json").write_text(json.dumps({"episode/return": {
-            "values": [level] * len(steps), "steps": steps, "timestamps": [""] * len(steps)}}))
+        records.write(d, {"episode/return": {"values": [level] * len(steps), "steps": steps}})
     return st, res
 
 
@@ -99,17 +100,17 @@ def test_compute_table_sums_the_log_windows_and_says_who_had_the_machine(tmp_pat
     steps = list(range(100, 1001, 100))
     dirs = sorted((res / st.name / "cpu").iterdir())
     for i, d in enumerate(dirs):
-        log = lambda vals: {"values": vals, "steps": steps, "timestamps": [""] * len(steps)}  # noqa: E731
-        m = json.loads((d / "metrics.json").read_text())
+        log = lambda vals: {"values": vals, "steps": steps}  # noqa: E731
+        m = records.load(d)
         m["perf/sps"] = log([50.0] * 5 + [25.0] * 5)         # 5 windows of 2 s, 5 of 4 s: 30 s
         m["perf/cpu_percent"] = log([180.0] * 10)
         # run 0 logs no others' load at all (the compute table says "not logged")
         if i == 2:  # others' load logged in its last 4 windows only, all quiet
-            m["perf/others_cpu_percent"] = {"values": [0.0] * 4, "steps": steps[6:],
-                                            "timestamps": [""] * 4}
+            m["perf/others_cpu_percent"] = {"values": [0.0] * 4, "steps": steps[6:]}
         elif i != 0:  # one window with another process on 0.5 of 2 cores in run 1, none elsewhere
             m["perf/others_cpu_percent"] = log([100.0 if (i == 1 and k == 3) else 0.0 for k in range(10)])
-        (d / "metrics.json").write_text(json.dumps(m))
+        shutil.rmtree(d / "metrics")
+        records.write(d, m)
         (d / "info.json").write_text(json.dumps({"provenance": {"cpu_count": 2, "gpu": None}}))
         run = json.loads((d / "run.json").read_text())
         dtype = {"ddm_dtype": "bfloat16" if i % 2 else None}  # None: a run with no DDM
@@ -171,7 +172,8 @@ def test_report_from_a_fabricated_tree_has_the_expected_cells(tmp_path):
 def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
     st, res = fabricate(tmp_path, skip={"Pong-DU-s0", "Pong-DU-s1"})
     bad = next((res / st.name / "cpu").glob("Breakout-PAAC-s1-*"))
-    (bad / "metrics.json").write_text("")  # empty metrics file
+    (record,) = (bad / "metrics").iterdir()
+    record.write_bytes(b"")  # an empty record file
     other = next((res / st.name / "cpu").glob("Breakout-DU-s1-*"))
     cfg = json.loads((other / "config.json").read_text())
     (other / "config.json").write_text(json.dumps({**cfg, "lr": 0.5}))  # another config
@@ -181,7 +183,7 @@ def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
     assert "Pong-DU-s0" in text and "missing" in text
     assert "stored config differs" in text and str(other) in text
     # a COMPLETED run whose metrics are unreadable is CORRUPT: listed, not counted
-    assert f"{bad}/metrics.json: unreadable" in text
+    assert f"{record}: unreadable" in text
     assert "runs found / expected: 4 / 8" in text  # 2 missing, 1 mismatched, 1 corrupt
     import pandas as pd
     scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col=0)
@@ -245,8 +247,7 @@ def _paac_vs_du_study(tmp_path, seeds, curve):
         (d / "config.json").write_text(json.dumps(spec.config))
         (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
             "eval_mean": vals[-1], "steps": 1000, "device": "cpu"}}))
-        (d / "metrics.json").write_text(json.dumps({"episode/return": {
-            "values": vals, "steps": list(range(100, 1001, 100)), "timestamps": [""] * 10}}))
+        records.write(d, {"episode/return": {"values": vals, "steps": list(range(100, 1001, 100))}})
     return st, res
 
 

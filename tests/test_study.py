@@ -11,6 +11,7 @@ import pytest
 from mbpaac.study.launch import launch_local, pending, run_dir_of
 from mbpaac.study.spec import StudyError, expand, list_studies, load_study
 from mbpaac.study.status import run_status
+import records  # tests/records.py: a run's metric series
 
 TOY = """
 title = "toy"
@@ -195,7 +196,7 @@ def test_sigkill_mid_study_then_rerun_completes_every_run_once(tmp_path):
         d = run_dir_of(r, res)
         info = json.loads((d / "run.json").read_text())
         assert info["status"] == "COMPLETED" and info["result"]["steps"] == 1600
-        steps = json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]
+        steps = records.load(d)["losses/policy_loss"]["steps"]
         assert steps == sorted(set(steps))  # the resumed run logged no window twice
 
 
@@ -261,8 +262,7 @@ def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_reg
         d.mkdir(parents=True)
         (d / "config.json").write_text("{}")
         (d / "run.json").write_text(json.dumps({"status": status, "result": {"x": 1}}))
-    (killed / "metrics.json").write_text(json.dumps(
-        {"perf/sps": {"steps": [10, 20], "values": [5.0, 5.0], "timestamps": [0, 0]}}))
+    records.write(killed, {"perf/sps": {"steps": [10, 20], "values": [5.0, 5.0]}})
     out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "status",
                           str(tiny_regression_study), "--results", str(res)],
                          capture_output=True, text=True, timeout=60)
@@ -465,8 +465,7 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
         d = tmp_path / study / "cpu" / name
         d.mkdir(parents=True)
         (d / "config.json").write_text(json.dumps({"bonus": "du", "device": "auto"}))
-        (d / "metrics.json").write_text(json.dumps({"perf/sps": {"values": [sps] * 4,
-                                                                 "steps": [1, 2, 3, 4]}}))
+        records.write(d, {"perf/sps": {"values": [sps] * 4, "steps": [1, 2, 3, 4]}})
         (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {},
                                                 "host": {"cpu": cpu}}))
         return d

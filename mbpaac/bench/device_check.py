@@ -22,6 +22,7 @@ import textwrap
 import time
 from pathlib import Path
 
+from mbpaac import metricstore
 from mbpaac.machine import cpu_model
 
 SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus": "dl"}),
@@ -42,10 +43,9 @@ def base_config(steps: int, reduced: bool, device: str) -> dict:
     return cfg
 
 
-def steady_sps(logged: list[tuple[str, float, int]]) -> float:
+def steady_sps(sps: list[float]) -> float:
     """Total steps over total time of the log windows after the first (start-up)."""
-    sps = [v for k, v, _ in logged if k == "perf/sps"][1:] or [v for k, v, _ in logged
-                                                               if k == "perf/sps"]
+    sps = sps[1:] or sps
     return len(sps) / sum(1.0 / v for v in sps)
 
 
@@ -59,12 +59,11 @@ def time_settings(cfg: dict, workdir: Path) -> list[dict]:
     rows = []
     for label, extra in SETTINGS:
         run_cfg = C.resolve({**cfg, **extra})
-        logged: list = []
         if torch.cuda.is_available():
             torch.cuda.reset_peak_memory_stats()
         t0 = time.perf_counter()
-        result = train(run_cfg, workdir / label, lambda k, v, s: logged.append((k, v, s)),
-                       Runtime(progress=False))
+        result = train(run_cfg, workdir / label, Runtime(progress=False))
+        logged = metricstore.series(workdir / label, "perf/sps")[1]
         rows.append({"setting": label, "bonus": run_cfg["bonus"], "steps": result["steps"],
                      "wall_s": time.perf_counter() - t0, "steps_per_s": steady_sps(logged),
                      "ddm_dtype": result["ddm_dtype"],
@@ -93,7 +92,7 @@ def kill_and_resume(cfg: dict, workdir: Path) -> dict:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=1800)
     killed_ok = out.returncode == -signal.SIGKILL
     run = run_training(du, killed)
-    steps_of = lambda d: json.loads((d / "metrics.json").read_text())["losses/policy_loss"]["steps"]  # noqa: E731
+    steps_of = lambda d: metricstore.series(d, "losses/policy_loss")[0]  # noqa: E731
     same = steps_of(ref) == steps_of(killed)
     return {"killed_after_checkpoint": killed_ok, "resumed_status": run.status,
             "metric_steps_match_unbroken_run": same,

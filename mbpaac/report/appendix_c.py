@@ -106,7 +106,8 @@ def _claims(per_seed: pd.DataFrame) -> list[str]:
     return lines
 
 
-def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path) -> Path:
+def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path,
+          points=None) -> Path:
     from mbpaac.study.spec import REPORT_SECTIONS
 
     sections = set(study.data.get("report", {}).get("sections", REPORT_SECTIONS["regression"]))

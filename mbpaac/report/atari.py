@@ -21,7 +21,7 @@ from scipy import stats  # noqa: E402
 from mbpaac.config import PHASES, RANDOM_SCORES, is_ddm_bonus  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.common import header, machine, md_table, write_table  # noqa: E402
-from mbpaac.report.load import load_metric, metric_names  # noqa: E402
+from mbpaac.report.load import Metrics  # noqa: E402
 
 BASELINE = "PAAC"
 
@@ -38,8 +38,8 @@ def _variant(row: pd.Series, axes: list[str]) -> str:
     return "-".join(parts) or "run"
 
 
-def _curve(run_dir: str, window: int):
-    r = load_metric(run_dir, "episode/return")
+def _curve(points, run_dir: str, window: int):
+    r = points.series(run_dir, "episode/return")
     if r.empty:
         return None
     return M.moving_average(r.index.to_numpy(), r.to_numpy(), window)
@@ -51,14 +51,14 @@ def _fmt_ci(m, lo, hi) -> str:
     return f"{m:.1f}" if np.isnan(lo) else f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
-def _learning_curves(done, games, variants, window, out, title) -> str | None:
+def _learning_curves(points, done, games, variants, window, out, title) -> str | None:
     if done.empty:
         return None
     fig, axes = plt.subplots(1, len(games), figsize=(max(6.0, 4.2 * len(games)), 3.6), squeeze=False)
     for ax, game in zip(axes[0], games):
         for v in variants:
             rows = done[(done["game"] == game) & (done["variant"] == v)]
-            curves = [c for c in (_curve(d, window) for d in rows["dir"]) if c is not None]
+            curves = [c for c in (_curve(points, d, window) for d in rows["dir"]) if c is not None]
             if not curves:
                 continue
             hi = min(c[0].max() for c in curves)
@@ -84,24 +84,24 @@ def _learning_curves(done, games, variants, window, out, title) -> str | None:
 UNDEFINED = "undefined (PAAC at random level)"
 
 
-def _paac_above_random(run_dir: str, game: str) -> bool:
+def _paac_above_random(points, run_dir: str, game: str) -> bool:
     """The guard of every normalised AUC: PAAC's episode returns over its run must lie
     clearly (2 standard errors) above the random score, or the ratio divides by noise."""
-    r = load_metric(run_dir, "episode/return")
+    r = points.series(run_dir, "episode/return")
     return M.clearly_above(r.to_numpy(), RANDOM_SCORES.get(game, 0.0)) if len(r) else False
 
 
-def _paac_seed_ratios(done, games, window) -> pd.DataFrame:
+def _paac_seed_ratios(points, done, games, window) -> pd.DataFrame:
     """The AUC ratio's yardstick of seed noise: each further PAAC seed's random-shifted AUC
     over the first seed's, per game (one row per pair; empty with one PAAC seed a game)."""
     rows = []
     for game in games:
         base = done[(done["game"] == game) & (done["variant"] == BASELINE)].sort_values("seed")
-        if len(base) < 2 or not _paac_above_random(base["dir"].iloc[0], game):
+        if len(base) < 2 or not _paac_above_random(points, base["dir"].iloc[0], game):
             continue
-        b = _curve(base["dir"].iloc[0], window)
+        b = _curve(points, base["dir"].iloc[0], window)
         for _, r in base.iloc[1:].iterrows():
-            c = _curve(r["dir"], window)
+            c = _curve(points, r["dir"], window)
             if b is not None and c is not None:
                 rows.append({"game": game, "seed": r["seed"], "vs_seed": base["seed"].iloc[0],
                              "auc_ratio_random_shifted": M.normalised_auc(
@@ -109,7 +109,7 @@ def _paac_seed_ratios(done, games, window) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["game", "seed", "vs_seed", "auc_ratio_random_shifted"])
 
 
-def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, ...] | None:
+def _auc_tables(points, done, games, variants, window, thesis) -> tuple[pd.DataFrame, ...] | None:
     """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed); a game
     whose PAAC runs are not clearly above random gets no ratio (UNDEFINED). Returns the shown
     table, the summary, the per-run ratios and the PAAC seed-vs-seed ratios."""
@@ -118,14 +118,14 @@ def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, ..
     rows = []
     for game in games:
         base = done[(done["game"] == game) & (done["variant"] == BASELINE)].set_index("seed")
-        guard = {seed: _paac_above_random(d, game) for seed, d in base["dir"].items()}
+        guard = {seed: _paac_above_random(points, d, game) for seed, d in base["dir"].items()}
         for v in variants:
             if v == BASELINE:
                 continue
             for _, r in done[(done["game"] == game) & (done["variant"] == v)].iterrows():
                 if r["seed"] not in base.index:
                     continue
-                c, b = _curve(r["dir"], window), _curve(base.loc[r["seed"], "dir"], window)
+                c, b = _curve(points, r["dir"], window), _curve(points, base.loc[r["seed"], "dir"], window)
                 if c is None or b is None:
                     continue
                 ok = guard[r["seed"]]
@@ -161,7 +161,7 @@ def _auc_tables(done, games, variants, window, thesis) -> tuple[pd.DataFrame, ..
                                     ref.get("without_montezuma", {}).get(v, np.nan)]
     summary.index.name = "games"
     return (shown, summary, per.set_index(["game", "variant", "seed"]),
-            _paac_seed_ratios(done, games, window))
+            _paac_seed_ratios(points, done, games, window))
 
 
 def _scores(done, runs, games, variants, thesis) -> pd.DataFrame:
@@ -272,16 +272,16 @@ def _performance_profiles(norm: dict, out: Path, seed=0) -> str | None:
     return "fig_performance_profiles.png"
 
 
-def _ddm_losses(done, out) -> str | None:
+def _ddm_losses(points, done, out) -> str | None:
     series = []
     for _, r in done.iterrows():
-        ae = load_metric(r["dir"], "ddm/ae_loss")
+        ae = points.series(r["dir"], "ddm/ae_loss")
         if not ae.empty:
             heads = {}
-            for k in metric_names(r["dir"]):
+            for k in points.names(r["dir"]):
                 if k.startswith("ddm/tpm_loss_head"):
-                    heads[k[len("ddm/tpm_loss_"):]] = load_metric(r["dir"], k)
-            series.append((r["name"], ae, load_metric(r["dir"], "ddm/tpm_loss"), heads))
+                    heads[k[len("ddm/tpm_loss_"):]] = points.series(r["dir"], k)
+            series.append((r["name"], ae, points.series(r["dir"], "ddm/tpm_loss"), heads))
     if not series:
         return None
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -370,13 +370,13 @@ def _cores(done) -> int | None:
 QUIET_OTHERS = 0.10  # share of all cores that other processes may use in a window of a quiet run
 
 
-def _windows(run_dir) -> pd.DataFrame:
+def _windows(points, run_dir) -> pd.DataFrame:
     """A run's log windows (index: the step each ends at): steps/s, seconds, its own CPU and
     everything else's on the machine (perf/others_cpu_percent; NaN in runs from before it was
     logged), both in % of one core."""
-    sps = load_metric(run_dir, "perf/sps")
-    w = pd.DataFrame({"sps": sps, "own": load_metric(run_dir, "perf/cpu_percent"),
-                      "others": load_metric(run_dir, "perf/others_cpu_percent")}).reindex(sps.index)
+    sps = points.series(run_dir, "perf/sps")
+    w = pd.DataFrame({"sps": sps, "own": points.series(run_dir, "perf/cpu_percent"),
+                      "others": points.series(run_dir, "perf/others_cpu_percent")}).reindex(sps.index)
     steps = np.diff(w.index.to_numpy(), prepend=0)  # a resumed window is counted whole
     return w.assign(seconds=steps / w["sps"].to_numpy())
 
@@ -396,11 +396,11 @@ def _quiet(w: pd.DataFrame, cores: int) -> str:
             f"{others.max() / cores:.0f}% of all cores" + part)
 
 
-def _compute(done) -> pd.DataFrame | None:
+def _compute(points, done) -> pd.DataFrame | None:
     """Per run: where it ran, how long its training took, and whether the machine was quiet."""
     rows = []
     for _, r in done.iterrows():
-        w = _windows(r["dir"])
+        w = _windows(points, r["dir"])
         if w.empty:
             continue
         try:
@@ -423,7 +423,7 @@ def _compute(done) -> pd.DataFrame | None:
     return pd.DataFrame(rows).set_index("run") if rows else None
 
 
-def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
+def _timing(points, done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
     rows = []
     for v in variants:
         sps, cpu, cpu_min, phases = [], [], [], []
@@ -434,16 +434,16 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
             warmup = r["cfg.ddm_warmup"] if is_ddm_bonus(r["cfg.bonus"]) else 0
             start = r["cfg.log_every"] + warmup
             steady = lambda m: m[m.index > start]  # noqa: E731
-            s = steady(load_metric(d, "perf/sps"))
+            s = steady(points.series(d, "perf/sps"))
             if len(s):
                 sps.append(stats.hmean(s))  # equal-step windows: steps / total time
-            c = steady(load_metric(d, "perf/cpu_percent"))
+            c = steady(points.series(d, "perf/cpu_percent"))
             if len(c):
                 cpu.append(c.mean())
                 cpu_min.append(c.min())
             # windows hold equal steps but not equal time: weight each window's shares by its
             # duration (1 / its steps/s), as the hmean above does for steps/s
-            f = {p: steady(load_metric(d, f"perf/frac_{p}")) for p in PHASES}
+            f = {p: steady(points.series(d, f"perf/frac_{p}")) for p in PHASES}
             if len(s) and all(len(f[p]) == len(s) for p in PHASES):
                 w = 1.0 / s.to_numpy()
                 phases.append({p: float(np.sum(f[p].to_numpy() * w) / w.sum()) for p in PHASES})
@@ -469,7 +469,7 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
     a1.set_title("Throughput per setting (Fig. 6.10)")
     for v in variants:
         for d in done[done["variant"] == v]["dir"][:1]:
-            c = load_metric(d, "perf/cpu_percent")
+            c = points.series(d, "perf/cpu_percent")
             a2.plot(c.index, c.values, lw=1, label=v)
     a2.set_title("Process CPU utilisation [%] (Fig. 6.11)")
     a2.set_xlabel("agent steps")
@@ -487,7 +487,8 @@ def _timing(done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | Non
     return t, "fig_timing.png"
 
 
-def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> Path:
+def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
+          points: Metrics) -> Path:
     from mbpaac.study.spec import REPORT_SECTIONS
 
     cfg = study.data.get("report", {})
@@ -511,7 +512,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
     write_table(listing, out / "runs.csv")
     if "runs" in sections:
         text += ["## Runs", "", md_table(listing), ""]
-        compute = _compute(done)
+        compute = _compute(points, done)
         if compute is not None:
             write_table(compute, out / "compute.csv")
             text += ["Where each run trained and for how long, from its log windows (training "
@@ -526,7 +527,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                      "bonuses are fp32 either way).", "",
                      md_table(compute), ""]
 
-    fig = _learning_curves(done, games, variants, window, out, study.title) if (
+    fig = _learning_curves(points, done, games, variants, window, out, study.title) if (
         "curves" in sections) else None
     if fig:
         text += ["## Learning curves (Figs. 6.6, 6.9)", "",
@@ -535,7 +536,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                  "with 2 seeds (a bootstrap of two values is no interval; the legend says "
                  "which); dotted = the thesis's random score.", "",
                  f"![learning curves]({fig})", ""]
-    aucs = _auc_tables(done, games, variants, window, thesis) if "auc" in sections else None
+    aucs = _auc_tables(points, done, games, variants, window, thesis) if "auc" in sections else None
     if aucs:
         table, summary, per_run, seeds = aucs
         write_table(table, out / "auc_ratio_per_game.csv")
@@ -597,7 +598,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
             text += ["Performance profiles: the fraction of runs whose normalised score "
                      "exceeds tau, band = 95% stratified bootstrap interval.", "",
                      f"![performance profiles]({fig})", ""]
-    fig = _ddm_losses(done, out) if "ddm" in sections else None
+    fig = _ddm_losses(points, done, out) if "ddm" in sections else None
     if fig:
         text += ["## DDM training losses (Fig. 6.8)", "", f"![DDM losses]({fig})", ""]
     rec, pred = _samples(done, out) if "reconstructions" in sections else (None, None)
@@ -612,7 +613,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                      "sharp as the frame, 0 = invisible, — = no object in view.", "",
                      md_table(objects.reset_index("run")), ""]
         text += ["## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
-    timing, fig = _timing(done, variants, thesis, out) if "timing" in sections else (None, None)
+    timing, fig = _timing(points, done, variants, thesis, out) if "timing" in sections else (None, None)
     if timing is not None:
         write_table(timing, out / "timing.csv")
         text += ["## Timing (Figs. 6.10, 6.11)", ""]
@@ -631,7 +632,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path) -> P
                 text += [f"DU / DL wall time here: {timing.loc['DU', 'slowdown_vs_PAAC'] / timing.loc['DL', 'slowdown_vs_PAAC']:.3f}"
                          f" (thesis: {thesis.get('du_vs_dl', 1.064)}).", ""]
         cores = _cores(done) or 1
-        verdicts = {n: _quiet(_windows(d), cores) for n, d in zip(done["name"], done["dir"])}
+        verdicts = {n: _quiet(_windows(points, d), cores) for n, d in zip(done["name"], done["dir"])}
         loud = [f"{n} ({v})" for n, v in verdicts.items() if v.startswith("no:")]
         unknown = [n for n, v in verdicts.items() if v.startswith("not logged")]
         text += [("Quiet machine? `cpu_percent` is each run's own CPU use in its measured windows "

@@ -1,30 +1,95 @@
 """Load a study's runs from results/ into pandas. The report layer reads nothing else."""
 from __future__ import annotations
 
-import functools
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+import pyarrow as pa
 
+from mbpaac import metricstore
 from mbpaac.config import RUNTIME_KEYS
 from mbpaac.rundir import config_differences
 from mbpaac.study.spec import Study, expand
-from mbpaac.study.status import run_status
+from mbpaac.study.status import corrupt_metrics, run_status
 
 
-def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, list[str]]:
-    """One row per expected run: name, key, dir, status, config columns, result columns.
+class Metrics:
+    """Every metric point of a study's runs, read once: one long table (dir, key, step,
+    value; dir and key categorical), sorted by dir, key, step (points of one step in the
+    order logged), that every section of the report slices; `series` is one run's one
+    series, a view of a contiguous block."""
 
-    Returns (frame, problems): problems are messages naming runs that are missing, corrupt,
-    not COMPLETED, or whose stored config differs from the study's (another code version)."""
-    rows, problems = [], []
+    COLUMNS = ["dir", "key", "step", "value"]
+
+    def __init__(self, tables: dict[str, pa.Table] | None = None):
+        """tables: run dir -> its points (metricstore.read(..., dictionary=True))."""
+        tables = tables or {}
+        n = sum(t.num_rows for t in tables.values())
+        dir_c, key_c = np.empty(n, np.int16), np.empty(n, np.int16)
+        steps, values = np.empty(n, np.int64), np.empty(n, np.float64)
+        keys: dict[str, int] = {}
+        self._blocks: dict[tuple[str, str], tuple[int, int]] = {}
+        at = 0
+        for i, (d, t) in enumerate(tables.items()):
+            enc = t["key"].combine_chunks()
+            to_global = np.array([keys.setdefault(k, len(keys))
+                                  for k in enc.dictionary.to_pylist()], np.int16)
+            c, st, v = to_global[enc.indices.to_numpy()], t["step"].to_numpy(), t["value"].to_numpy()
+            dc = np.diff(c)
+            if not np.all((dc > 0) | ((dc == 0) & (np.diff(st) >= 0))):  # (a record is sorted)
+                order = np.lexsort((st, c))  # stable: ties stay in the order logged
+                c, st, v = c[order], st[order], v[order]
+            end = at + len(c)
+            dir_c[at:end], key_c[at:end], steps[at:end], values[at:end] = i, c, st, v
+            starts = np.r_[0, np.flatnonzero(np.diff(c)) + 1]
+            names = list(keys)
+            for s, e in zip(starts, np.r_[starts[1:], len(c)]):
+                self._blocks[(d, names[c[s]])] = (at + s, at + e)
+            at = end
+        categories = lambda xs: pd.Index(list(xs), dtype=object)  # noqa: E731
+        self.long = pd.DataFrame({
+            "dir": pd.Categorical.from_codes(dir_c, categories=categories(tables)),
+            "key": pd.Categorical.from_codes(key_c, categories=categories(keys)),
+            "step": steps, "value": values}, copy=False)
+        self._steps, self._values = steps, values
+
+    def series(self, run_dir: str | Path, name: str) -> pd.Series:
+        """One logged scalar of a run as a Series indexed by step (empty if absent)."""
+        block = self._blocks.get((str(run_dir), name))
+        if block is None:
+            return pd.Series(dtype=float, name=name)
+        s, e = block
+        return pd.Series(self._values[s:e].astype(float),
+                         index=pd.Index(self._steps[s:e], name="step"), name=name)
+
+    def names(self, run_dir: str | Path) -> list[str]:
+        return sorted(k for d, k in self._blocks if d == str(run_dir))
+
+
+def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, list[str], Metrics]:
+    """One row per expected run: name, key, dir, status, config columns, result columns;
+    and the metric points of the COMPLETED runs, each run's record read once.
+
+    Returns (frame, problems, metrics): problems are messages naming runs that are missing,
+    corrupt, not COMPLETED, or whose stored config differs from the study's (another code
+    version)."""
+    rows, problems, tables = [], [], {}
     for spec in expand(study, scale):
         run_dir = Path(results) / study.name / scale / spec.dirname
-        status, problem = run_status(run_dir)
+        status, problem = run_status(run_dir, metrics=False)  # (checked below, as read)
         row = {"run": spec.name, "key": spec.key, "dir": str(run_dir), "status": status,
                **{f"cfg.{k}": v for k, v in spec.config.items()},
                **{f"axis.{k}": v for k, v in spec.labels.items()}}
+        if status == "COMPLETED" and not problem:
+            try:
+                table = metricstore.read(run_dir, dictionary=True)
+                problem = metricstore.table_problem(table, run_dir / metricstore.FOLDER)
+            except metricstore.MetricsDamaged as e:
+                problem = str(e)
+            if problem:
+                problem, row["status"] = corrupt_metrics(problem), "CORRUPT"
         if problem:
             problems.append(problem)
         elif status == "MISSING":
@@ -38,71 +103,16 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
                                 f"{', '.join(diff)}; not counted")
                 row["status"] = "MISMATCH"
             else:
-                if run_metrics(run_dir).empty:  # parsed once, reused by every section
-                    problems.append(f"{run_dir / 'metrics.json'}: empty, missing or unreadable "
+                if not table.num_rows:
+                    problems.append(f"{run_dir / metricstore.FOLDER}: empty or missing "
                                     "(no curves from this run)")
+                tables[str(run_dir)] = table
                 result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
                 row.update({f"res.{k}": v for k, v in result.items()
                             if not isinstance(v, (list, dict))})
                 row["info"] = str(run_dir / "info.json")
         rows.append(row)
-    return pd.DataFrame(rows), problems
-
-
-def _stamp(path: Path) -> tuple[int, int]:
-    try:
-        st = path.stat()
-        return st.st_mtime_ns, st.st_size
-    except OSError:
-        return 0, -1
-
-
-@functools.lru_cache(maxsize=256)
-def _run_metrics(path: str, stamp: tuple[int, int]) -> pd.DataFrame:
-    """A run's metrics.json parsed once (per file version) into the long table
-    (key, step, value), sorted by key then step."""
-    try:
-        m = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError):
-        m = {}
-    parts = [pd.DataFrame({"key": k, "step": v["steps"], "value": v["values"]})
-             for k, v in m.items() if v.get("steps")]
-    if not parts:
-        return pd.DataFrame({"key": pd.Series(dtype=str), "step": pd.Series(dtype="int64"),
-                             "value": pd.Series(dtype=float)})
-    long = pd.concat(parts, ignore_index=True)
-    long["value"] = pd.to_numeric(long["value"], errors="coerce")
-    return long.sort_values(["key", "step"], kind="stable").set_index("key")
-
-
-def run_metrics(run_dir: str | Path) -> pd.DataFrame:
-    """The long metrics table (key index; step, value) of one run, read from disk only when
-    its metrics.json changed since the last read."""
-    path = Path(run_dir) / "metrics.json"
-    return _run_metrics(str(path), _stamp(path))
-
-
-def metrics_long(runs: pd.DataFrame) -> pd.DataFrame:
-    """One long table (run, key, step, value) for every run of a load_runs frame."""
-    parts = [run_metrics(d).reset_index().assign(run=name)
-             for name, d in zip(runs["run"], runs["dir"])]
-    if not parts:
-        return pd.DataFrame(columns=["run", "key", "step", "value"])
-    return pd.concat(parts, ignore_index=True)[["run", "key", "step", "value"]]
-
-
-def metric_names(run_dir: str | Path) -> list[str]:
-    return sorted(set(run_metrics(run_dir).index))
-
-
-def load_metric(run_dir: str | Path, name: str) -> pd.Series:
-    """One logged scalar of a run as a Series indexed by step (empty if absent)."""
-    m = run_metrics(run_dir)
-    if name not in m.index:
-        return pd.Series(dtype=float, name=name)
-    rows = m.loc[[name]]
-    return pd.Series(rows["value"].to_numpy(float), index=pd.Index(rows["step"].to_numpy(),
-                                                                     name="step"), name=name)
+    return pd.DataFrame(rows), problems, Metrics(tables)
 
 
 AGENT_FILMSTRIP = "agent.png"  # in a run dir: 8 screens of one episode of its policy (play)

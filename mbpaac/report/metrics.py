@@ -61,30 +61,37 @@ def iqm(x: np.ndarray) -> float:
 
 
 def _stratified_bootstrap(samples: list[np.ndarray], statistic, seed: int, n_resamples: int,
-                          confidence: float):
+                          confidence: float, vectorized: bool = False):
     """Percentile CI of statistic(*samples) resampling each sample (a task's runs, or a
     task's runs of one variant) on its own: the stratified bootstrap of Agarwal et al. 2021.
     A one-run sample has nothing to resample: it enters every resample as it enters the
-    point estimate (repeating it would weigh it double in the resamples only)."""
+    point estimate (repeating it would weigh it double in the resamples only). `vectorized`:
+    statistic(*xs, axis=-1) takes every resample at once (xs with a leading resample axis)."""
     free = [i for i, s in enumerate(samples) if len(s) > 1]
     if not free:
         return float("nan"), float("nan")
 
-    def stat(*xs):
+    def stat(*xs, axis=-1):
         full = list(samples)
         for i, x in zip(free, xs):
             full[i] = x
-        return statistic(*full)
+        if not vectorized:
+            return statistic(*full)
+        batch = np.shape(xs[0])[:-1]
+        full = [np.broadcast_to(x, batch + np.shape(x)[-1:]) for x in full]
+        return statistic(*full, axis=-1)
 
     res = stats.bootstrap([samples[i] for i in free], stat, n_resamples=n_resamples,
-                          confidence_level=confidence, method="percentile", vectorized=False,
-                          random_state=np.random.default_rng(seed))
+                          confidence_level=confidence, method="percentile",
+                          vectorized=vectorized, random_state=np.random.default_rng(seed))
     return res.confidence_interval.low, res.confidence_interval.high
 
 
-# Aggregates over all runs of all tasks (Agarwal et al. 2021); rliable's names.
-AGGREGATES = {"iqm": iqm, "median": lambda x: float(np.median(np.asarray(x, float).ravel())),
-              "mean": lambda x: float(np.mean(np.asarray(x, float).ravel()))}
+# Aggregates over all runs of all tasks (Agarwal et al. 2021); rliable's names. Each takes
+# an axis: the bootstrap hands them every resample at once.
+AGGREGATES = {"iqm": lambda x, axis=None: stats.trim_mean(x, 0.25, axis=axis),
+              "median": lambda x, axis=None: np.median(x, axis=axis),
+              "mean": lambda x, axis=None: np.mean(x, axis=axis)}
 
 
 def aggregate_with_ci(scores: dict[str, np.ndarray], name: str = "iqm", seed: int = 0,
@@ -94,11 +101,12 @@ def aggregate_with_ci(scores: dict[str, np.ndarray], name: str = "iqm", seed: in
     all tasks, with a stratified bootstrap CI (nan bounds when nothing can be resampled)."""
     fn = AGGREGATES[name]
     samples = [np.asarray(v, float) for v in scores.values() if len(v)]
-    point = fn(np.concatenate(samples))
+    point = float(fn(np.concatenate(samples)))
     if sum(len(s) for s in samples) < 2:
         return point, float("nan"), float("nan")
-    lo, hi = _stratified_bootstrap(samples, lambda *xs: fn(np.concatenate(xs)), seed,
-                                   n_resamples, confidence)
+    lo, hi = _stratified_bootstrap(
+        samples, lambda *xs, axis: fn(np.concatenate(xs, axis=axis), axis=axis), seed,
+        n_resamples, confidence, vectorized=True)
     return point, float(lo), float(hi)
 
 

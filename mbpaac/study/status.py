@@ -4,13 +4,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from mbpaac.rundir import metrics_problem
+from mbpaac import metricstore
 
 
-def run_status(run_dir: Path) -> tuple[str, str | None]:
+def run_status(run_dir: Path, metrics: bool = True) -> tuple[str, str | None]:
     """(status, problem). status is a sacred status, 'MISSING' or 'CORRUPT' (problem says why).
 
-    A corrupt run (unreadable run.json/config.json) is never counted as done, and never deleted.
+    A corrupt run (unreadable run.json/config.json, or with `metrics` a damaged metrics
+    record) is never counted as done, and never deleted.
     """
     run_json = Path(run_dir) / "run.json"
     if not Path(run_dir).exists():
@@ -32,14 +33,9 @@ def run_status(run_dir: Path) -> tuple[str, str | None]:
     if status == "COMPLETED" and not isinstance(run["result"], dict):
         return "CORRUPT", (f"{run_json}: its result is {type(run['result']).__name__}, not a "
                            "table; delete the run directory to redo the run")
-    if status == "COMPLETED" and Path(run_dir, "metrics.json").exists():
-        try:
-            why = metrics_problem(json.loads(Path(run_dir, "metrics.json").read_text()))
-        except (OSError, ValueError) as e:
-            why = f"unreadable ({e.__class__.__name__})"
-        if why:
-            return "CORRUPT", (f"{run_dir}/metrics.json: {why}; the run's curves cannot be "
-                               "trusted: delete the run directory to redo it")
+    why = metricstore.problem(run_dir) if status == "COMPLETED" and metrics else None
+    if why:
+        return "CORRUPT", corrupt_metrics(why)
     info = Path(run_dir, "info.json")
     if status == "COMPLETED" and info.exists():
         try:
@@ -53,14 +49,18 @@ def run_status(run_dir: Path) -> tuple[str, str | None]:
     return status, None
 
 
+def corrupt_metrics(why: str) -> str:
+    return f"{why}; the run's curves cannot be trusted: delete the run directory to redo it"
+
+
 def run_progress(run_dir: Path) -> tuple[int, float | None]:
     """(step reached, recent agent steps/s) from a run's metrics record (0, None if none)."""
     try:
-        sps = json.loads((Path(run_dir) / "metrics.json").read_text())["perf/sps"]
-    except (OSError, ValueError, KeyError, TypeError):
+        steps, values = metricstore.series(run_dir, "perf/sps")
+    except metricstore.MetricsDamaged:
         return 0, None
-    if not isinstance(sps, dict) or metrics_problem({"perf/sps": sps}) or not sps["steps"]:
+    if not steps:
         return 0, None
-    recent = [v for v in sps["values"][-3:] if v > 0]
+    recent = [v for v in values[-3:] if v > 0]
     rate = len(recent) / sum(1.0 / v for v in recent) if recent else None
-    return int(sps["steps"][-1]), rate
+    return int(max(steps)), rate

@@ -1,7 +1,7 @@
 """The Appendix C regression as a sacred experiment: one (model, seed) per run.
 
 The run directory holds config.json, run.json (result: the uncertainty numbers),
-metrics.json (training loss) and samples.npz (data, grid, predictive mean and std).
+metrics/ (training loss) and samples.npz (data, grid, predictive mean and std).
 """
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from mbpaac import config as C
+from mbpaac.metricstore import MetricStore
 from mbpaac.runtime import Runtime
 from mbpaac.uncertainty.data import ACTIVATION_NAMES, RANGES, ModelSpec, OptionError
 
@@ -62,9 +63,12 @@ def _main(_config, _run):
     res = run_model(_spec(cfg), cfg["seed"], n_train=cfg["n_train"], n_test=cfg["n_test"],
                     ranges=cfg["ranges"], steps=cfg["steps"], lr=cfg["lr"],
                     grid_points=cfg["grid_points"], grid_margin=cfg["grid_margin"])
-    for i, loss in enumerate(res.losses[:: max(1, len(res.losses) // 200)]):
-        _run.log_scalar("losses/train_mse", loss, i * max(1, len(res.losses) // 200))
     run_dir = Path(_run.observers[0].dir)
+    store, every = MetricStore(run_dir), max(1, len(res.losses) // 200)
+    store.truncate(0)  # a rerun in the same directory starts its series afresh
+    for i, loss in enumerate(res.losses[::every]):
+        store.log("losses/train_mse", loss, i * every)
+    store.finish(len(res.losses))
     np.savez_compressed(run_dir / "samples.npz", x=res.x, y=res.y, grid=res.grid,
                         mean=res.mean, std=res.std)
     return res.metrics

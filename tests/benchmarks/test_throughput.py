@@ -18,6 +18,7 @@ from scipy import stats
 from torch.utils.flop_counter import FlopCounterMode
 
 from mbpaac import config as C
+from mbpaac import metricstore
 from mbpaac.envs import AtariVec
 from mbpaac.registry import NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
@@ -72,11 +73,10 @@ def _run_sps(tmp_path, name, **kw):
     """Steady-state agent steps/s of a real run (first log window, with start-up, dropped).
     A DDM round lands in some windows and not others, so the windows' rates are combined as
     steps over time (harmonic mean), not averaged."""
-    logged = []
     cfg = _cfg(game="Breakout", total_steps=kw.pop("total_steps", 24_000), log_every=4_000,
                eval_episodes=0, checkpoint_every=10**8, **kw)
-    train(cfg, tmp_path / name, lambda k, v, s: logged.append((k, v, s)), Runtime(progress=False))
-    sps = [v for k, v, s in logged if k == "perf/sps"][1:]
+    train(cfg, tmp_path / name, Runtime(progress=False))
+    sps = metricstore.series(tmp_path / name, "perf/sps")[1][1:]
     return float(stats.hmean(sps))  # equal-step windows: total steps / total time
 
 

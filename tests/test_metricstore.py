@@ -1,0 +1,166 @@
+"""The metric store: per-window bytes that do not grow with the run, and a kill + resume that
+leaves the record of an unbroken run (mbpaac/metricstore.py)."""
+from pathlib import Path
+
+import pyarrow as pa
+import pytest
+
+from mbpaac import metricstore
+from mbpaac.metricstore import MetricStore
+
+LOG_EVERY, CHECKPOINT_EVERY = 10_000, 50  # agent steps; log windows
+
+
+def _wchar() -> int:
+    """Bytes this process has passed to write(2) so far (exact, unlike a timer)."""
+    for line in Path("/proc/self/io").read_text().splitlines():
+        if line.startswith("wchar:"):
+            return int(line.split()[1])
+    raise AssertionError("no wchar in /proc/self/io")
+
+
+def _log_window(store: MetricStore, window: int) -> int:
+    """What a learner logs in one window: 24 scalars at its end, 64 episode ends inside it."""
+    step = window * LOG_EVERY
+    for k in range(24):
+        store.log(f"perf/s{k:02d}", 0.5 + k, step)
+    for e in range(64):
+        store.log("episode/return", float(e % 7), step - 100 * e)
+    return step
+
+
+def _fast_dir(tmp_path: Path) -> Path:
+    """A folder on tmpfs where there is one: 8,000 fsyncs on a disk take ~40 s."""
+    shm = Path("/dev/shm")
+    if shm.is_dir():
+        import tempfile
+
+        return Path(tempfile.mkdtemp(dir=shm, prefix="mbpaac-test-"))
+    return tmp_path
+
+
+def test_bytes_written_per_log_window_do_not_grow_over_8000_windows(tmp_path):
+    import shutil
+
+    run = _fast_dir(tmp_path)
+    try:
+        store = MetricStore(run)
+        windows, merges = [], []
+        for w in range(1, 8001):  # an 80M-step run at log_every 10k
+            step = _log_window(store, w)
+            before = _wchar()
+            store.flush(step)
+            windows.append(_wchar() - before)
+            if w % CHECKPOINT_EVERY == 0:
+                before = _wchar()
+                store.checkpoint(step)
+                merges.append(_wchar() - before)
+        assert windows[0] > 0 and windows[-1] <= windows[0]
+        assert max(windows) == min(windows)  # the same points cost the same bytes, always
+        # a checkpoint's merge: the windows since the last one, compressed (zstd may differ by
+        # a byte or two between segments of different step values)
+        assert max(merges[-10:]) <= 1.01 * max(merges[:10])
+        assert len(metricstore.parts(run)) == 8000 // CHECKPOINT_EVERY
+        record = store.finish(step)
+        assert [p.path for p in metricstore.parts(run)] == [record]
+        t = metricstore.read(run)
+        assert t.num_rows == 8000 * (24 + 64)
+        assert metricstore.series(run, "perf/s03")[0] == [w * LOG_EVERY for w in range(1, 8001)]
+    finally:
+        if run != tmp_path:
+            shutil.rmtree(run)
+
+
+def _train(store: MetricStore, windows: range, checkpoints: list[int]) -> None:
+    """A fake learner over `windows`, checkpointing every 5th (steps noted in checkpoints)."""
+    for w in windows:
+        step = _log_window(store, w)
+        store.flush(step)
+        if w % 5 == 0:
+            store.log("ddm/ae_loss", 1.0, step)  # logged at the checkpoint's own step
+            store.checkpoint(step)
+            checkpoints.append(step)
+
+
+def test_kill_and_resume_leaves_the_steps_of_an_unbroken_run(tmp_path):
+    ref, ref_ckpts = MetricStore(tmp_path / "ref"), []
+    _train(ref, range(1, 31), ref_ckpts)
+    ref.finish(30 * LOG_EVERY)
+
+    run = tmp_path / "killed"
+    ckpts: list[int] = []
+    _train(MetricStore(run), range(1, 18), ckpts)  # killed after window 17: 16 and 17 lost
+    # ... and points logged after checkpoint 15 at a step before it (a DDM round that the
+    # stop cut short, finished on resume at its own step) are dropped with them
+    late = MetricStore(run)
+    late.log("ddm/ae_loss", 2.0, 14 * LOG_EVERY)
+    late.flush(17 * LOG_EVERY + 1)
+    resumed = MetricStore(run)
+    resumed.truncate(ckpts[-1])
+    assert metricstore.last_step(run) == 15 * LOG_EVERY
+    _train(resumed, range(16, 31), ckpts)
+    resumed.finish(30 * LOG_EVERY)
+    assert metricstore.read(run).equals(metricstore.read(tmp_path / "ref"))
+
+
+def test_a_kill_inside_a_merge_or_a_truncation_double_counts_nothing(tmp_path):
+    run = tmp_path / "run"
+    store = MetricStore(run)
+    _train(store, range(1, 5), [])
+    windows = [p.path for p in metricstore.parts(run)]
+    kept = {p: p.read_bytes() for p in windows}
+    store.checkpoint(4 * LOG_EVERY)
+    for p, data in kept.items():  # the merge renamed its segment in, then the kill came
+        p.write_bytes(data)
+    assert [p.kind for p in metricstore.parts(run)] == ["s"]
+    assert metricstore.read(run).num_rows == 4 * (24 + 64)
+
+    # a resume from an earlier checkpoint than the merged record's end cuts it by step
+    record = store.finish(4 * LOG_EVERY)
+    store.truncate(2 * LOG_EVERY)
+    (part,) = metricstore.parts(run)
+    assert part.kind == "r" and part.path != record and not record.exists()
+    assert metricstore.last_step(run) == 2 * LOG_EVERY
+    assert metricstore.read(run).num_rows == 2 * (24 + 64)  # the points of windows 1 and 2
+
+
+def test_a_failed_write_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    from mbpaac.tracking import RecordWriteError
+
+    def full(*a, **kw):
+        raise OSError(28, "No space left on device")
+
+    store = MetricStore(tmp_path)
+    store.log("a", 1.0, 10)
+    monkeypatch.setattr(metricstore.pq, "write_table", full)
+    with pytest.raises(RecordWriteError, match=r"w00000000-000000000010.parquet: not written \(\[Errno 28\]"):
+        store.flush(10)
+    assert list((tmp_path / "metrics").iterdir()) == []
+
+
+def test_a_record_of_other_columns_is_named_as_damage(tmp_path):
+    import pyarrow.parquet as pq
+
+    (tmp_path / "metrics").mkdir()
+    pq.write_table(pa.table({"key": ["a"], "step": [1.5], "value": [1.0]}),
+                   tmp_path / "metrics" / "r00000000-000000000001.parquet")
+    assert "not (key: string, step: int64, value: double)" in metricstore.problem(tmp_path)
+    with pytest.raises(metricstore.MetricsDamaged):
+        metricstore.read(tmp_path)
+
+
+def test_an_80M_step_record_fits_in_5_MB(tmp_path):
+    """The paper's longest run with the most series (BDU: the DDM's too), full-precision
+    floats in every window and 64 episodes a window (tests/synthetic.py)."""
+    import numpy as np
+
+    from synthetic import run_points
+
+    from mbpaac import config as C
+
+    cfg = C.resolve({"game": "Breakout", "bonus": "bdu", "heads": 10, "total_steps": 80_000_000})
+    points = run_points(cfg, np.random.default_rng(0))
+    assert points.num_rows >= 8000 * (64 * 2 + 19) + 15_000 * 12  # 12 DDM series a round
+    path = metricstore.write_record(tmp_path, points)
+    assert path.stat().st_size < 5e6, path.stat().st_size
+    assert metricstore.read(tmp_path).num_rows == points.num_rows

@@ -1,0 +1,43 @@
+"""`mbpaac study rehearse`: every run of a study at its config for a few thousand steps."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mbpaac import config as C
+from mbpaac.study.rehearse import ROUND_BATCHES, rehearsal_config
+
+
+def test_a_rehearsal_config_keeps_the_run_but_its_length_and_cadence():
+    cfg = C.resolve({"bonus": "du", "replay_capacity": 64_000, "ddm_warmup": 20_640})
+    r = rehearsal_config(cfg, 3200)
+    assert (r["total_steps"], r["log_every"], r["checkpoint_every"]) == (3200, 800, 1600)
+    assert r["eval_episodes"] == 0 and r["ddm_warmup"] == 800 and r["ddm_every"] == 800
+    assert r["ddm_batches"] == ROUND_BATCHES
+    changed = {k for k in cfg if cfg[k] != r[k]}
+    assert changed == {"total_steps", "log_every", "checkpoint_every", "eval_episodes",
+                       "ddm_warmup", "ddm_every", "ddm_batches"}
+    assert r["replay_capacity"] == 64_000  # the paper's memory is what is rehearsed
+    paac = rehearsal_config(C.resolve({}), 3000)  # whole rollouts of 160 steps
+    assert paac["total_steps"] == 2880 and paac["log_every"] == 640 and "ddm_every" not in {
+        k for k in paac if paac[k] != C.resolve({})[k]}
+
+
+@pytest.mark.slow
+def test_rehearsing_a_study_runs_each_config_kills_and_resumes_one_and_prices_it(tmp_path):
+    cli = [sys.executable, "-m", "mbpaac.cli", "study"]
+    out = subprocess.run([*cli, "rehearse", "thesis_code", "--scale", "smoke", "--steps", "800",
+                          "--results", str(tmp_path)], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    stored = json.loads((tmp_path / "rehearsal" / "thesis_code" / "smoke.json").read_text())
+    runs = stored["runs"]
+    assert [r["run"] for r in runs] == ["text-s0", "code-s0"]
+    assert [r["resumed"] for r in runs] == ["ok", ""]  # the first DU run was killed, resumed
+    for r in runs:
+        assert r["sps"] > 0 and r["ddm_round_s"] > 0 and r["peak_rss_mb"] > 100
+        assert r["checkpoint_mb"] > 0 and r["full_disk_gb"] > 0 and r["full_hours"] > 0
+    show = subprocess.run([*cli, "show", "thesis_code", "--scale", "smoke", "--results",
+                           str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert "From the rehearsal of every run" in show.stdout and "code-s0" in show.stdout
