@@ -53,8 +53,8 @@ class Part:
 
 
 def _scan(run_dir: str | os.PathLike) -> tuple[list[Part], list[Part]]:
-    """(live files oldest first, windows a merge already holds: what a kill during a merge
-    leaves behind)."""
+    """(live files oldest first, files a merge already holds: what a kill during a merge
+    leaves behind). A segment holds the windows up to its seq, a record everything."""
     folder = Path(run_dir) / FOLDER
     found = []
     if folder.is_dir():
@@ -63,7 +63,9 @@ def _scan(run_dir: str | os.PathLike) -> tuple[list[Part], list[Part]]:
             if m:
                 found.append(Part(int(m[2]), int(m[3]), m[1], p))
     merged = max((p.seq for p in found if p.kind != "w"), default=-1)
-    stale = [p for p in found if p.kind == "w" and p.seq <= merged]
+    whole = max((p.seq for p in found if p.kind == "r"), default=-1)
+    stale = [p for p in found if (p.kind == "w" and p.seq <= merged)
+             or (p.kind == "s" and p.seq <= whole)]
     return sorted(p for p in found if p not in stale), stale
 
 

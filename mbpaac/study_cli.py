@@ -213,7 +213,7 @@ def cmd_rehearse(args) -> int:
         raise UsageError(f"--scratch {scratch}: not empty (the rehearsal starts every run afresh)")
     bar = tqdm(total=len(runs), unit="run", desc="rehearse", dynamic_ncols=True)
     try:
-        costs = rehearse.rehearse(runs, scratch, args.steps,
+        costs = rehearse.rehearse(runs, scratch, args.steps, keep=bool(args.scratch),
                                   progress=lambda c: (bar.set_postfix_str(c.run), bar.update()))
     except rehearse.RehearsalError as e:
         print(f"mbpaac: rehearsal failed: {e} (scratch kept: {scratch})", file=sys.stderr)

@@ -115,8 +115,14 @@ def test_a_kill_inside_a_merge_or_a_truncation_double_counts_nothing(tmp_path):
     assert [p.kind for p in metricstore.parts(run)] == ["s"]
     assert metricstore.read(run).num_rows == 4 * (24 + 64)
 
-    # a resume from an earlier checkpoint than the merged record's end cuts it by step
+    segment = metricstore.parts(run)[0].path
+    kept = segment.read_bytes()
     record = store.finish(4 * LOG_EVERY)
+    segment.write_bytes(kept)  # the end's merge renamed its record in, then the kill came
+    assert [p.path for p in metricstore.parts(run)] == [record]
+    assert metricstore.read(run).num_rows == 4 * (24 + 64)
+
+    # a resume from an earlier checkpoint than the merged record's end cuts it by step
     store.truncate(2 * LOG_EVERY)
     (part,) = metricstore.parts(run)
     assert part.kind == "r" and part.path != record and not record.exists()

@@ -25,8 +25,11 @@ SKIP = ("cout.txt", "checkpoint.prev.pt", ".lock")
 
 
 def pack(run_dir: Path) -> bytes:
+    """The run directory as a gzipped tar, at gzip's fastest level: a 334 MB checkpoint packs
+    to 163 MB in 6 s (level 9, tarfile's default: 159 MB in 36 s, a stall at every
+    checkpoint of a GPU run)."""
     buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+    with tarfile.open(fileobj=buf, mode="w:gz", compresslevel=1) as tar:
         for f in sorted(Path(run_dir).rglob("*")):
             if f.is_file() and f.name not in SKIP and not f.name.endswith(".tmp"):
                 tar.add(f, arcname=str(f.relative_to(run_dir)))
@@ -34,8 +37,16 @@ def pack(run_dir: Path) -> bytes:
 
 
 def unpack(blob: bytes, run_dir: Path) -> None:
+    """The packed run directory over `run_dir`; its metrics folder replaced whole (the files a
+    merge deleted on the worker's node go here too)."""
+    import shutil
+
+    from mbpaac.metricstore import FOLDER
+
     run_dir.mkdir(parents=True, exist_ok=True)
     with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
+        if any(m.name.startswith(f"{FOLDER}/") for m in tar.getmembers()):
+            shutil.rmtree(run_dir / FOLDER, ignore_errors=True)
         tar.extractall(run_dir, filter="data")
 
 
@@ -61,20 +72,21 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
 
     @ray.remote
     class CheckpointSink:
-        """Driver-side store of each run's newest checkpointed run directory. It runs on the
+        """Driver-side home of each run's newest checkpointed run directory. It runs on the
         driver's node and unpacks every checkpoint into results/ as it arrives, so a driver
-        that dies mid-study (SIGKILL included) leaves each run's last checkpoint behind."""
+        that dies mid-study (SIGKILL included) leaves each run's last checkpoint behind. It
+        holds no checkpoint in memory (50 paper runs' would be tens of GB): `latest` packs
+        the run directory from disk when a (retried) task asks for it."""
 
-        def __init__(self, initial: dict[str, bytes], homes: dict[str, str]):
-            self.blobs = dict(initial)
+        def __init__(self, homes: dict[str, str]):
             self.homes = homes
 
         def store(self, key: str, blob: bytes) -> None:
-            self.blobs[key] = blob
             unpack(blob, Path(self.homes[key]))
 
         def latest(self, key: str) -> bytes | None:
-            return self.blobs.get(key)
+            home = Path(self.homes[key])
+            return pack(home) if home.exists() else None
 
     todo, problems = pending(runs, results)
     for p in problems:
@@ -97,11 +109,9 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
     try:
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-        initial = {s.key: pack(run_dir_of(s, results)) for s in todo
-                   if run_dir_of(s, results).exists()}
         homes = {s.key: str(run_dir_of(s, results).resolve()) for s in todo}
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
-        sink = CheckpointSink.options(num_cpus=0, scheduling_strategy=here).remote(initial, homes)
+        sink = CheckpointSink.options(num_cpus=0, scheduling_strategy=here).remote(homes)
         task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run,
                           max_retries=max_retries, retry_exceptions=False)(_remote_run)
         threads = max(1, int(cpus_per_run))

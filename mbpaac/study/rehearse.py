@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -169,9 +170,11 @@ def record_points(run_dir: Path, cfg: dict, full: dict, windows: int, rounds: in
     return int(points)
 
 
-def rehearse(runs: list[RunSpec], scratch: Path, steps: int, progress=None) -> list[Cost]:
+def rehearse(runs: list[RunSpec], scratch: Path, steps: int, progress=None,
+             keep: bool = False) -> list[Cost]:
     """Rehearse every run (atari experiment) in `scratch`; raises RehearsalError on the
-    first config that does not run. The first DU run is also killed and resumed."""
+    first config that does not run (its directory left for a look). The first DU run is
+    also killed and resumed. A measured run's directory is deleted unless `keep`."""
     costs, killed = [], False
     for spec in runs:
         cfg = rehearsal_config(spec.config, steps)
@@ -194,6 +197,8 @@ def rehearse(runs: list[RunSpec], scratch: Path, steps: int, progress=None) -> l
         cost = measure(spec, cfg, run_dir, child)
         cost.resumed = resumed
         costs.append(cost)
+        if not keep:  # a paper run's two checkpoints are hundreds of MB
+            shutil.rmtree(run_dir, ignore_errors=True)
         if progress is not None:
             progress(cost)
     return costs
