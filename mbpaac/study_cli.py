@@ -18,11 +18,12 @@ FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
 
 
 def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
-    """(bonus, agent steps/s, CPU) of a COMPLETED run: the harmonic mean of its logged rates
-    after start-up and the DDM warm-up; None for a run that can't tell."""
+    """(bonus, agent steps/s, CPU) of a COMPLETED run: its steady rate (mbpaac/rates.py);
+    None for a run that can't tell."""
     import json
 
     from mbpaac import metricstore
+    from mbpaac.rates import steady_sps
     from mbpaac.study.status import run_status
 
     if run_status(d)[0] != "COMPLETED":
@@ -30,13 +31,14 @@ def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
     try:
         cfg = json.loads((d / "config.json").read_text())
         run = json.loads((d / "run.json").read_text())
-        sps = metricstore.series(d, "perf/sps")[1]
+        steps, sps = metricstore.series(d, "perf/sps")
+        if str(cfg.get("device", "auto")) not in ("auto", device):
+            return None
+        rate = steady_sps(steps, sps, cfg)
     except (OSError, ValueError, KeyError):  # (MetricsDamaged is a ValueError)
         return None
-    if str(cfg.get("device", "auto")) not in ("auto", device) or len(sps) < 3:
+    if rate is None:
         return None
-    steady = sps[len(sps) // 2:]
-    rate = len(steady) / sum(1.0 / v for v in steady)  # equal-step windows: hmean
     return cfg["bonus"], rate, str((run.get("host") or {}).get("cpu") or "an unrecorded CPU")
 
 

@@ -374,3 +374,17 @@ def test_curve_band_is_min_max_for_two_seeds_and_a_bootstrap_for_more():
     assert "bootstrap" in what and (lo <= ys.mean(0)).all() and (ys.mean(0) <= hi).all()
     assert (lo >= ys.min(0)).all() and (hi <= ys.max(0)).all()
     assert hi[1] - lo[1] > hi[0] - lo[0]                      # wider where the seeds spread
+
+
+def test_study_metrics_is_one_tidy_table_of_every_completed_runs_points(tmp_path):
+    from mbpaac.report.load import study_metrics
+
+    st, res = fabricate(tmp_path, skip={"Pong-DU-s0"})
+    df = study_metrics(st, "cpu", res)
+    assert list(df.columns) == ["run", "game", "bonus", "seed", "key", "step", "value"]
+    assert sorted(set(df["run"])) == sorted({"Breakout-PAAC-s0", "Breakout-PAAC-s1",
+                                             "Breakout-DU-s0", "Breakout-DU-s1",
+                                             "Pong-PAAC-s0", "Pong-PAAC-s1", "Pong-DU-s1"})
+    assert len(df) == 7 * 10  # ten episode/return points a run
+    du = df[(df["run"] == "Breakout-DU-s1")]
+    assert du["step"].tolist() == list(range(100, 1001, 100)) and set(du["value"]) == {4.0}

@@ -464,7 +464,8 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
     def timing_run(name, cpu, sps, study="timing"):
         d = tmp_path / study / "cpu" / name
         d.mkdir(parents=True)
-        (d / "config.json").write_text(json.dumps({"bonus": "du", "device": "auto"}))
+        (d / "config.json").write_text(json.dumps({"bonus": "du", "device": "auto",
+                                                   "log_every": 1, "ddm_warmup": 0}))
         records.write(d, {"perf/sps": {"values": [sps] * 4, "steps": [1, 2, 3, 4]}})
         (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {},
                                                 "host": {"cpu": cpu}}))

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from mbpaac import metricstore
+from mbpaac.rates import steady_sps
 from mbpaac.machine import cpu_model
 
 SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus": "dl"}),
@@ -43,12 +44,6 @@ def base_config(steps: int, reduced: bool, device: str) -> dict:
     return cfg
 
 
-def steady_sps(sps: list[float]) -> float:
-    """Total steps over total time of the log windows after the first (start-up)."""
-    sps = sps[1:] or sps
-    return len(sps) / sum(1.0 / v for v in sps)
-
-
 def time_settings(cfg: dict, workdir: Path) -> list[dict]:
     import torch
 
@@ -63,9 +58,11 @@ def time_settings(cfg: dict, workdir: Path) -> list[dict]:
             torch.cuda.reset_peak_memory_stats()
         t0 = time.perf_counter()
         result = train(run_cfg, workdir / label, Runtime(progress=False))
-        logged = metricstore.series(workdir / label, "perf/sps")[1]
+        steps, sps = metricstore.series(workdir / label, "perf/sps")
+        # a run too short for a steady window: every window (start-up included)
+        rate = steady_sps(steps, sps, run_cfg) or steady_sps(steps, sps, {"log_every": 0})
         rows.append({"setting": label, "bonus": run_cfg["bonus"], "steps": result["steps"],
-                     "wall_s": time.perf_counter() - t0, "steps_per_s": steady_sps(logged),
+                     "wall_s": time.perf_counter() - t0, "steps_per_s": rate,
                      "ddm_dtype": result["ddm_dtype"],
                      "gpu_mem_peak_mb": (torch.cuda.max_memory_allocated() / 2**20
                                          if torch.cuda.is_available() else None)})

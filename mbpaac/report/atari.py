@@ -16,8 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from scipy import stats  # noqa: E402
 
+from mbpaac import rates  # noqa: E402
 from mbpaac.config import PHASES, RANDOM_SCORES, is_ddm_bonus  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.common import header, machine, md_table, write_table  # noqa: E402
@@ -429,14 +429,11 @@ def _timing(points, done, variants, thesis, out) -> tuple[pd.DataFrame | None, s
         sps, cpu, cpu_min, phases = [], [], [], []
         for _, r in done[done["variant"] == v].iterrows():
             d = r["dir"]
-            # steady state: drop the first window (start-up) and, with a DDM, every window
-            # that does not lie wholly after its warm-up (no training rounds yet)
-            warmup = r["cfg.ddm_warmup"] if is_ddm_bonus(r["cfg.bonus"]) else 0
-            start = r["cfg.log_every"] + warmup
-            steady = lambda m: m[m.index > start]  # noqa: E731
+            cfg = {k: r[f"cfg.{k}"] for k in ("log_every", "ddm_warmup", "bonus")}
+            steady = lambda m: rates.steady(m, cfg)  # noqa: E731  (mbpaac/rates.py)
             s = steady(points.series(d, "perf/sps"))
             if len(s):
-                sps.append(stats.hmean(s))  # equal-step windows: steps / total time
+                sps.append(rates.steady_sps(s.index, s, cfg))
             c = steady(points.series(d, "perf/cpu_percent"))
             if len(c):
                 cpu.append(c.mean())
@@ -621,16 +618,18 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
             ddm = sorted(set(done.loc[done["cfg.bonus"].map(is_ddm_bonus), "variant"]))
             others = timing.loc[timing.index.isin(ddm), "slowdown_vs_PAAC"]
             if len(others):
+                ref = (f" (thesis, GTX 980: {thesis['slowdown_mean']}x)"
+                       if "slowdown_mean" in thesis else "")
                 text += [f"Mean slowdown of MB-PAAC ({', '.join(others.index)}) vs PAAC here: "
-                         f"{others.mean():.2f}x (thesis, GTX 980: "
-                         f"{thesis.get('slowdown_mean', 4.16)}x).", ""]
+                         f"{others.mean():.2f}x{ref}.", ""]
             rest = timing.drop([BASELINE, *ddm], errors="ignore")["slowdown_vs_PAAC"]
             if len(rest):
                 text += ["Other bonuses vs PAAC here: " + ", ".join(
                     f"{v} {x:.2f}x" for v, x in rest.items()) + ".", ""]
             if {"DU", "DL"} <= set(timing.index):
-                text += [f"DU / DL wall time here: {timing.loc['DU', 'slowdown_vs_PAAC'] / timing.loc['DL', 'slowdown_vs_PAAC']:.3f}"
-                         f" (thesis: {thesis.get('du_vs_dl', 1.064)}).", ""]
+                ratio = timing.loc["DU", "slowdown_vs_PAAC"] / timing.loc["DL", "slowdown_vs_PAAC"]
+                ref = f" (thesis: {thesis['du_vs_dl']})" if "du_vs_dl" in thesis else ""
+                text += [f"DU / DL wall time here: {ratio:.3f}{ref}.", ""]
         cores = _cores(done) or 1
         verdicts = {n: _quiet(_windows(points, d), cores) for n, d in zip(done["name"], done["dir"])}
         loud = [f"{n} ({v})" for n, v in verdicts.items() if v.startswith("no:")]

@@ -115,6 +115,33 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
     return pd.DataFrame(rows), problems, Metrics(tables)
 
 
+def study_metrics(study: str | Study, scale: str, results: str | Path = "results"
+                  ) -> pd.DataFrame:
+    """Every metric point of a study's COMPLETED runs as one tidy table, for a notebook:
+
+        from mbpaac.report.load import study_metrics
+        df = study_metrics("bonus_comparison", "cpu")
+        df[df.key == "episode/return"].groupby(["game", "variant"]).value.mean()
+
+    Columns: run (its name), the study's grid axes (e.g. game, bonus, seed labels), key,
+    step, value; one row per logged point, runs in study order, each run's series by key
+    then step. Runs not COMPLETED are left out (`load_runs` says why)."""
+    from mbpaac.study.spec import load_study
+
+    st = load_study(study) if isinstance(study, str) else study
+    runs, _, points = load_runs(st, scale, Path(results))
+    long = points.long
+    if long.empty:
+        return pd.DataFrame(columns=["run", "key", "step", "value"])
+    axes = [c for c in runs.columns if c.startswith("axis.")]
+    meta = runs.set_index("dir")[["run", *axes]].rename(columns=lambda c: c[len("axis."):]
+                                                          if c.startswith("axis.") else c)
+    out = meta.loc[long["dir"].astype(str)].reset_index(drop=True)
+    for c in ("key", "step", "value"):
+        out[c] = long[c].to_numpy() if c != "key" else long[c].values
+    return out
+
+
 AGENT_FILMSTRIP = "agent.png"  # in a run dir: 8 screens of one episode of its policy (play)
 
 
