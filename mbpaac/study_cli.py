@@ -6,122 +6,11 @@ import fnmatch
 import os
 import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
-from mbpaac.study.spec import StudyError, expand, list_studies, load_study
-
-# Fallback agent steps/s per bonus when no measured rate is found: a 2-core AVX512-BF16 CPU's
-# timing study (PAAC 1,020, AL 161, DL 215, DU 184, BDU 160) and, for the baselines (one pass
-# per rollout), the AVX2 EPYC's (PAAC 823 there).
-FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
-                "icm": 434, "rnd": 465, "disagreement": 474}
-
-
-def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
-    """(bonus, agent steps/s, CPU) of a COMPLETED run: its steady rate (mbpaac/rates.py);
-    None for a run that can't tell."""
-    import json
-
-    from mbpaac import metricstore
-    from mbpaac.rates import steady_sps
-    from mbpaac.study.status import run_status
-
-    if run_status(d)[0] != "COMPLETED":
-        return None
-    try:
-        cfg = json.loads((d / "config.json").read_text())
-        run = json.loads((d / "run.json").read_text())
-        steps, sps = metricstore.series(d, "perf/sps")
-        if str(cfg.get("device", "auto")) not in ("auto", device):
-            return None
-        rate = steady_sps(steps, sps, cfg)
-    except (OSError, ValueError, KeyError):  # (MetricsDamaged is a ValueError)
-        return None
-    if rate is None:
-        return None
-    return cfg["bonus"], rate, str((run.get("host") or {}).get("cpu") or "an unrecorded CPU")
-
-
-def _host_cpu(d: Path) -> str | None:
-    import json
-    try:
-        return (json.loads((d / "run.json").read_text()).get("host") or {}).get("cpu")
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
-def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float], str]:
-    """bonus -> agent steps/s and where they came from: the device-check JSON for `device`
-    (for the CPU, only one taken on this CPU), else the COMPLETED timing runs (per bonus a
-    run on this machine's CPU before a newer one on another CPU: a bf16 CPU trains the DDM
-    ~4x faster), where those are from another CPU the cpu/paper runs of any study on this
-    one, else the fallback constants. Reads JSON only (no torch)."""
-    import json
-
-    from mbpaac.machine import cpu_model
-
-    here = cpu_model()
-    check = Path(results) / "device_check" / f"{device}.json"
-    if check.exists():
-        try:
-            data = json.loads(check.read_text())
-            if device != "cpu" or data.get("device_name") == here:  # a CPU check: this CPU's
-                return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
-    # bonus -> (rank, sps, cpu); rank: (this CPU, a timing run, newest)
-    best: dict[str, tuple[tuple, float, str]] = {}
-
-    def consider(d: Path, timing: bool) -> None:
-        got = _steady_rate(d, device)
-        if got is not None:
-            bonus, rate, cpu = got
-            rank = (cpu == here, timing, (d / "run.json").stat().st_mtime)
-            if bonus not in best or rank > best[bonus][0]:
-                best[bonus] = (rank, rate, cpu)
-
-    for scale in ("cpu", "paper", "smoke"):
-        for d in sorted((Path(results) / "timing" / scale).glob("*")):
-            consider(d, timing=True)
-        if not best:
-            continue
-        if any(cpu != here for _, _, cpu in best.values()):  # this CPU's study runs
-            for d in sorted(p for sc in ("cpu", "paper") for p in Path(results).glob(f"*/{sc}/*")):
-                if d.parent.parent.name != "timing" and _host_cpu(d) == here:
-                    consider(d, timing=False)
-        rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _) in best.items()}}
-        missing = sorted(set(FALLBACK_SPS) - set(best))
-        groups: dict[tuple[bool, str], list[str]] = {}  # (timing run, cpu) -> bonuses
-        for k, (rank, _, c) in sorted(best.items()):
-            groups.setdefault((rank[1], c), []).append(k)
-        parts = []  # timing runs first, then this CPU's study runs
-        for (timing, c), ks in sorted(groups.items(), key=lambda g: (not g[0][0], g[0][1])):
-            if not timing:
-                parts.append(f"{', '.join(ks)} from this CPU's study runs")
-            elif c == here:
-                parts.append(f"{', '.join(ks)} measured on {c}")
-            else:
-                parts.append(f"{', '.join(ks)} measured on {c} "
-                             f"(not this machine's {here}: its rates may differ)")
-        return rates, f"{Path(results) / 'timing' / scale}: {'; '.join(parts)}" + (
-            f"; built-in figures for {', '.join(missing)}" if missing else "")
-    return dict(FALLBACK_SPS), "built-in timing figures of a 2-core CPU (no timing results found)"
-
-
-def estimate_seconds(experiment: str, cfg: dict, rates: dict[str, float] | None = None) -> float:
-    if experiment == "regression":
-        return 2e-3 * cfg["steps"] * (1 + 0.2 * cfg["heads"]) + 2
-    rates = rates or FALLBACK_SPS
-    sps = rates.get(cfg["bonus"], rates.get("du", 184))
-    if cfg["bonus"] == "bdu" and "bdu" not in rates:
-        sps *= 10 / max(cfg["heads"], 1) * 0.87  # BDU(10) ran at ~0.87x DU
-    return 10 + cfg["total_steps"] / sps  # + start-up and eval
-
-
-def _fmt(seconds: float) -> str:
-    h, rem = divmod(int(seconds), 3600)
-    return f"{h}h{rem // 60:02d}m" if h else f"{rem // 60}m{rem % 60:02d}s"
-
+from mbpaac.study.cost import estimate_seconds, fmt_duration as _fmt, measured_rates
+from mbpaac.study.spec import RunSpec, StudyError, expand, list_studies, load_study
 
 def cmd_list(args) -> int:
     for name in list_studies():
@@ -248,7 +137,7 @@ def cmd_status(args) -> int:
     results = Path(args.results)
     rates, source = measured_rates(results)
     names = list_studies() if args.study == "all" else [args.study]
-    per_study: dict[str, list[dict]] = {}
+    per_study: dict[str, list[RunRow]] = {}
     for name in names:
         st = load_study(name)
         if args.study == "all" and args.scale not in st.scales:
@@ -259,7 +148,7 @@ def cmd_status(args) -> int:
     if args.study == "all":
         study_left = _work_left(per_study)
         for name, rows in per_study.items():
-            done = sum(w["status"] == "COMPLETED" for w in rows)
+            done = sum(w.status == "COMPLETED" for w in rows)
             print(f"  {name:20s} {done:3d}/{len(rows):<3d} COMPLETED   "
                   f"{_fmt(study_left[name]) if done < len(rows) else '-':>7s} left")
         left = _key_etas(per_study)
@@ -273,30 +162,44 @@ def cmd_status(args) -> int:
     return 0
 
 
-def _key_etas(per_study: dict[str, list[dict]]) -> dict[str, float]:
+def _key_etas(per_study: dict[str, list[RunRow]]) -> dict[str, float]:
     """Run key -> seconds of work left; a run shared by studies at its furthest copy's ETA."""
     eta: dict[str, float] = {}
     for rows in per_study.values():
         for w in rows:
-            eta[w["spec"].key] = min(w["eta"], eta.get(w["spec"].key, w["eta"]))
+            eta[w.spec.key] = min(w.eta, eta.get(w.spec.key, w.eta))
     return eta
 
 
-def _work_left(per_study: dict[str, list[dict]]) -> dict[str, float]:
+def _work_left(per_study: dict[str, list[RunRow]]) -> dict[str, float]:
     """Seconds of work left per study (shared runs as in `_key_etas`)."""
     eta = _key_etas(per_study)
-    return {n: sum(eta[w["spec"].key] for w in rows) for n, rows in per_study.items()}
+    return {n: sum(eta[w.spec.key] for w in rows) for n, rows in per_study.items()}
 
 
-def _campaign_order(per_study: dict[str, list[dict]]) -> list[str]:
+def _campaign_order(per_study: dict[str, list[RunRow]]) -> list[str]:
     """The studies `study run all` runs: those with a run not COMPLETED (one it would reuse
     counts: it is copied in), least work left first."""
     left = _work_left(per_study)
-    todo = [n for n, rows in per_study.items() if any(w["status"] != "COMPLETED" for w in rows)]
+    todo = [n for n, rows in per_study.items() if any(w.status != "COMPLETED" for w in rows)]
     return sorted(todo, key=left.get)
 
 
-def _rows(st, scale: str, results: Path, rates) -> list[dict]:
+@dataclass
+class RunRow:
+    """One run of a study as `study status` sees it."""
+    spec: RunSpec
+    status: str            # a sacred status, MISSING, CORRUPT, or STOPPED (killed mid-run)
+    problem: str | None    # why it is CORRUPT
+    step: int
+    total: int
+    sps: float | None      # recent agent steps/s of a run in flight
+    pid: int | None        # the live process that owns its directory
+    reuse: object | None   # a COMPLETED run of the same config elsewhere (`study run` copies it)
+    eta: float             # seconds of work left (0: COMPLETED or reusable)
+
+
+def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
     """Each run of the study at the scale: status, step, rate, owner, reuse source and the
     seconds of work left (0 for COMPLETED runs and those `study run` would reuse)."""
     from mbpaac.rundir import owner
@@ -322,28 +225,27 @@ def _rows(st, scale: str, results: Path, rates) -> list[dict]:
             eta = (total - step) / sps
         else:
             eta = estimate_seconds(st.experiment, r.config, rates) * (1 - step / max(total, 1))
-        rows.append(dict(spec=r, status=status, problem=problem, step=step, total=total,
-                         sps=sps, pid=pid, reuse=reuse, eta=eta))
+        rows.append(RunRow(r, status, problem, step, total, sps, pid, reuse, eta))
     return rows
 
 
-def _status_one(st, scale: str, results: Path, rates, source) -> list[dict]:
+def _status_one(st, scale: str, results: Path, rates, source) -> list[RunRow]:
     """Print one study's table; returns its rows (`_rows`)."""
     rows = _rows(st, scale, results, rates)
     print(f"{st.title}  scale={scale}  ({results / st.name / scale})")
     counts = {}
     for w in rows:
-        counts[w["status"]] = counts.get(w["status"], 0) + 1
-        sps, eta, pid, reuse, problem = w["sps"], w["eta"], w["pid"], w["reuse"], w["problem"]
-        rate = f"{sps:7,.0f}/s" if sps and w["status"] != "COMPLETED" else " " * 9
+        counts[w.status] = counts.get(w.status, 0) + 1
+        sps, eta, pid, reuse, problem = w.sps, w.eta, w.pid, w.reuse, w.problem
+        rate = f"{sps:7,.0f}/s" if sps and w.status != "COMPLETED" else " " * 9
         own = f" pid {pid}" if pid else ""
-        print(f"  {w['spec'].dirname:44s} {w['status']:11s} {w['step']:>12,}/{w['total']:<12,} "
+        print(f"  {w.spec.dirname:44s} {w.status:11s} {w.step:>12,}/{w.total:<12,} "
               f"{rate}  eta {_fmt(eta) if eta else '-':>7s}{own}"
               + (f"  ({problem})" if problem else "")
               + (f"  (COMPLETED in {reuse.relative_to(results)}: `study run` reuses it)"
                  if reuse else ""))
     summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
-    print(f"{len(rows)} runs: {summary}; about {_fmt(sum(w['eta'] for w in rows))} of work "
+    print(f"{len(rows)} runs: {summary}; about {_fmt(sum(w.eta for w in rows))} of work "
           f"left, one run at a time (running runs at their own rate, others at rates from "
           f"{source})")
     return rows
@@ -589,13 +491,16 @@ def add_study_parser(sub) -> None:
         q.add_argument("--reports", default="reports")
         if name == "run":
             q.add_argument("--launcher", choices=("local", "ray"), default="local")
-            q.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
-            q.add_argument("--gpus", default=None, help="local: GPU indices, e.g. 0,1; one "
-                           "worker per GPU slot, each seeing its GPU alone")
-            q.add_argument("--runs-per-gpu", type=int, default=1, help="local: runs sharing a GPU")
-            q.add_argument("--cpus-per-run", type=float, default=1, help="ray: CPUs per run task")
-            q.add_argument("--gpus-per-run", type=float, default=0, help="ray: GPUs per run task "
-                           "(fractions share a GPU)")
+            local = q.add_argument_group("--launcher local (processes on this machine)")
+            local.add_argument("--workers", type=int, default=None,
+                               help="processes (default: cores)")
+            local.add_argument("--gpus", default=None, help="GPU indices, e.g. 0,1; one worker "
+                               "per GPU slot, each seeing its GPU alone")
+            local.add_argument("--runs-per-gpu", type=int, default=1, help="runs sharing a GPU")
+            ray = q.add_argument_group("--launcher ray (tasks on a Ray cluster, RAY_ADDRESS)")
+            ray.add_argument("--cpus-per-run", type=float, default=1, help="CPUs per run task")
+            ray.add_argument("--gpus-per-run", type=float, default=0, help="GPUs per run task "
+                             "(fractions share a GPU)")
             q.add_argument("--no-report", action="store_true")
             q.add_argument("--no-reuse", action="store_true",
                            help="train even where another study holds a COMPLETED run of "

@@ -459,7 +459,7 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
     """A bf16 CPU trains the DDM ~4x faster than an AVX2 one: a timing run on this CPU wins
     over a newer one on another, and rates from another CPU say so."""
     from mbpaac.machine import cpu_model
-    from mbpaac.study_cli import measured_rates
+    from mbpaac.study.cost import measured_rates
 
     def timing_run(name, cpu, sps, study="timing"):
         d = tmp_path / study / "cpu" / name
