@@ -125,7 +125,15 @@ def cmd_rehearse(args) -> int:
     meta = {"study": st.name, "scale": args.scale, "steps": args.steps,
             "device": f"{cpu_model()} ({os.cpu_count()} cores)",
             "when": datetime.date.today().isoformat()}
-    rehearse.save(costs, out, meta)
+    rows = [c.row() for c in costs]
+    earlier = rehearse.load(out) if args.only else None
+    if earlier and {k: earlier.get(k) for k in ("steps", "device")} == {
+            k: meta[k] for k in ("steps", "device")}:  # --only: the other runs' rows stay
+        new = {r["run"]: r for r in rows}
+        old = {r["run"]: r for r in earlier["runs"]}
+        rows = [new.get(r.name) or old[r.name] for r in expand(st, args.scale)
+                if r.name in new or r.name in old]
+    rehearse.save(rows, out, meta)
     print(_rehearsal_table(out))
     print(f"rehearsal of {len(costs)} runs: all COMPLETED; table stored in {out}")
     return 0

@@ -204,10 +204,11 @@ def rehearse(runs: list[RunSpec], scratch: Path, steps: int, progress=None,
     return costs
 
 
-def save(costs: list[Cost], path: Path, meta: dict) -> None:
+def save(rows: list[dict], path: Path, meta: dict) -> None:
+    """The cost table (Cost.row()s) with what it was measured on."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({**meta, "runs": [c.row() for c in costs]}, indent=2))
+    tmp.write_text(json.dumps({**meta, "runs": rows}, indent=2))
     os.replace(tmp, path)
 
 
