@@ -15,6 +15,7 @@ import signal
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -382,6 +383,70 @@ def train(cfg: dict, run_dir: Path, runtime: Runtime | None = None,
 
 
 def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> dict:
+    """build -> restore -> (collect -> update -> log window / evaluate / checkpoint)* ->
+    finish -> final evaluation."""
+    run = build(cfg, run_dir)
+    restore(run, runtime, stop)
+    # a run killed during its final evaluation resumes at total_steps: its last window and
+    # checkpoint are on disk already, only the evaluation is left to do
+    finished_before = run.resumed and run.step >= cfg["total_steps"]
+    stop.check("during start-up")
+    roll, to_device = start_episodes(run)
+    clock, window, due = PhaseClock(), Window(run.step), Schedule(cfg, run.step)
+    off = None if runtime.progress is None else not runtime.progress  # None: a terminal's
+    bar = tqdm(total=cfg["total_steps"], initial=run.step, disable=off, unit="step",
+               unit_scale=True, dynamic_ncols=True, mininterval=2.0)
+    try:
+        while run.step < cfg["total_steps"]:
+            collect(run, roll, to_device, clock)
+            stats = update(run, roll, clock)
+            bar.update(cfg["t_max"] * cfg["n_envs"])
+            if due("log", run.step):
+                sps = window.log(run, stats, clock)
+                flush(run, record_flush)
+                recent = np.mean(run.episodes.recent) if run.episodes.recent else float("nan")
+                bar.set_postfix(sps=f"{sps:,.0f}", ret100=f"{recent:.1f}", refresh=False)
+            if due("eval", run.step):
+                periodic_evaluation(run)
+            if due("checkpoint", run.step):
+                save(run, runtime, record_flush)
+            if stop.signal is not None:
+                save(run, runtime, record_flush)
+                name = signal.Signals(stop.signal).name
+                print(f"{name}: checkpointed at step {run.step:,} in {run_dir}; rerun to resume")
+                raise Interrupted(f"{name} at step {run.step}")
+        if not finished_before:
+            run.episodes.flush(run.log, run.step)
+            save(run, runtime, record_flush)
+        run.store.finish(run.step)  # the whole run's series as one record file
+    finally:
+        bar.close()
+        run.envs.close()
+        run.live.close()
+    return result(run, evaluate(run.net, cfg, run.device, seed=cfg["seed"] + 1_000_000))
+
+
+@dataclass
+class Run:
+    """One run's training state: what `build` makes and `restore` resumes."""
+    cfg: dict
+    run_dir: Path
+    device: torch.device
+    rng: np.random.Generator
+    envs: AtariVec
+    net: torch.nn.Module
+    learner: PAAC
+    bonus: object | None          # an IntrinsicModel (mbpaac/curiosity/base.py), or None
+    episodes: EpisodeLog
+    step: int = 0
+    resumed: bool = False
+    store: MetricStore | None = None
+    live: LiveScalars | None = None
+    log: LogFn | None = None      # into the metric store and TensorBoard
+
+
+def build(cfg: dict, run_dir: Path) -> Run:
+    """The device, envs, network, learner and bonus of a run, from step 0."""
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
@@ -391,173 +456,195 @@ def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> di
     envs = AtariVec(cfg)
     net = NETWORKS[cfg["network"]](envs.n_actions, cfg["init"]).to(device)
     learner = PAAC(net, cfg)
-    bonus_model = None
+    bonus = None
     if cfg["bonus"] != "none":  # the registry imports the bonus's module: PAAC pays nothing
-        bonus_model = BONUSES[cfg["bonus"]](cfg, envs.n_actions, device, rng, run_dir)
-    episodes = EpisodeLog(cfg["max_episodes_per_log"], rng)
+        bonus = BONUSES[cfg["bonus"]](cfg, envs.n_actions, device, rng, run_dir)
+    return Run(cfg, run_dir, device, rng, envs, net, learner, bonus,
+               EpisodeLog(cfg["max_episodes_per_log"], rng))
 
-    step, ckpt_path = 0, run_dir / CHECKPOINT
-    state = load_checkpoint(run_dir, device, runtime.redo_corrupt)
+
+def restore(run: Run, runtime: Runtime, stop) -> None:
+    """Resume from the newest checkpoint (or start at step 0, dropping the points of a run
+    that never checkpointed); open the metric store and TensorBoard at that step."""
+    ckpt_path = run.run_dir / CHECKPOINT
+    state = load_checkpoint(run.run_dir, run.device, runtime.redo_corrupt)
     missing = sorted(CHECKPOINT_KEYS - set(state)) if state is not None else []
     if missing:
         raise TrainingError(f"{ckpt_path}: a checkpoint without {', '.join(missing)} (written "
                             "by another version of mbpaac); delete it and the metrics folder to "
                             "restart the run, or resume it with that version")
     if state is not None:
-        net.load_state_dict(state["net"])
-        learner.optimizer.load_state_dict(state["optimizer"])
+        run.net.load_state_dict(state["net"])
+        run.learner.optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"])
-        if device.type == "cuda" and state.get("cuda_rng") is not None:
+        if run.device.type == "cuda" and state.get("cuda_rng") is not None:
             torch.cuda.set_rng_state_all(state["cuda_rng"])
-        rng.bit_generator.state = state["np_rng"]
-        episodes.load(state["episodes"])
-        if bonus_model is not None:
-            bonus_model.load_state_dict(state["bonus"])
-        step = state["step"]
-        store = open_metrics(run_dir, step)
-        print(f"resumed from {ckpt_path} at step {step:,}")
-    else:  # a killed run that never checkpointed starts over: drop its earlier points
-        logged = metricstore.last_step(run_dir)
+        run.rng.bit_generator.state = state["np_rng"]
+        run.episodes.load(state["episodes"])
+        if run.bonus is not None:
+            run.bonus.load_state_dict(state["bonus"])
+        run.step, run.resumed = state["step"], True
+        run.store = open_metrics(run.run_dir, run.step)
+        print(f"resumed from {ckpt_path} at step {run.step:,}")
+    else:
+        logged = metricstore.last_step(run.run_dir)
         if logged:
-            print(f"warning: {run_dir} has no checkpoint; restarting from step 0 (its metrics "
-                  f"up to step {logged:,} are dropped)", flush=True)
-        store = open_metrics(run_dir, 0)
-    live = LiveScalars(run_dir, step if state is not None else None)
-    log = live.wrap(store.log)
-    if bonus_model is not None:  # TensorBoard's images; a stop cuts a DDM round short
-        bonus_model.attach(on_sample=live.images, stop_requested=lambda: stop.signal is not None)
+            print(f"warning: {run.run_dir} has no checkpoint; restarting from step 0 (its "
+                  f"metrics up to step {logged:,} are dropped)", flush=True)
+        run.store = open_metrics(run.run_dir, 0)
+    run.live = LiveScalars(run.run_dir, run.step if run.resumed else None)
+    run.log = run.live.wrap(run.store.log)
+    if run.bonus is not None:  # TensorBoard's images; a stop cuts a DDM round short
+        run.bonus.attach(on_sample=run.live.images,
+                         stop_requested=lambda: stop.signal is not None)
 
-    def flush() -> None:
-        store.flush(step)
-        record_flush()
-        live.flush()
 
-    def checkpoint() -> None:
-        # metrics first (the windows since the last checkpoint merged into one segment): a
-        # kill after the checkpoint leaves no gap in the record
-        store.checkpoint(step)
-        record_flush()
-        live.flush()
-        save_checkpoint(ckpt_path, {
-            "step": step, "net": net.state_dict(), "optimizer": learner.optimizer.state_dict(),
-            "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state,
-            "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else None,
-            "episodes": episodes.state(),
-            "bonus": bonus_model.state_dict() if bonus_model is not None else None,
-        })
-        save_policy(run_dir / POLICY, net, cfg, envs.n_actions, step)
-        for hook in runtime.on_checkpoint:
-            hook(run_dir)
+def start_episodes(run: Run) -> tuple[Rollout, HostToDevice]:
+    """A rollout buffer holding the first observations, and the observations' way to the
+    device (a resumed run restarts its episodes from a seed derived from the step reached)."""
+    cfg = run.cfg
+    roll = Rollout(cfg["t_max"], cfg["n_envs"], run.device)
+    to_device = HostToDevice((cfg["n_envs"], 4, 84, 84), torch.uint8, run.device)
+    to_device(run.envs.reset(seed=cfg["seed"] + run.step), roll.obs[0])
+    if run.bonus is not None:
+        run.bonus.begin(roll.obs[0])
+    return roll, to_device
 
-    stop.check("during start-up")
-    T, N = cfg["t_max"], cfg["n_envs"]
-    roll = Rollout(T, N, device)
-    to_device = HostToDevice((N, 4, 84, 84), torch.uint8, device)
-    # a resumed run restarts its episodes from a seed derived from the step reached
-    to_device(envs.reset(seed=cfg["seed"] + step), roll.obs[0])
-    if bonus_model is not None:
-        bonus_model.begin(roll.obs[0])
-    proc = psutil.Process()
-    proc.cpu_percent(), psutil.cpu_percent()  # prime both: each call measures since the last
-    all_cores = 100.0 * (psutil.cpu_count() or 1)
-    next_log = (step // cfg["log_every"] + 1) * cfg["log_every"]
-    next_ckpt = (step // cfg["checkpoint_every"] + 1) * cfg["checkpoint_every"]
-    every_eval = cfg["eval_every"] if cfg["eval_episodes"] else 0
-    next_eval = (step // every_eval + 1) * every_eval if every_eval else None
-    window_t, window_step = time.perf_counter(), step
-    off = None if runtime.progress is None else not runtime.progress  # None: a terminal's
-    bar = tqdm(total=cfg["total_steps"], initial=step, disable=off, unit="step",
-               unit_scale=True, dynamic_ncols=True, mininterval=2.0)
-    stats: dict[str, float] = {}
-    clock = PhaseClock()
-    # a run killed during its final evaluation resumes at total_steps: its last window and
-    # checkpoint are on disk already, only the evaluation is left to do
-    finished_before = step if state is not None and step >= cfg["total_steps"] else None
-    try:
-        while step < cfg["total_steps"]:
-            for t in range(T):
-                with clock.phase("act"):
-                    actions, _ = learner.act(roll.obs[t])
-                with clock.phase("env"):
-                    obs, reward, done = envs.step(actions.cpu().numpy())
-                    roll.actions[t] = actions
-                    to_device(obs, roll.obs[t + 1])
-                    roll.rewards[t].copy_(torch.from_numpy(reward))
-                    roll.dones[t].copy_(torch.from_numpy(done))
-                    step += N
-                    episodes.add(step, envs.pop_finished())
-            rewards = roll.rewards if cfg["extrinsic"] else torch.zeros_like(roll.rewards)
-            if bonus_model is not None:
-                with clock.phase("bonus"):
-                    rewards = rewards + bonus_model.intrinsic_reward(roll, step, log)
-            with clock.phase("learn"):
-                with torch.no_grad():
-                    _, bootstrap = net(roll.obs[T])
-                returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
-                stats = learner.update(roll.obs[:T], roll.actions, returns, step)
-            if not math.isfinite(stats["loss"]):
-                raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {step}")
-            if bonus_model is not None:
-                with clock.phase("ddm"):  # replay + the DDM's training rounds
-                    bonus_model.observe(roll, step, log)
-            roll.obs[0] = roll.obs[T]
-            bar.update(T * N)
 
-            if step >= next_log:
-                now = time.perf_counter()
-                sps = (step - window_step) / (now - window_t)
-                clock.flush(log, step, now - window_t)
-                window_t, window_step = now, step
-                for k in ("policy_loss", "value_loss", "entropy", "lr", "grad_norm"):
-                    log(f"losses/{k}" if "loss" in k else f"charts/{k}", stats[k], step)
-                log("perf/sps", sps, step)
-                own = proc.cpu_percent()  # this process, all its threads; 100 = one core
-                log("perf/cpu_percent", own, step)
-                # everything else on the machine in the same window (same units): > 0 = not quiet
-                others = psutil.cpu_percent() / 100 * all_cores - own
-                log("perf/others_cpu_percent", max(0.0, others), step)
-                for k, v in _gpu_stats(device).items():
-                    log(k, v, step)
-                episodes.flush(log, step)
-                recent = np.mean(episodes.recent) if episodes.recent else float("nan")
-                bar.set_postfix(sps=f"{sps:,.0f}", ret100=f"{recent:.1f}", refresh=False)
-                next_log += cfg["log_every"]
-                flush()
-            if next_eval is not None and step >= next_eval:  # same protocol as the final one
-                cuda = [device] if device.type == "cuda" else []
-                with torch.random.fork_rng(devices=cuda):  # training's RNG stream untouched
-                    ev = evaluate(net, cfg, device, seed=cfg["seed"] + EVAL_SEED_OFFSET + step)
-                for ret in ev:
-                    log("eval/return", ret, step)
-                log("eval/return_mean", float(np.mean(ev)), step)
-                next_eval += every_eval
-            if step >= next_ckpt:
-                checkpoint()
-                next_ckpt += cfg["checkpoint_every"]
-            if stop.signal is not None:
-                checkpoint()
-                name = signal.Signals(stop.signal).name
-                print(f"{name}: checkpointed at step {step:,} in {run_dir}; rerun to resume")
-                raise Interrupted(f"{name} at step {step}")
-        if finished_before is None:  # else the run resumed after its final checkpoint
-            episodes.flush(log, step)
-            checkpoint()
-        store.finish(step)  # the whole run's series as one record file
-    finally:
-        bar.close()
-        envs.close()
-        live.close()
+def collect(run: Run, roll: Rollout, to_device: HostToDevice, clock: PhaseClock) -> None:
+    """t_max steps of every env into `roll` (phases act, env)."""
+    for t in range(run.cfg["t_max"]):
+        with clock.phase("act"):
+            actions, _ = run.learner.act(roll.obs[t])
+        with clock.phase("env"):
+            obs, reward, done = run.envs.step(actions.cpu().numpy())
+            roll.actions[t] = actions
+            to_device(obs, roll.obs[t + 1])
+            roll.rewards[t].copy_(torch.from_numpy(reward))
+            roll.dones[t].copy_(torch.from_numpy(done))
+            run.step += run.cfg["n_envs"]
+            run.episodes.add(run.step, run.envs.pop_finished())
 
-    eval_returns = evaluate(net, cfg, device, seed=cfg["seed"] + 1_000_000)
-    recent = list(episodes.recent)
+
+def update(run: Run, roll: Rollout, clock: PhaseClock) -> dict[str, float]:
+    """The rollout's rewards (extrinsic and/or the bonus), n-step returns and one PAAC
+    update (phases bonus, learn); then the bonus model's replay and training (phase ddm)."""
+    cfg, T = run.cfg, run.cfg["t_max"]
+    rewards = roll.rewards if cfg["extrinsic"] else torch.zeros_like(roll.rewards)
+    if run.bonus is not None:
+        with clock.phase("bonus"):
+            rewards = rewards + run.bonus.intrinsic_reward(roll, run.step, run.log)
+    with clock.phase("learn"):
+        with torch.no_grad():
+            _, bootstrap = run.net(roll.obs[T])
+        returns = n_step_returns(rewards, roll.dones, bootstrap, cfg["gamma"])
+        stats = run.learner.update(roll.obs[:T], roll.actions, returns, run.step)
+    if not math.isfinite(stats["loss"]):
+        raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {run.step}")
+    if run.bonus is not None:
+        with clock.phase("ddm"):  # replay + the DDM's training rounds
+            run.bonus.observe(roll, run.step, run.log)
+    roll.obs[0] = roll.obs[T]
+    return stats
+
+
+class Schedule:
+    """`due(what, step)`: whether the next log window, periodic evaluation or checkpoint is
+    due at `step` (each then moves one interval on); an interval of 0 is never due."""
+
+    def __init__(self, cfg: dict, step: int):
+        self.every = {"log": cfg["log_every"], "checkpoint": cfg["checkpoint_every"],
+                      "eval": cfg["eval_every"] if cfg["eval_episodes"] else 0}
+        self.next = {k: (step // e + 1) * e for k, e in self.every.items() if e}
+
+    def __call__(self, what: str, step: int) -> bool:
+        if what not in self.next or step < self.next[what]:
+            return False
+        self.next[what] += self.every[what]
+        return True
+
+
+class Window:
+    """The scalars of one log window: losses, steps/s, CPU use (this run's and everyone
+    else's), GPU memory, the phases' shares and the window's episodes."""
+
+    def __init__(self, step: int):
+        self.t, self.step = time.perf_counter(), step
+        self.proc = psutil.Process()
+        self.proc.cpu_percent(), psutil.cpu_percent()  # prime both: each measures since the last
+        self.all_cores = 100.0 * (psutil.cpu_count() or 1)
+
+    def log(self, run: Run, stats: dict[str, float], clock: PhaseClock) -> float:
+        """Log the window that ends now; returns its steps/s."""
+        log, step, now = run.log, run.step, time.perf_counter()
+        sps = (step - self.step) / (now - self.t)
+        clock.flush(log, step, now - self.t)
+        self.t, self.step = now, step
+        for k in ("policy_loss", "value_loss", "entropy", "lr", "grad_norm"):
+            log(f"losses/{k}" if "loss" in k else f"charts/{k}", stats[k], step)
+        log("perf/sps", sps, step)
+        own = self.proc.cpu_percent()  # this process, all its threads; 100 = one core
+        log("perf/cpu_percent", own, step)
+        # everything else on the machine in the same window (same units): > 0 = not quiet
+        others = psutil.cpu_percent() / 100 * self.all_cores - own
+        log("perf/others_cpu_percent", max(0.0, others), step)
+        for k, v in _gpu_stats(run.device).items():
+            log(k, v, step)
+        run.episodes.flush(log, step)
+        return sps
+
+
+def flush(run: Run, record_flush) -> None:
+    """The window's points to the metric store, then the run record and TensorBoard."""
+    run.store.flush(run.step)
+    record_flush()
+    run.live.flush()
+
+
+def save(run: Run, runtime: Runtime, record_flush) -> None:
+    """A checkpoint of the run at its step, and its policy. The metrics go first (the
+    windows since the last checkpoint merged into one segment): a kill after the checkpoint
+    leaves no gap in the record."""
+    run.store.checkpoint(run.step)
+    record_flush()
+    run.live.flush()
+    bonus, device = run.bonus, run.device
+    save_checkpoint(run.run_dir / CHECKPOINT, {
+        "step": run.step, "net": run.net.state_dict(),
+        "optimizer": run.learner.optimizer.state_dict(),
+        "torch_rng": torch.get_rng_state(), "np_rng": run.rng.bit_generator.state,
+        "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else None,
+        "episodes": run.episodes.state(),
+        "bonus": bonus.state_dict() if bonus is not None else None,
+    })
+    save_policy(run.run_dir / POLICY, run.net, run.cfg, run.envs.n_actions, run.step)
+    for hook in runtime.on_checkpoint:
+        hook(run.run_dir)
+
+
+def periodic_evaluation(run: Run) -> None:
+    """The final evaluation's protocol at this step, logged as eval/return(_mean)."""
+    cuda = [run.device] if run.device.type == "cuda" else []
+    with torch.random.fork_rng(devices=cuda):  # training's RNG stream untouched
+        ev = evaluate(run.net, run.cfg, run.device,
+                      seed=run.cfg["seed"] + EVAL_SEED_OFFSET + run.step)
+    for ret in ev:
+        run.log("eval/return", ret, run.step)
+    run.log("eval/return_mean", float(np.mean(ev)), run.step)
+
+
+def result(run: Run, eval_returns: list[float]) -> dict:
+    """What run.json keeps of a finished run."""
+    recent = list(run.episodes.recent)
+    device = run.device
     return {
-        "steps": step,
-        "episodes": episodes.count,
+        "steps": run.step,
+        "episodes": run.episodes.count,
         "mean_return_last_100": float(np.mean(recent)) if recent else None,
         "eval_returns": eval_returns,
         "eval_mean": float(np.mean(eval_returns)) if eval_returns else None,
         "device": str(device),
         "device_name": (torch.cuda.get_device_name(device) if device.type == "cuda"
                         else "cpu"),
-        "ddm_dtype": str(bonus_model.dtype).replace("torch.", "") if bonus_model else None,
+        "ddm_dtype": str(run.bonus.dtype).replace("torch.", "") if run.bonus else None,
     }

@@ -166,3 +166,17 @@ def test_the_phase_clock_charges_each_block_to_its_phase_and_the_rest_to_other(m
     assert logged["perf/frac_act"] == 0.2 and logged["perf/frac_env"] == 0.3
     assert logged["perf/frac_other"] == 0.5 and logged["perf/frac_ddm"] == 0.0
     assert sum(logged.values()) == 1.0 and clock.spent["act"] == 0.0  # the next window afresh
+
+
+def test_the_schedule_says_when_windows_evaluations_and_checkpoints_are_due():
+    from mbpaac.train import Schedule
+
+    cfg = {"log_every": 100, "checkpoint_every": 250, "eval_every": 0, "eval_episodes": 5}
+    due = Schedule(cfg, step=0)
+    seen = [(s, w) for s in range(40, 601, 40) for w in ("log", "eval", "checkpoint")
+            if due(w, s)]
+    assert seen == [(120, "log"), (200, "log"), (280, "checkpoint"), (320, "log"),
+                    (400, "log"), (520, "log"), (520, "checkpoint"), (600, "log")]
+    resumed = Schedule({**cfg, "eval_every": 300}, step=500)  # from a checkpoint at 500
+    assert [w for w in ("log", "eval", "checkpoint") if resumed(w, 600)] == ["log", "eval"]
+    assert not resumed("eval", 600) and resumed("checkpoint", 760)
