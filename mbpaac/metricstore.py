@@ -40,6 +40,10 @@ class MetricsDamaged(ValueError):
     """A metrics file that cannot be read or does not hold (key, step, value) rows."""
 
 
+class _Vanished(Exception):
+    """A file listed a moment ago is gone: a live run merged it (read lists again)."""
+
+
 @dataclass(frozen=True, order=True)
 class Part:
     seq: int      # files in the order written; a merge has the seq of its last window
@@ -106,6 +110,8 @@ def _read(part: Part, dictionary: bool = False) -> pa.Table:
     row is made, which is most of the cost of reading a long record)."""
     try:
         table = pq.read_table(part.path, read_dictionary=["key"] if dictionary else None)
+    except FileNotFoundError:
+        raise _Vanished(part.path) from None
     except (OSError, pa.ArrowException) as e:
         raise MetricsDamaged(f"{part.path}: unreadable ({e.__class__.__name__})") from None
     if not _columns_ok(table.schema):
@@ -122,15 +128,22 @@ def read(run_dir: str | os.PathLike, keys: list[str] | None = None,
     """All points of a run (or of `keys` only) as one table, files in the order written;
     an empty table when there are none. `dictionary`: keys dictionary-coded, one chunk (for
     a reader of many long records). Raises MetricsDamaged."""
-    found = parts(run_dir)
-    if dictionary and len(found) == 1:  # a finished run: its record file as stored
-        table = _read(found[0], dictionary=True)
+    for _ in range(10):  # a live run's merge may replace a file between listing and reading
+        found = parts(run_dir)
+        try:
+            if dictionary and len(found) == 1:  # a finished run: its record file as stored
+                table = _read(found[0], dictionary=True)
+            else:
+                tables = [_read(p) for p in found]
+                table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
+                if dictionary:
+                    table = table.set_column(0, "key", pc.dictionary_encode(table["key"]))
+                    table = table.combine_chunks()
+            break
+        except _Vanished:
+            continue
     else:
-        tables = [_read(p) for p in found]
-        table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
-        if dictionary:
-            table = table.set_column(0, "key", pc.dictionary_encode(table["key"]))
-            table = table.combine_chunks()
+        raise MetricsDamaged(f"{Path(run_dir) / FOLDER}: files keep vanishing while read")
     if keys is not None:
         table = table.filter(pc.is_in(table["key"], pa.array(keys, pa.string())))
     return table
@@ -157,6 +170,8 @@ def problem(run_dir: str | os.PathLike) -> str | None:
     for p in parts(run_dir):
         try:
             why = table_problem(_read(p), p.path)
+        except _Vanished:  # merged into a newer file meanwhile (which is read instead)
+            return problem(run_dir)
         except MetricsDamaged as e:
             why = str(e)
         if why:

@@ -10,7 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mbpaac.study.cost import estimate_seconds, fmt_duration as _fmt, measured_rates
-from mbpaac.study.spec import RunSpec, StudyError, expand, list_studies, load_study
+from mbpaac.study.spec import (RunSpec, StudyError, expand, list_studies, load_study,
+                               study_results)
 
 def cmd_list(args) -> int:
     for name in list_studies():
@@ -211,7 +212,7 @@ def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
     """Each run of the study at the scale: status, step, rate, owner, reuse source and the
     seconds of work left (0 for COMPLETED runs and those `study run` would reuse)."""
     from mbpaac.rundir import owner
-    from mbpaac.study.launch import run_dir_of
+    from mbpaac.study.spec import run_dir_of
     from mbpaac.study.reuse import source_of
     from mbpaac.study.status import run_progress, run_status
 
@@ -240,7 +241,7 @@ def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
 def _status_one(st, scale: str, results: Path, rates, source) -> list[RunRow]:
     """Print one study's table; returns its rows (`_rows`)."""
     rows = _rows(st, scale, results, rates)
-    print(f"{st.title}  scale={scale}  ({results / st.name / scale})")
+    print(f"{st.title}  scale={scale}  ({study_results(results, st.name, scale)})")
     counts = {}
     for w in rows:
         counts[w.status] = counts.get(w.status, 0) + 1
@@ -291,7 +292,7 @@ def cmd_tensorboard(args) -> int:
     import subprocess
 
     st = load_study(args.study)
-    logdir = Path(args.results) / st.name / args.scale
+    logdir = study_results(args.results, st.name, args.scale)
     print(f"TensorBoard on http://127.0.0.1:{args.port} for {logdir} (Ctrl-C to stop)")
     try:
         return subprocess.call([sys.executable, "-m", "tensorboard.main", "--logdir",
@@ -385,10 +386,10 @@ def _run_study(st, args, results: Path) -> int:
         runs = [r for r in runs if any(fnmatch.fnmatch(r.name, pat) for pat in args.only)]
         if not runs:
             return 0
-    print(f"results: {results.resolve() / st.name / args.scale}", file=sys.stderr)
+    print(f"results: {study_results(results.resolve(), st.name, args.scale)}", file=sys.stderr)
     n_runs, busy = len(runs), {}
     if not args.no_reuse:
-        from mbpaac.study.launch import run_dir_of
+        from mbpaac.study.spec import run_dir_of
         from mbpaac.study.reuse import reuse_completed, trained_elsewhere
 
         for spec, src in reuse_completed(runs, results):
@@ -420,7 +421,7 @@ def _run_study(st, args, results: Path) -> int:
     for n, s in {**failed, **skipped}.items():
         print(f"run {n}: {s}", file=sys.stderr)
     done = sum(s == "COMPLETED" for s in statuses.values())
-    print(f"{done}/{n_runs} runs COMPLETED under {results / st.name / args.scale}"
+    print(f"{done}/{n_runs} runs COMPLETED under {study_results(results, st.name, args.scale)}"
           + (f"; {len(skipped)} skipped (another process is training them: not done)"
              if skipped else ""))
     if not args.no_report:
@@ -445,7 +446,7 @@ def cmd_report(args) -> int:
     for name in list_studies():
         st = load_study(name)
         for scale in st.scales:
-            if (Path(args.results) / st.name / scale).is_dir():
+            if study_results(args.results, st.name, scale).is_dir():
                 out = build_report(st, scale, Path(args.results), Path(args.reports))
                 n += 1
                 print(f"report: {out}")

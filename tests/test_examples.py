@@ -1,6 +1,5 @@
 """The README's code examples are real files under examples/: imported, registered and trained
 here, and quoted by the README verbatim (so a recipe cannot go stale)."""
-import json
 import tomllib
 from pathlib import Path
 

@@ -15,7 +15,8 @@ import torch
 
 from mbpaac.experiment import run_training
 from mbpaac.rundir import RunLock, owner
-from mbpaac.study.launch import pending, run_dir_of
+from mbpaac.study.launch import pending
+from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
 from mbpaac.study.status import run_status
 import records  # tests/records.py: a run's metric series

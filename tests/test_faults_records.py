@@ -18,7 +18,8 @@ from mbpaac import config as C
 from mbpaac.cli import main
 from mbpaac.experiment import run_training
 from mbpaac.rundir import RunLock, owner
-from mbpaac.study.launch import KEYS, launch_local, run_dir_of
+from mbpaac.study.launch import KEYS, launch_local
+from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
 from mbpaac.study.status import run_status
 from mbpaac.tracking import RecordWriteError

@@ -170,3 +170,15 @@ def test_an_80M_step_record_fits_in_5_MB(tmp_path):
     path = metricstore.write_record(tmp_path, points)
     assert path.stat().st_size < 5e6, path.stat().st_size
     assert metricstore.read(tmp_path).num_rows == points.num_rows
+
+
+def test_a_reader_racing_a_merge_reads_the_merged_file(tmp_path, monkeypatch):
+    """A live run's checkpoint may merge (and delete) the windows a reader just listed."""
+    store = MetricStore(tmp_path)
+    _train(store, range(1, 4), [])
+    stale = metricstore.parts(tmp_path)
+    store.checkpoint(3 * LOG_EVERY)  # the windows are gone now, merged into one segment
+    listings = iter([stale])
+    real = metricstore.parts
+    monkeypatch.setattr(metricstore, "parts", lambda d: next(listings, None) or real(d))
+    assert metricstore.read(tmp_path).num_rows == 3 * (24 + 64)

@@ -10,7 +10,8 @@ import time
 
 import pytest
 
-from mbpaac.study.launch import launch_local, run_dir_of
+from mbpaac.study.launch import launch_local
+from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import expand, load_study
 
 

@@ -8,7 +8,8 @@ import textwrap
 
 import pytest
 
-from mbpaac.study.launch import launch_local, pending, run_dir_of
+from mbpaac.study.launch import launch_local, pending
+from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import StudyError, expand, list_studies, load_study
 from mbpaac.study.status import run_status
 import records  # tests/records.py: a run's metric series
@@ -253,7 +254,7 @@ def test_each_local_worker_sees_its_own_gpu(tmp_path):
 
 
 def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_regression_study):
-    from mbpaac.study.launch import run_dir_of
+    from mbpaac.study.spec import run_dir_of
 
     res = tmp_path / "results"
     runs = expand(load_study(str(tiny_regression_study)), "smoke")

@@ -388,7 +388,7 @@ def _quiet(w: pd.DataFrame, cores: int) -> str:
         own = w["own"].dropna()
         return "not logged" + (f" (own CPU, lowest window {own.min() / cores:.0f}%)" if len(own) else "")
     busy = others > QUIET_OTHERS * 100 * cores
-    # a run resumed under newer code logged others' load only in its later windows
+    # others' load can be missing from some of a run's windows: say in how many it is
     part = "" if len(others) == len(w) else f" (others logged in {len(others)} of {len(w)} windows)"
     if not busy.any():
         return "yes" + part

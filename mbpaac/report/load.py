@@ -11,7 +11,7 @@ import pyarrow as pa
 from mbpaac import metricstore
 from mbpaac.config import RUNTIME_KEYS
 from mbpaac.rundir import config_differences
-from mbpaac.study.spec import Study, expand
+from mbpaac.study.spec import Study, expand, run_dir_of
 from mbpaac.study.status import corrupt_metrics, run_status
 
 
@@ -77,7 +77,7 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
     version)."""
     rows, problems, tables = [], [], {}
     for spec in expand(study, scale):
-        run_dir = Path(results) / study.name / scale / spec.dirname
+        run_dir = run_dir_of(spec, results)
         status, problem = run_status(run_dir, metrics=False)  # (checked below, as read)
         row = {"run": spec.name, "key": spec.key, "dir": str(run_dir), "status": status,
                **{f"cfg.{k}": v for k, v in spec.config.items()},

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from mbpaac.rundir import RunDirError, RunLock, owner
 from mbpaac.runtime import Runtime
-from mbpaac.study.spec import RunSpec, experiments
+from mbpaac.study.spec import RunSpec, experiments, run_dir_of
 from mbpaac.study.status import run_progress, run_status
 
 RESULTS = Path("results")
@@ -71,10 +71,6 @@ def _worker_init(parent: int, slots=None) -> None:
         os._exit(0)                           # ... then the orphaned worker goes too
 
     threading.Thread(target=watch, daemon=True, name="parent-watch").start()
-
-
-def run_dir_of(spec: RunSpec, results: Path = RESULTS) -> Path:
-    return Path(results) / spec.study / spec.scale / spec.dirname
 
 
 KEYS = ".keys"  # results/.keys/<run key>/.lock: held by whichever process trains that config

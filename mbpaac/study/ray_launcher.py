@@ -18,7 +18,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mbpaac.study.launch import not_todo_status, pending, run_dir_of
+from mbpaac.study.launch import not_todo_status, pending
+from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import RunSpec
 
 SKIP = ("cout.txt", "checkpoint.prev.pt", ".lock")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from mbpaac import config as C
 from mbpaac.rundir import owner
-from mbpaac.study.spec import RunSpec
+from mbpaac.study.spec import RunSpec, run_dir_of
 from mbpaac.study.status import run_status
 
 LEFT_BEHIND = ("checkpoint.pt", "checkpoint.prev.pt", "cout.txt", "tb", "_sources", ".lock",
@@ -36,7 +36,7 @@ def same_config(run_dir: Path, spec: RunSpec) -> bool:
 
 
 def _others(spec: RunSpec, results: Path):
-    here = (Path(results) / spec.study / spec.scale / spec.dirname).resolve()
+    here = run_dir_of(spec, results).resolve()
     for cand in sorted(Path(results).glob(f"*/*/*-{spec.key}")):
         if cand.is_dir() and cand.resolve() != here and same_config(cand, spec):
             yield cand
@@ -65,7 +65,7 @@ def reuse_completed(runs: list[RunSpec], results: Path) -> list[tuple[RunSpec, P
     returns (spec, source) for each one filled."""
     filled = []
     for spec in runs:
-        target = Path(results) / spec.study / spec.scale / spec.dirname
+        target = run_dir_of(spec, results)
         if target.exists():
             continue
         src = source_of(spec, results)

@@ -92,6 +92,16 @@ class RunSpec:
         return f"{self.name}-{self.key}"
 
 
+def study_results(results: str | Path, study: str, scale: str) -> Path:
+    """Where a study's runs at a scale live: results/<study>/<scale>/."""
+    return Path(results) / study / scale
+
+
+def run_dir_of(spec: RunSpec, results: str | Path = "results") -> Path:
+    """A run's directory: results/<study>/<scale>/<name>-<key> (the one place it is built)."""
+    return study_results(results, spec.study, spec.scale) / spec.dirname
+
+
 @dataclass
 class Study:
     name: str
