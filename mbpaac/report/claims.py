@@ -9,8 +9,9 @@ Under RUNS_FOR_INTERVAL runs a side there is no interval, and the verdict itself
 few ("not testable at this scale (one run a side)"); a claim about single runs says so too
 ("supported (one run)").
 
-A study lists the claims its report checks in `[report] claims = [...]` (names of CLAIMS;
-mbpaac.study.spec.ATARI_CLAIMS holds the same names, for validation below the report layer).
+A study lists the claims its report checks in `[report] claims = [...]`: names from
+mbpaac.study.spec.ATARI_CLAIMS (the one list, which validates study files below the report
+layer), each the name of its function here (CLAIMS).
 
 Inputs (`Evidence`): `done` one row per COMPLETED run (variant, game, seed, name, cfg.*,
 res.*, dir); `pending` the same for the study's other runs (not COMPLETED yet: a verdict
@@ -28,6 +29,7 @@ import pandas as pd
 
 from mbpaac.config import RANDOM_SCORES
 from mbpaac.report import metrics as M
+from mbpaac.study.spec import ATARI_CLAIMS
 
 SUPPORTED, NOT_SUPPORTED, UNTESTABLE = "supported", "not supported", "not testable at this scale"
 VERDICTS = (SUPPORTED, NOT_SUPPORTED, UNTESTABLE)
@@ -331,11 +333,9 @@ def sharper_with_attention(ev: Evidence) -> list[dict]:
     return [row]
 
 
-CLAIMS = {"bonus_matches_paac": bonus_matches_paac, "du_best": du_best,
-          "du_best_final": du_best_final,
-          "beats_random": beats_random, "paddle_by_200k": paddle_by_200k, "cd_best": cd_best,
-          "ball_earlier_with_attention": ball_earlier_with_attention,
-          "sharper_with_attention": sharper_with_attention}
+# the claim of each name in the study layer's list (which validates study files): a name
+# without its function here fails at import
+CLAIMS = {name: globals()[name] for name in ATARI_CLAIMS}
 
 
 def check(names: list[str], ev: Evidence) -> pd.DataFrame:
