@@ -8,6 +8,7 @@ aggregate, DDM losses (Fig. 6.8), reconstructions (Figs. 6.1, 6.2), predictions
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -484,48 +485,34 @@ def _timing(points, done, variants, thesis, out) -> tuple[pd.DataFrame | None, s
     return t, "fig_timing.png"
 
 
-def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
-          points: Metrics) -> Path:
-    from mbpaac.study.spec import REPORT_SECTIONS
+def _runs_section(r: _Report) -> list[str]:
+    """The run listing and where each run trained (compute.csv)."""
+    done, points, out = r.done, r.points, r.out
+    text: list[str] = []
+    text += ["## Runs", "", md_table(r.listing), ""]
+    compute = _compute(points, done)
+    if compute is not None:
+        write_table(compute, out / "compute.csv")
+        text += ["Where each run trained and for how long, from its log windows (training "
+                 "and periodic evaluations; the final evaluation not included). CPU columns "
+                 "are the mean share of all the machine's cores used by the run itself and "
+                 "by every other process in the same windows; `quiet` = no window where "
+                 f"others used more than {QUIET_OTHERS:.0%} of the cores (runs from before "
+                 "that was logged: not logged). A run that was not quiet trained slower "
+                 "than it would alone; its learning is unaffected. `ddm_dtype`: the "
+                 "precision of the DDM's convolutions (`ddm_precision=auto` is bf16 where "
+                 "the CPU or GPU has it, fp32 elsewhere; latent projection, TPM and "
+                 "bonuses are fp32 either way).", "",
+                 md_table(compute), ""]
+    return text
 
-    cfg = study.data.get("report", {})
-    sections = set(cfg.get("sections", REPORT_SECTIONS["atari"]))  # what the study asks for
-    window = int(cfg.get("smoothing_episodes", 50))
-    thesis = study.data.get("thesis", {})
-    axes = [c[len("axis."):] for c in runs.columns if c.startswith("axis.")]
-    runs = runs.assign(game=runs["cfg.game"], seed=runs["cfg.seed"], name=runs["run"],
-                       variant=[_variant(r, axes) for _, r in runs.iterrows()])
-    if "res.eval_mean" not in runs:
-        runs["res.eval_mean"] = np.nan
-    done = runs[runs["status"] == "COMPLETED"]
-    games = list(dict.fromkeys(runs["game"]))
-    variants = list(dict.fromkeys(runs["variant"]))
-    steps = sorted(set(runs["cfg.total_steps"]))
-    text = [header(study, scale, runs, problems, ", ".join(f"{s:,}" for s in steps) + " agent steps")]
 
-    listing = runs.set_index("run")[["status", "game", "variant", "seed", "cfg.total_steps",
-                                     "res.eval_mean"] + (["res.mean_return_last_100"]
-                                                         if "res.mean_return_last_100" in runs else [])]
-    write_table(listing, out / "runs.csv")
-    if "runs" in sections:
-        text += ["## Runs", "", md_table(listing), ""]
-        compute = _compute(points, done)
-        if compute is not None:
-            write_table(compute, out / "compute.csv")
-            text += ["Where each run trained and for how long, from its log windows (training "
-                     "and periodic evaluations; the final evaluation not included). CPU columns "
-                     "are the mean share of all the machine's cores used by the run itself and "
-                     "by every other process in the same windows; `quiet` = no window where "
-                     f"others used more than {QUIET_OTHERS:.0%} of the cores (runs from before "
-                     "that was logged: not logged). A run that was not quiet trained slower "
-                     "than it would alone; its learning is unaffected. `ddm_dtype`: the "
-                     "precision of the DDM's convolutions (`ddm_precision=auto` is bf16 where "
-                     "the CPU or GPU has it, fp32 elsewhere; latent projection, TPM and "
-                     "bonuses are fp32 either way).", "",
-                     md_table(compute), ""]
-
-    fig = _learning_curves(points, done, games, variants, window, out, study.title) if (
-        "curves" in sections) else None
+def _curves_section(r: _Report) -> list[str]:
+    """Figs. 6.6 and 6.9: learning curves."""
+    study, done, games, variants = r.study, r.done, r.games, r.variants
+    points, window, out = r.points, r.window, r.out
+    text: list[str] = []
+    fig = _learning_curves(points, done, games, variants, window, out, study.title)
     if fig:
         text += ["## Learning curves (Figs. 6.6, 6.9)", "",
                  f"Moving average of the raw episode return over {window} episodes; mean over "
@@ -533,7 +520,15 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
                  "with 2 seeds (a bootstrap of two values is no interval; the legend says "
                  "which); dotted = the thesis's random score.", "",
                  f"![learning curves]({fig})", ""]
-    aucs = _auc_tables(points, done, games, variants, window, thesis) if "auc" in sections else None
+    return text
+
+
+def _auc_section(r: _Report) -> list[str]:
+    """Table 6.1 and Fig. 6.7: AUC ratios to PAAC, with PAAC's own seed noise."""
+    done, games, variants = r.done, r.games, r.variants
+    points, window, thesis, out = r.points, r.window, r.thesis, r.out
+    text: list[str] = []
+    aucs = r.aucs = _auc_tables(points, done, games, variants, window, thesis)
     if aucs:
         table, summary, per_run, seeds = aucs
         write_table(table, out / "auc_ratio_per_game.csv")
@@ -565,13 +560,23 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
         ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
         _save(fig, out / "fig_6_7_auc.png")
         text += ["![AUC bars](fig_6_7_auc.png)", ""]
-    scores = _scores(done, runs, games, variants, thesis)
-    write_table(scores, out / "table_6_2_scores.csv")
-    text += [] if "scores" not in sections else ["## Table 6.2: final scores", "",
-             "Mean raw return of each run's final evaluation (stochastic policy, no-op starts); "
-             "'best' is the best seed, as the thesis reports, beside the mean over seeds with a "
-             "95% t-interval.", "", md_table(scores), ""]
-    agg = _aggregates(done, games, variants) if "aggregate" in sections else None
+    return text
+
+
+def _scores_section(r: _Report) -> list[str]:
+    """Table 6.2: final scores (the table: table_6_2_scores.csv, always written)."""
+    scores = r.scores
+    return ["## Table 6.2: final scores", "",
+            "Mean raw return of each run's final evaluation (stochastic policy, no-op starts); "
+            "'best' is the best seed, as the thesis reports, beside the mean over seeds with a "
+            "95% t-interval.", "", md_table(scores), ""]
+
+
+def _aggregate_section(r: _Report) -> list[str]:
+    """Aggregates across games and runs (Agarwal et al. 2021)."""
+    done, games, variants, out = r.done, r.games, r.variants, r.out
+    text: list[str] = []
+    agg = _aggregates(done, games, variants)
     if agg is not None:
         table, poi, norm = agg
         write_table(table, out / "aggregate.csv")
@@ -595,10 +600,24 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
             text += ["Performance profiles: the fraction of runs whose normalised score "
                      "exceeds tau, band = 95% stratified bootstrap interval.", "",
                      f"![performance profiles]({fig})", ""]
-    fig = _ddm_losses(points, done, out) if "ddm" in sections else None
+    return text
+
+
+def _ddm_section(r: _Report) -> list[str]:
+    """Fig. 6.8: the DDM's training losses."""
+    done, points, out = r.done, r.points, r.out
+    text: list[str] = []
+    fig = _ddm_losses(points, done, out)
     if fig:
         text += ["## DDM training losses (Fig. 6.8)", "", f"![DDM losses]({fig})", ""]
-    rec, pred = _samples(done, out) if "reconstructions" in sections else (None, None)
+    return text
+
+
+def _reconstructions_section(r: _Report) -> list[str]:
+    """Figs. 6.1-6.5: reconstructions, Breakout's objects, predictions."""
+    done, out = r.done, r.out
+    text: list[str] = []
+    rec, pred = _samples(done, out)
     if rec:
         text += ["## Reconstructions (Figs. 6.1, 6.2)", "", f"![reconstructions]({rec})", ""]
         objects = _breakout_objects(done)
@@ -610,7 +629,14 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
                      "sharp as the frame, 0 = invisible, — = no object in view.", "",
                      md_table(objects.reset_index("run")), ""]
         text += ["## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
-    timing, fig = _timing(points, done, variants, thesis, out) if "timing" in sections else (None, None)
+    return text
+
+
+def _timing_section(r: _Report) -> list[str]:
+    """Figs. 6.10, 6.11: steps/s, slowdowns, phases, and whether the machine was quiet."""
+    done, variants, points, thesis, out = r.done, r.variants, r.points, r.thesis, r.out
+    text: list[str] = []
+    timing, fig = _timing(points, done, variants, thesis, out)
     if timing is not None:
         write_table(timing, out / "timing.csv")
         text += ["## Timing (Figs. 6.10, 6.11)", ""]
@@ -649,11 +675,70 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
                  + " are taken over the log windows after start-up and after the DDM's warm-up.",
                  "",
                  md_table(timing), "", f"![timing]({fig})", ""]
+    return text
+
+
+# the sections in the order a report shows them (the study's [report] sections pick them)
+SECTIONS = [("runs", _runs_section), ("curves", _curves_section), ("auc", _auc_section),
+            ("scores", _scores_section), ("aggregate", _aggregate_section),
+            ("ddm", _ddm_section), ("reconstructions", _reconstructions_section),
+            ("timing", _timing_section)]
+
+
+@dataclass
+class _Report:
+    """What every section of an Atari report reads: the runs (all, and the COMPLETED ones),
+    their games and variants, the metric points, the study's [report] and [thesis] tables."""
+    study: object
+    scale: str
+    runs: pd.DataFrame
+    done: pd.DataFrame
+    games: list[str]
+    variants: list[str]
+    points: Metrics
+    window: int                  # smoothing of the learning curves [episodes]
+    thesis: dict
+    out: Path
+    listing: pd.DataFrame        # runs.csv
+    scores: pd.DataFrame         # table_6_2_scores.csv
+    aucs: tuple | None = None    # the AUC section's tables, for the claims
+
+
+def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
+          points: Metrics) -> Path:
+    """The report: the header, then each section the study's [report] asks for, in order;
+    the run listing and the final-score table are written as CSV either way."""
+    from mbpaac.study.spec import REPORT_SECTIONS
+
+    cfg = study.data.get("report", {})
+    sections = set(cfg.get("sections", REPORT_SECTIONS["atari"]))  # what the study asks for
+    axes = [c[len("axis."):] for c in runs.columns if c.startswith("axis.")]
+    runs = runs.assign(game=runs["cfg.game"], seed=runs["cfg.seed"], name=runs["run"],
+                       variant=[_variant(r, axes) for _, r in runs.iterrows()])
+    if "res.eval_mean" not in runs:
+        runs["res.eval_mean"] = np.nan
+    done = runs[runs["status"] == "COMPLETED"]
+    games = list(dict.fromkeys(runs["game"]))
+    variants = list(dict.fromkeys(runs["variant"]))
+    thesis = study.data.get("thesis", {})
+    steps = sorted(set(runs["cfg.total_steps"]))
+    listing = runs.set_index("run")[["status", "game", "variant", "seed", "cfg.total_steps",
+                                     "res.eval_mean"] + (["res.mean_return_last_100"]
+                                                         if "res.mean_return_last_100" in runs else [])]
+    write_table(listing, out / "runs.csv")
+    scores = _scores(done, runs, games, variants, thesis)
+    write_table(scores, out / "table_6_2_scores.csv")
+    r = _Report(study, scale, runs, done, games, variants, points,
+                int(cfg.get("smoothing_episodes", 50)), thesis, out, listing, scores)
+    text = [header(study, scale, runs, problems, ", ".join(f"{s:,}" for s in steps) + " agent steps")]
+    for name, section in SECTIONS:
+        if name in sections:
+            text += section(r)
     if "agent" in sections:
         text += _agent_section(study, scale, runs, out)
     if "claims" in sections:
         text += _claims_section(cfg.get("claims", []), done, runs[runs["status"] != "COMPLETED"],
-                                aucs, out)
+                                r.aucs, out)
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"
 
