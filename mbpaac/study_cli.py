@@ -221,9 +221,9 @@ def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
         d = run_dir_of(r, results)
         status, problem = run_status(d)
         total = r.config.get("total_steps", r.config.get("steps", 0))
-        step, sps = run_progress(d) if status != "MISSING" else (0, None)
-        if status == "COMPLETED":
-            step = total
+        # a COMPLETED run is at its end; others' progress from their metrics so far
+        step, sps = ((total, None) if status == "COMPLETED" else
+                     run_progress(d) if status != "MISSING" else (0, None))
         pid = owner(d) if d.exists() else None
         if status == "RUNNING" and pid is None:
             status = "STOPPED"  # RUNNING on disk, but no live process owns it (killed)
