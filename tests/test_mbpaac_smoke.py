@@ -97,7 +97,7 @@ def test_the_baselines_study_runs_every_bonus_at_smoke_scale_and_reports(tmp_pat
         assert all(np.isfinite(m[f"{name}/loss"]["values"]))
         assert max(m[f"{name}/bonus_mean"]["values"]) > 0     # a bonus that says something
     out = build_report(s.study, "smoke", s.results, tmp_path / "reports")
-    text = (out / "README.md").read_text() if out.is_dir() else out.read_text()
+    text = out.read_text()  # build_report returns the README it wrote
     for label in ("PAAC", "DU", "ICM", "RND", "Disagreement"):
         assert label in text
 
