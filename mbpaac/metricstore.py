@@ -123,27 +123,42 @@ def _read(part: Part, dictionary: bool = False) -> pa.Table:
     return table.combine_chunks() if dictionary else table
 
 
+def _load(run_dir: str | os.PathLike, dictionary: bool = False
+          ) -> list[tuple[Part, pa.Table | MetricsDamaged]]:
+    """Each live file and its points (or why they cannot be read), in the order written. A
+    live run's merge may delete a file between the listing and its read: then list again."""
+    for _ in range(10):
+        loaded = []
+        try:
+            for part in parts(run_dir):
+                try:
+                    loaded.append((part, _read(part, dictionary)))
+                except MetricsDamaged as e:
+                    loaded.append((part, e))
+            return loaded
+        except _Vanished:
+            continue
+    raise MetricsDamaged(f"{Path(run_dir) / FOLDER}: files keep vanishing while read")
+
+
 def read(run_dir: str | os.PathLike, keys: list[str] | None = None,
          dictionary: bool = False) -> pa.Table:
     """All points of a run (or of `keys` only) as one table, files in the order written;
     an empty table when there are none. `dictionary`: keys dictionary-coded, one chunk (for
     a reader of many long records). Raises MetricsDamaged."""
-    for _ in range(10):  # a live run's merge may replace a file between listing and reading
-        found = parts(run_dir)
-        try:
-            if dictionary and len(found) == 1:  # a finished run: its record file as stored
-                table = _read(found[0], dictionary=True)
-            else:
-                tables = [_read(p) for p in found]
-                table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
-                if dictionary:
-                    table = table.set_column(0, "key", pc.dictionary_encode(table["key"]))
-                    table = table.combine_chunks()
-            break
-        except _Vanished:
-            continue
+    loaded = _load(run_dir, dictionary and len(parts(run_dir)) == 1)
+    for _, t in loaded:
+        if isinstance(t, MetricsDamaged):
+            raise t
+    tables = [t for _, t in loaded]
+    if len(tables) == 1:  # a finished run: its record file as stored
+        table = tables[0]
     else:
-        raise MetricsDamaged(f"{Path(run_dir) / FOLDER}: files keep vanishing while read")
+        table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
+    if dictionary and not pa.types.is_dictionary(table.schema.field("key").type):
+        table = table.set_column(0, "key", pc.dictionary_encode(table["key"]))
+    if dictionary:
+        table = table.combine_chunks()
     if keys is not None:
         table = table.filter(pc.is_in(table["key"], pa.array(keys, pa.string())))
     return table
@@ -167,13 +182,8 @@ def table_problem(table: pa.Table, where: object = "metrics") -> str | None:
 def problem(run_dir: str | os.PathLike) -> str | None:
     """What is wrong with a run's metrics record (a file unreadable or of other columns, or
     table_problem of its points), or None."""
-    for p in parts(run_dir):
-        try:
-            why = table_problem(_read(p), p.path)
-        except _Vanished:  # merged into a newer file meanwhile (which is read instead)
-            return problem(run_dir)
-        except MetricsDamaged as e:
-            why = str(e)
+    for part, t in _load(run_dir):
+        why = str(t) if isinstance(t, MetricsDamaged) else table_problem(t, part.path)
         if why:
             return why
     return None
