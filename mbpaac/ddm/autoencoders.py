@@ -13,6 +13,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from mbpaac.ddm.attention import reconstruction_loss
+from mbpaac.ddm.fast import ConvTranspose2d
 
 
 def fp32(layer, h: torch.Tensor) -> torch.Tensor:
@@ -90,9 +91,9 @@ class CD(AutoEncoder):
         self.fc = nn.Sequential(nn.Linear(6400, latent), nn.ReLU())
         self.dec_fc = nn.Sequential(nn.Linear(latent, 6400), nn.ReLU())
         self.deconv = nn.Sequential(
-            nn.ConvTranspose2d(64, 64, 6, stride=2, padding=2), nn.ReLU(),  # 10 -> 20
-            nn.ConvTranspose2d(64, 64, 6, stride=2, padding=2), nn.ReLU(),  # 20 -> 40
-            nn.ConvTranspose2d(64, 1, 6, stride=2))                         # 40 -> 84 (valid)
+            ConvTranspose2d(64, 64, 6, stride=2, padding=2), nn.ReLU(),  # 10 -> 20
+            ConvTranspose2d(64, 64, 6, stride=2, padding=2), nn.ReLU(),  # 20 -> 40
+            ConvTranspose2d(64, 1, 6, stride=2))                         # 40 -> 84 (valid)
 
     def encode(self, x):
         return fp32(self.fc, self.conv(x))

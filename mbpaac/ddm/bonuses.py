@@ -25,7 +25,10 @@ def uncertainty_bonus(mc_dz: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
 
     h = 1 is DU, h > 1 is BDU: the std over the T passes, averaged over |z| and the heads."""
     # eq. 4.4 / 4.5: R+ = 1/(h|z|) sum_k sum_i sigma(z_{t-1}, z_t, a_t)_{i,k}
-    std = mc_dz.float().std(dim=0, correction=0)  # (h, B, |z|)
+    mc_dz = mc_dz.float()
+    # std over the passes in two passes (mean, then mean squared deviation): torch.std's
+    # one-pass Welford is 10x slower on a CPU; the two agree to float rounding
+    std = (mc_dz - mc_dz.mean(0)).pow_(2).mean(0).sqrt_()  # (h, B, |z|)
     return scale * std.mean(dim=(0, 2))
 
 

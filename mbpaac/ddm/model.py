@@ -22,6 +22,7 @@ from mbpaac.curiosity.base import IntrinsicModel
 from mbpaac.curiosity.base import check_finite as _finite
 from mbpaac.config import mix_parts
 from mbpaac.ddm import bonuses as B
+from mbpaac.ddm import fast
 from mbpaac.registry import AUTOENCODERS
 from mbpaac.ddm.autoencoders import keras_init_
 from mbpaac.ddm.replay import FrameReplay
@@ -84,13 +85,11 @@ class CuriosityModel(IntrinsicModel):
         self.ae = AUTOENCODERS[cfg["ae_arch"]](cfg["latent_dim"])
         if cfg["ddm_init"] == "keras":
             keras_init_(self.ae)
-        self.ae = self.ae.to(device)
+        self.ae = fast.to_device(self.ae, device)
         self.tpm = TPM(cfg["latent_dim"], n_actions, cfg["tpm_width"], cfg["tpm_dropout"],
                        cfg["heads"], cfg["tpm_head_tanh"]).to(device)
-        if device.type == "cpu":
-            self.ae = self.ae.to(memory_format=torch.channels_last)
-        self.opt_ae = torch.optim.Adam(self.ae.parameters(), lr=cfg["ddm_lr"])
-        self.opt_tpm = torch.optim.Adam(self.tpm.parameters(), lr=cfg["ddm_lr"])
+        self.opt_ae = fast.adam(self.ae.parameters(), cfg["ddm_lr"])
+        self.opt_tpm = fast.adam(self.tpm.parameters(), cfg["ddm_lr"])
         self.replay = FrameReplay(cfg["replay_capacity"], cfg["n_envs"], device)
         self.dtype = resolve_precision(cfg["ddm_precision"], device)
         # self.gen (the base's): replay sampling and head choice, on the replay's device
