@@ -6,8 +6,9 @@ does a killed run resume, and how fast is it.
 
 PAAC, AL, DL, DU and BDU(10) each train on Breakout; one DU run is SIGKILLed right after its
 first checkpoint and resumed (its metric steps must match an unbroken run's); then the DDM's
-achieved GFLOP/s against a bf16 matmul measured in this process. Prints one table and writes
-it as JSON (`--out`, default results/device_check/<device>.json; `study show` reads it).
+achieved GFLOP/s against the best matmul measured in this process and the chip's nominal
+peak. Prints one table and writes it as JSON (`--out`, default
+results/device_check/<device>.json; `study show` reads it).
 """
 from __future__ import annotations
 
@@ -96,16 +97,48 @@ def kill_and_resume(cfg: dict, workdir: Path) -> dict:
             "ok": killed_ok and run.status == "COMPLETED" and same}
 
 
+def matmul_reference(dtype, device) -> dict:
+    """The best matmul this process does in `dtype`: square sizes 1024-4096 (8192 on a GPU),
+    through torch.mm (MKL for fp32 on a CPU, oneDNN for bf16) and, on a CPU, oneDNN's own
+    matmul (`mkldnn_linear`), which on an AMD CPU may beat MKL's path for non-Intel chips.
+    Returns the best GFLOP/s, what gave it, and every rate measured."""
+    import torch
+
+    def rate(fn, n, rounds=5):
+        for _ in range(2):
+            fn()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        for _ in range(rounds):
+            fn()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        return 2 * n**3 * rounds / (time.perf_counter() - t0) / 1e9
+
+    rates = {}
+    for n in ((8192,) if device.type == "cuda" else (1024, 2048, 4096)):
+        a = torch.randn(n, n, dtype=dtype, device=device)
+        rates[f"torch.mm {n}^2"] = rate(lambda: a @ a, n)
+        if device.type == "cpu" and torch.backends.mkldnn.is_available():
+            am = a.to_mkldnn()
+            rates[f"oneDNN {n}^2"] = rate(lambda: torch._C._nn.mkldnn_linear(am, am, None), n)
+    best = max(rates, key=rates.get)
+    return {"gflops": rates[best], "best": best, "rates": rates}
+
+
 def ddm_flops(device_name: str, reduced: bool = False) -> dict:
-    """Achieved GFLOP/s of the DDM's bonus forward and training round against a matmul in the
-    DDM's own dtype (bf16 where the device has it, as ddm_precision=auto picks; fp32 on a CPU
-    without bf16, where bf16 would only be emulated), measured in this process."""
+    """Achieved GFLOP/s of the DDM's bonus forward and training round, against the best matmul
+    this process does in the DDM's own dtype (bf16 where the device has it, as
+    ddm_precision=auto picks; fp32 on a CPU without bf16, where bf16 would only be emulated)
+    and, on a CPU, the chip's nominal peak in that dtype (`machine.fma_peak`)."""
     import numpy as np
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
     from mbpaac import config as C
     from mbpaac.ddm.model import CuriosityModel
+    from mbpaac.machine import fma_peak
     from mbpaac.train import Rollout
 
     device = torch.device(device_name)
@@ -128,9 +161,9 @@ def ddm_flops(device_name: str, reduced: bool = False) -> dict:
     small = dict(n_envs=8, mc_passes=4, ddm_batch_size=8) if reduced else {}
     cfg = C.resolve({"bonus": "du", "device": device_name, "ddm_batches": 5, **small})
     model = CuriosityModel(cfg, 4, device, np.random.default_rng(0))
-    n = 8192 if device.type == "cuda" else (512 if reduced else 2048)
-    a = torch.randn(n, n, dtype=model.dtype, device=device)
-    mm_flops, mm_t = flops_and_time(lambda: a @ a, rounds=10)
+    dtype = str(model.dtype).replace("torch.", "").replace("bfloat16", "bf16").replace(
+        "float32", "fp32")
+    mm = matmul_reference(model.dtype, device)
     roll = Rollout(cfg["t_max"], cfg["n_envs"], device)
     roll.obs.random_(0, 255)
     model.begin(roll.obs[0])
@@ -138,12 +171,15 @@ def ddm_flops(device_name: str, reduced: bool = False) -> dict:
         model.observe(roll, 0, lambda *x: None)
     fwd_flops, fwd_t = flops_and_time(lambda: model.intrinsic_reward(roll, 0, None))
     train_flops, train_t = flops_and_time(lambda: model.train_round(0, lambda *x: None), 2)
-    peak = mm_flops / mm_t / 1e9
-    return {"matmul_gflops": peak, "matmul_dtype": str(model.dtype).replace("torch.", ""),
-            "bonus_forward_gflops": fwd_flops / fwd_t / 1e9,
-            "ddm_train_gflops": train_flops / train_t / 1e9,
-            "forward_frac_of_peak": fwd_flops / fwd_t / 1e9 / peak,
-            "train_frac_of_peak": train_flops / train_t / 1e9 / peak}
+    nominal = fma_peak(dtype) if device.type == "cpu" else None
+    fwd, train = fwd_flops / fwd_t / 1e9, train_flops / train_t / 1e9
+    return {"matmul_gflops": mm["gflops"], "matmul_best": mm["best"], "matmul_rates": mm["rates"],
+            "matmul_dtype": dtype, "nominal_peak": nominal,
+            "bonus_forward_gflops": fwd, "ddm_train_gflops": train,
+            "bonus_forward_ms_per_rollout": fwd_t * 1e3,
+            "ddm_train_ms_per_minibatch": train_t / cfg["ddm_batches"] * 1e3,
+            "forward_frac_of_peak": fwd / mm["gflops"], "train_frac_of_peak": train / mm["gflops"],
+            "train_frac_of_nominal": train / nominal["gflops"] if nominal else None}
 
 
 def table(report: dict) -> str:
@@ -157,9 +193,13 @@ def table(report: dict) -> str:
                      f"{str(r['ddm_dtype'] or '-'):>9s} {mem:>8s}")
     f = report["flops"]
     lines.append(f"DDM: bonus forward {f['bonus_forward_gflops']:.0f} GFLOP/s "
-                 f"({f['forward_frac_of_peak']:.0%} of a {f['matmul_dtype']} matmul's "
-                 f"{f['matmul_gflops']:.0f}), "
+                 f"({f['forward_frac_of_peak']:.0%} of the best {f['matmul_dtype']} matmul, "
+                 f"{f['matmul_gflops']:.0f} GFLOP/s by {f['matmul_best']}), "
                  f"training {f['ddm_train_gflops']:.0f} GFLOP/s ({f['train_frac_of_peak']:.0%})")
+    if f["nominal_peak"]:
+        lines.append(f"nominal {f['matmul_dtype']} peak: {f['nominal_peak']['derivation']}; "
+                     f"the DDM's training at {f['train_frac_of_nominal']:.0%} of it, the best "
+                     f"matmul at {f['matmul_gflops'] / f['nominal_peak']['gflops']:.0%}")
     k = report["kill_resume"]
     lines.append(f"DU SIGKILL after checkpoint + resume: {'ok' if k['ok'] else 'FAILED'} {k}")
     return "\n".join(lines)

@@ -5,8 +5,8 @@
 E: AtariVectorEnv alone, random actions. L: the learner alone (t_max forwards of n_envs
 observations + one update of t_max*n_envs, synthetic data). P: end-to-end PAAC. On one machine
 env and learner share the cores, so 1/(1/E + 1/L) is P's ceiling. MB-PAAC: P with each bonus.
-DDM: achieved FLOP/s of the DDM's forward and training work against a bf16 matmul measured in
-the same process. Rates land in each benchmark's extra_info (and the printed table's names).
+DDM: achieved FLOP/s of the DDM's forward and training work against the best matmul in its
+dtype measured in the same process, and the chip's nominal peak. Rates land in each benchmark's extra_info (and the printed table's names).
 """
 import json
 import os
@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import torch
 from scipy import stats
-from torch.utils.flop_counter import FlopCounterMode
 
 from mbpaac import config as C
 from mbpaac import metricstore
@@ -106,48 +105,14 @@ def test_mbpaac_per_bonus(benchmark, tmp_path, bonus):
     print(f"\n{bonus}: {sps:.0f} steps/s, {RATES.get('P', float('nan')) / sps:.2f}x slower than PAAC")
 
 
-def _flops_and_time(fn, rounds=5):
-    with FlopCounterMode(display=False) as fc:
-        fn()
-    flops = fc.get_total_flops()
-    import time
-    fn()
-    t0 = time.perf_counter()
-    for _ in range(rounds):
-        fn()
-    return flops, (time.perf_counter() - t0) / rounds
-
-
-def test_ddm_achieved_flops_vs_bf16_matmul(benchmark):
-    from mbpaac.ddm.model import CuriosityModel
-    from mbpaac.train import Rollout
+def test_ddm_achieved_flops_vs_best_matmul(benchmark):
+    """The DDM's GFLOP/s against the best same-dtype matmul and the nominal peak
+    (`mbpaac.bench.device_check.ddm_flops`, which the device check prints)."""
+    from mbpaac.bench.device_check import ddm_flops
 
     torch.set_num_threads(os.cpu_count())
-    a = torch.randn(2048, 2048, dtype=torch.bfloat16)
-    mm_flops, mm_t = _flops_and_time(lambda: a @ a, rounds=10)
-    peak = mm_flops / mm_t
-    cfg = _cfg(bonus="du")
-    model = CuriosityModel(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
-    roll = Rollout(T, N, torch.device("cpu"))
-    roll.obs.random_(0, 255)
-    model.begin(roll.obs[0])
-    for _ in range(8):
-        model.observe(roll, 0, lambda *x: None)
-    fwd_flops, fwd_t = _flops_and_time(lambda: model.intrinsic_reward(roll, 0, None))
-    obs96 = roll.obs[1:4].reshape(-1, 4, 84, 84)  # 96 frames: the TPM's re-encode per minibatch
-    enc_flops, enc_t = _flops_and_time(lambda: model._encode(obs96[:, -1]), rounds=10)
-    cfg_round = {**cfg, "ddm_batches": 5}
-    model.cfg = cfg_round
-    train_flops, train_t = _flops_and_time(lambda: model.train_round(0, lambda *x: None), rounds=2)
-    model.cfg = cfg
-    res = {"bf16_matmul_gflops": peak / 1e9,
-           "bonus_forward_gflops": fwd_flops / fwd_t / 1e9,
-           "ddm_train_gflops": train_flops / train_t / 1e9,
-           "encode_96_gflops": enc_flops / enc_t / 1e9,
-           "bonus_forward_ms_per_rollout": fwd_t * 1e3,
-           "ddm_train_ms_per_minibatch": train_t / 5 * 1e3}
-    res["forward_frac_of_peak"] = res["bonus_forward_gflops"] / res["bf16_matmul_gflops"]
-    res["train_frac_of_peak"] = res["ddm_train_gflops"] / res["bf16_matmul_gflops"]
-    benchmark.extra_info.update(res)
-    benchmark.pedantic(lambda: model.intrinsic_reward(roll, 0, None), rounds=3)
-    print("\n" + json.dumps({k: round(v, 3) for k, v in res.items()}))
+    res = benchmark.pedantic(lambda: ddm_flops("cpu"), rounds=1)
+    benchmark.extra_info.update({k: v for k, v in res.items() if not isinstance(v, dict)})
+    benchmark.extra_info["matmul_rates"] = res["matmul_rates"]
+    print("\n" + json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
+                             for k, v in res.items()}))
