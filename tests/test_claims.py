@@ -20,6 +20,14 @@ def _verdicts(df):
     return dict(zip(df["claim"], df["verdict"]))
 
 
+def _done(auc, bonus=None):
+    """A done table with one run per AUC row's variant, its cfg.bonus from `bonus` (label
+    -> bonus; by default the label in lower case): the claims find DU and PAAC by config."""
+    bonus = bonus or {}
+    v = sorted(set(auc["variant"]))
+    return pd.DataFrame({"variant": v, "cfg.bonus": [bonus.get(x, x.lower()) for x in v]})
+
+
 def test_difference_with_ci_by_hand():
     # one task, three runs a side: the gap of the means, inside the resamples' range
     d, lo, hi, n = M.difference_with_ci({"g": np.array([1.0, 2.0, 3.0])})
@@ -42,7 +50,7 @@ def test_bonus_ratios_decide_matches_paac_and_du_best_by_intervals_over_seeds():
     auc = _auc([("Breakout", "DU", s, r) for s, r in enumerate([1.3, 1.2, 1.25])]
                + [("Breakout", "DL", s, r) for s, r in enumerate([0.8, 0.7, 0.75])]
                + [("Breakout", "AL", s, r) for s, r in enumerate([0.9, 1.1, 1.0])])
-    v = _verdicts(C.check(["bonus_matches_paac", "du_best"], C.Evidence(pd.DataFrame(), auc)))
+    v = _verdicts(C.check(["bonus_matches_paac", "du_best"], C.Evidence(_done(auc), auc)))
     matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
     assert v[matches.format("DU")] == C.SUPPORTED                   # interval above 1
     assert v[matches.format("DL")] == C.NOT_SUPPORTED               # interval below 1
@@ -50,20 +58,33 @@ def test_bonus_ratios_decide_matches_paac_and_du_best_by_intervals_over_seeds():
     assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.SUPPORTED
     pending = pd.DataFrame({"name": ["Breakout-DL-s3"], "variant": ["DL"]})
     rows = C.check(["bonus_matches_paac", "du_best"],
-                   C.Evidence(pd.DataFrame(), auc, pending=pending)).set_index("claim")
+                   C.Evidence(_done(auc), auc, pending=pending)).set_index("claim")
     assert "provisional: Breakout-DL-s3" in rows.loc[matches.format("DL"), "evidence"]
     assert "provisional" not in rows.loc[matches.format("DU"), "evidence"]  # DL's run: not DU's
     assert "[95% CI" in rows.loc[matches.format("AL"), "evidence"]
     auc.loc[0, "auc_ratio_random_shifted"] = np.nan                  # PAAC at random level
-    v = _verdicts(C.check(["du_best"], C.Evidence(pd.DataFrame(), auc)))
+    v = _verdicts(C.check(["du_best"], C.Evidence(_done(auc), auc)))
     assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.UNTESTABLE
+
+
+def test_claims_find_du_by_its_config_not_its_label():
+    auc = _auc([("Breakout", "MC dropout", s, r) for s, r in enumerate([1.3, 1.2, 1.25])]
+               + [("Breakout", "DL", s, r) for s, r in enumerate([0.8, 0.7, 0.75])])
+    best = "6.4: DU has the best AUC ratio of the bonuses"
+    renamed = C.Evidence(_done(auc, {"MC dropout": "du"}), auc)
+    row = C.check(["du_best"], renamed).set_index("claim").loc[best]
+    assert row["verdict"] == C.SUPPORTED and "MC dropout - DL = +0.500" in row["evidence"]
+    # no run with bonus = "du" (or two variants of it): no DU to compare, whatever the labels
+    for bonus in ({"MC dropout": "al"}, {"MC dropout": "du", "DL": "du"}):
+        row = C.check(["du_best"], C.Evidence(_done(auc, bonus), auc)).iloc[0]
+        assert row["verdict"] == C.UNTESTABLE and "needs DU" in row["evidence"]
 
 
 def test_auc_claims_on_one_or_two_runs_a_side_say_so_in_the_verdict():
     auc = _auc([("Breakout", "DU", 0, 0.87), ("Breakout", "DU", 1, 0.9),
                 ("Breakout", "AL", 0, 0.5), ("Breakout", "DL", 0, 1.5)])
     rows = C.check(["bonus_matches_paac", "du_best"],
-                   C.Evidence(pd.DataFrame(), auc, auc_noise=0.10)).set_index("claim")
+                   C.Evidence(_done(auc), auc, auc_noise=0.10)).set_index("claim")
     matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
     # far from 1 either way, and still no verdict from one run: never plain "supported"
     assert rows.loc[matches.format("AL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
@@ -98,7 +119,8 @@ def _finals(means: dict[str, list[float]]):
     """variant -> each run's mean evaluation: a done table and two episodes per run."""
     names = [(f"{v}{i}", v) for v, m in means.items() for i in range(len(m))]
     done = pd.DataFrame({"name": [n for n, _ in names], "variant": [v for _, v in names],
-                         "game": ["Breakout"] * len(names)})
+                         "game": ["Breakout"] * len(names),
+                         "cfg.bonus": [{"PAAC": "none"}.get(v, v.lower()) for _, v in names]})
     returns = {f"{v}{i}": [x - 1, x + 1] for v, m in means.items() for i, x in enumerate(m)}
     return C.Evidence(done, eval_returns=returns)
 
@@ -205,3 +227,18 @@ def test_an_unknown_claim_in_a_study_file_names_the_key(tmp_path):
                  '[report]\nsections = ["claims"]\nclaims = ["paddle_by_100k"]\n')
     with pytest.raises(StudyError, match="report.claims.*unknown claim 'paddle_by_100k'"):
         load_study(str(p))
+
+
+def test_of_two_du_variants_the_one_otherwise_like_the_baseline_is_du():
+    from mbpaac.report.common import variant_with
+
+    runs = pd.DataFrame({"variant": ["PAAC", "DU", "DU-beta_code", "PAAC", "DU"],
+                         "cfg.bonus": ["none", "du", "du", "none", "du"],
+                         "cfg.game": ["Pong", "Pong", "Pong", "Breakout", "Breakout"],
+                         "cfg.seed": [0, 0, 0, 1, 1],
+                         "cfg.beta_schedule": ["text", "text", "code", "text", "text"],
+                         "cfg.lr_annealing_steps": [8e7, 8e7, 8e7, 1e6, 1e6]})
+    assert variant_with(runs, "du") == "DU" and variant_with(runs, "none") == "PAAC"
+    assert variant_with(runs, "bdu") is None
+    tie = runs.assign(**{"cfg.beta_schedule": "text"})    # two DU variants alike: ambiguous
+    assert variant_with(tie, "du") is None

@@ -21,10 +21,9 @@ import pandas as pd  # noqa: E402
 from mbpaac import rates  # noqa: E402
 from mbpaac.config import PHASES, RANDOM_SCORES, is_ddm_bonus  # noqa: E402
 from mbpaac.report import metrics as M  # noqa: E402
-from mbpaac.report.common import header, machine, md_table, write_table  # noqa: E402
+from mbpaac.report.common import header, machine, md_table, variant_with, write_table  # noqa: E402
 from mbpaac.report.load import Metrics  # noqa: E402
 
-BASELINE = "PAAC"
 
 
 def _save(fig, path: Path) -> None:
@@ -95,9 +94,9 @@ def _paac_above_random(points, run_dir: str, game: str) -> bool:
 def _paac_seed_ratios(points, done, games, window) -> pd.DataFrame:
     """The AUC ratio's yardstick of seed noise: each further PAAC seed's random-shifted AUC
     over the first seed's, per game (one row per pair; empty with one PAAC seed a game)."""
-    rows = []
+    rows, paac = [], variant_with(done, "none")
     for game in games:
-        base = done[(done["game"] == game) & (done["variant"] == BASELINE)].sort_values("seed")
+        base = done[(done["game"] == game) & (done["variant"] == paac)].sort_values("seed")
         if len(base) < 2 or not _paac_above_random(points, base["dir"].iloc[0], game):
             continue
         b = _curve(points, base["dir"].iloc[0], window)
@@ -114,14 +113,15 @@ def _auc_tables(points, done, games, variants, window, thesis) -> tuple[pd.DataF
     """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed); a game
     whose PAAC runs are not clearly above random gets no ratio (UNDEFINED). Returns the shown
     table, the summary, the per-run ratios and the PAAC seed-vs-seed ratios."""
-    if BASELINE not in variants:
+    paac = variant_with(done, "none")
+    if paac not in variants:
         return None
     rows = []
     for game in games:
-        base = done[(done["game"] == game) & (done["variant"] == BASELINE)].set_index("seed")
+        base = done[(done["game"] == game) & (done["variant"] == paac)].set_index("seed")
         guard = {seed: _paac_above_random(points, d, game) for seed, d in base["dir"].items()}
         for v in variants:
-            if v == BASELINE:
+            if v == paac:
                 continue
             for _, r in done[(done["game"] == game) & (done["variant"] == v)].iterrows():
                 if r["seed"] not in base.index:
@@ -135,7 +135,7 @@ def _auc_tables(points, done, games, variants, window, thesis) -> tuple[pd.DataF
                              "auc_ratio": M.normalised_auc(*c, *b) if ok else np.nan,
                              "auc_ratio_random_shifted": M.normalised_auc(
                                  *c, *b, shift=RANDOM_SCORES.get(game, 0.0)) if ok else np.nan})
-    cols = [v for v in variants if v != BASELINE]
+    cols = [v for v in variants if v != paac]
     if not rows:
         return None
     per = pd.DataFrame(rows)
@@ -199,7 +199,8 @@ def _normalised(done, games, v) -> dict[str, np.ndarray]:
     """game -> (runs,) PAAC-normalised final scores (score - random) / (PAAC - random)."""
     out = {}
     for g, x in _final_scores(done, games, v).items():
-        paac = done[(done["game"] == g) & (done["variant"] == BASELINE)]["res.eval_mean"].mean()
+        paac = done[(done["game"] == g) & (done["variant"] == variant_with(done, "none"))][
+            "res.eval_mean"].mean()
         vals = [M.normalised_score(s, RANDOM_SCORES.get(g, 0.0), paac) for s in x]
         vals = [s for s in vals if np.isfinite(s)]
         if vals:
@@ -210,10 +211,11 @@ def _normalised(done, games, v) -> dict[str, np.ndarray]:
 def _aggregates(done, games, variants, seed=0):
     """(IQM / median / mean of PAAC-normalised scores with stratified bootstrap CIs,
     probability of improvement over PAAC, normalised scores per variant) or None."""
-    if BASELINE not in variants:
+    paac = variant_with(done, "none")
+    if paac not in variants:
         return None
     rows, poi, norm = [], [], {}
-    paac_raw = _final_scores(done, games, BASELINE)
+    paac_raw = _final_scores(done, games, paac)
     for v in variants:
         scores = _normalised(done, games, v)
         if not scores:
@@ -229,7 +231,7 @@ def _aggregates(done, games, variants, seed=0):
             m, lo, hi = M.aggregate_with_ci(scores, name, seed=seed)
             row[name] = f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"
         rows.append(row)
-        if v == BASELINE:
+        if v == paac:
             continue
         raw = _final_scores(done, games, v)
         both = [g for g in raw if g in paac_raw]
@@ -457,8 +459,9 @@ def _timing(points, done, variants, thesis, out) -> tuple[pd.DataFrame | None, s
     if not rows:
         return None, None
     t = pd.DataFrame(rows).set_index("variant")
-    if BASELINE in t.index:
-        t["slowdown_vs_PAAC"] = t.loc[BASELINE, "steps_per_s"] / t["steps_per_s"]
+    paac = variant_with(done, "none")
+    if paac in t.index:
+        t["slowdown_vs_PAAC"] = t.loc[paac, "steps_per_s"] / t["steps_per_s"]
     share = [c for c in t.columns if c.endswith("_%")]
     fig, axes = plt.subplots(1, 3 if share else 2, figsize=(15 if share else 10, 3.4))
     a1, a2 = axes[0], axes[1]
@@ -648,12 +651,14 @@ def _timing_section(r: _Report) -> list[str]:
                        if "slowdown_mean" in thesis else "")
                 text += [f"Mean slowdown of MB-PAAC ({', '.join(others.index)}) vs PAAC here: "
                          f"{others.mean():.2f}x{ref}.", ""]
-            rest = timing.drop([BASELINE, *ddm], errors="ignore")["slowdown_vs_PAAC"]
+            rest = timing.drop([variant_with(done, "none"), *ddm], errors="ignore")[
+                "slowdown_vs_PAAC"]
             if len(rest):
                 text += ["Other bonuses vs PAAC here: " + ", ".join(
                     f"{v} {x:.2f}x" for v, x in rest.items()) + ".", ""]
-            if {"DU", "DL"} <= set(timing.index):
-                ratio = timing.loc["DU", "slowdown_vs_PAAC"] / timing.loc["DL", "slowdown_vs_PAAC"]
+            du, dl = variant_with(done, "du"), variant_with(done, "dl")
+            if {du, dl} <= set(timing.index):
+                ratio = timing.loc[du, "slowdown_vs_PAAC"] / timing.loc[dl, "slowdown_vs_PAAC"]
                 ref = f" (thesis: {thesis['du_vs_dl']})" if "du_vs_dl" in thesis else ""
                 text += [f"DU / DL wall time here: {ratio:.3f}{ref}.", ""]
         cores = _cores(done) or 1

@@ -29,6 +29,7 @@ import pandas as pd
 
 from mbpaac.config import RANDOM_SCORES
 from mbpaac.report import metrics as M
+from mbpaac.report.common import variant_with
 from mbpaac.study.spec import ATARI_CLAIMS
 
 SUPPORTED, NOT_SUPPORTED, UNTESTABLE = "supported", "not supported", "not testable at this scale"
@@ -119,7 +120,7 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
         spread = f" (seeds {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
         text = f"ratio {1 + d:.3f} over {_games(by_game)}{spread}; ratio - 1 = {d:+.3f}"
         row = _by_interval(claim.format(v=v), d, lo, hi, n, text + _noise_text(ev))
-        row["evidence"] += _so_far(ev, [v, "PAAC"])
+        row["evidence"] += _so_far(ev, [v, variant_with(ev.done, "none")])
         rows.append(row)
     return rows
 
@@ -151,13 +152,13 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
 def du_best(ev: Evidence) -> list[dict]:
     """6.4: DU has the best AUC ratio of the bonuses (Table 6.1: 1.111)."""
     claim = "6.4: DU has the best AUC ratio of the bonuses"
-    ratios = _ratios(ev)
-    if "DU" not in ratios or len(ratios) < 2:
+    ratios, du = _ratios(ev), variant_with(ev.done, "du")
+    if du not in ratios or len(ratios) < 2:
         return [_row(claim, UNTESTABLE, "needs DU and another bonus with AUC ratios"
                      + _so_far(ev))]
     if any(_undefined(g) for g in ratios.values()):
         return [_row(claim, UNTESTABLE, "some AUC ratios undefined (PAAC at random level)")]
-    return [_lead(claim, "DU", ratios, "{:.3f}", _noise_text(ev) + _so_far(ev))]
+    return [_lead(claim, du, ratios, "{:.3f}", _noise_text(ev) + _so_far(ev))]
 
 
 def du_best_final(ev: Evidence) -> list[dict]:
@@ -168,6 +169,7 @@ def du_best_final(ev: Evidence) -> list[dict]:
     if ev.done.empty or "variant" not in ev.done:
         return [_row("6.4: DU's final score is the best of all methods (Table 6.2)", UNTESTABLE,
                      "no COMPLETED runs" + _so_far(ev))]
+    du = variant_with(ev.done, "du")
     for game, g in ev.done.groupby("game"):
         claim = f"6.4: DU's final score is the best of all methods on {game} (Table 6.2)"
         finals: dict[str, list[float]] = {}       # variant -> each run's mean evaluation
@@ -175,14 +177,14 @@ def du_best_final(ev: Evidence) -> list[dict]:
             x = np.asarray(ev.eval_returns.get(r["name"], []), float)
             if len(x):
                 finals.setdefault(r["variant"], []).append(float(x.mean()))
-        if "DU" not in finals or len(finals) < 2:
+        if du not in finals or len(finals) < 2:
             rows.append(_row(claim, UNTESTABLE, "needs DU and another method with final "
                              "evaluations" + _so_far(ev)))
             continue
         best = ", ".join(f"{v} {max(x):.2f}" for v, x in
                          sorted(finals.items(), key=lambda kv: -max(kv[1])))
         values = {v: {game: np.asarray(x)} for v, x in finals.items()}
-        row = _lead(claim, "DU", values, "{:.2f}", _so_far(ev))
+        row = _lead(claim, du, values, "{:.2f}", _so_far(ev))
         row["evidence"] = f"best runs: {best}; means over seeds: " + row["evidence"]
         rows.append(row)
     return rows

@@ -73,3 +73,31 @@ def md_table(df: pd.DataFrame, float_format: str = "{:.3g}") -> str:
                 cells.append(str(v))
         out.append("| " + " | ".join([str(idx)] + cells) + " |")
     return "\n".join(out)
+
+
+def variant_with(runs: pd.DataFrame, bonus: str) -> str | None:
+    """The label of the variant that runs `bonus` (`cfg.bonus`; "none": the PAAC baseline).
+    Where several do (DU, and DU with the code's beta), the one whose config is otherwise the
+    baseline's: the fewest `cfg.*` keys apart from the baseline's run of the same game. None
+    where no variant runs it, or two tie. A label is a name for readers; what a run is comes
+    from its config, so renaming a label changes no comparison."""
+    if runs.empty or "cfg.bonus" not in runs or "variant" not in runs:
+        return None
+    groups = dict(tuple(runs.groupby("variant", sort=True)))
+    found = [v for v, g in groups.items() if (g["cfg.bonus"] == bonus).all()]
+    if len(found) < 2:
+        return found[0] if found else None
+    base = [v for v, g in groups.items() if (g["cfg.bonus"] == "none").all()]
+    if len(base) != 1:
+        return None
+    keys = [c for c in runs if c.startswith("cfg.") and c not in ("cfg.seed", "cfg.bonus")]
+
+    def apart(v: str) -> int:
+        run, ref = groups[v].iloc[0], groups[base[0]]
+        ref = ref[ref["cfg.game"] == run["cfg.game"]] if "cfg.game" in ref else ref
+        ref = (ref if len(ref) else groups[base[0]]).iloc[0]
+        return sum(str(run[k]) != str(ref[k]) for k in keys)
+
+    fewest = min(apart(v) for v in found)
+    closest = [v for v in found if apart(v) == fewest]
+    return closest[0] if len(closest) == 1 else None
