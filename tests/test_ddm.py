@@ -183,6 +183,32 @@ def test_du_is_zero_without_dropout_and_grows_with_the_rate():
     assert 0 < stds[0] < stds[1] < stds[2]
 
 
+def test_the_fused_mc_pass_is_t_plain_passes_with_the_same_masks():
+    """mc_predict's one forward of T*B rows (the first layer once, T masks over its repeats,
+    every head at once) equals T plain passes through the TPM, pass by pass and head by head,
+    with the masks it drew (read back from each dropout's output)."""
+    torch.manual_seed(0)
+    T, B_, h = 4, 6, 3
+    tpm = TPM(8, 3, width=32, dropout=0.3, heads=h)
+    z_prev, z, a = torch.randn(B_, 8), torch.randn(B_, 8), torch.randint(0, 3, (B_,))
+    masks = []
+    hooks = [tpm.body[i].register_forward_hook(        # kept units, scaled by 1 / (1 - p)
+        lambda mod, inp, out: masks.append((out != 0) / 0.7)) for i in (2, 5)]
+    mc = tpm.mc_predict(z_prev, z, a, passes=T)                   # (T, h, B, |z|)
+    for hk in hooks:
+        hk.remove()
+    m1, m2 = (m.view(T, B_, -1) for m in masks)                   # (T, B, width) each
+    assert mc.shape == (T, h, B_, 8) and 0.5 < (m1 > 0).float().mean() < 0.9
+    x = tpm.inputs(z_prev, z, a)
+    for t in range(T):                                             # the plain passes
+        h1 = torch.tanh(tpm.body[0](x)) * m1[t]
+        h2 = torch.tanh(tpm.body[3](h1)) * m2[t]
+        for k in range(h):
+            want = torch.tanh(h2 @ tpm.heads.weight[k] + tpm.heads.bias[k])
+            assert torch.allclose(mc[t, k], want, atol=1e-6), (t, k)
+    assert not torch.allclose(mc[0], mc[1])                        # the passes differ
+
+
 def test_uncertainty_bonus_by_hand():
     # T=2 passes, h=2 heads, B=1, |z|=2: std over passes of (0, 2) is 1, of (1, 1) is 0
     mc = torch.tensor([[[[0.0, 1.0]], [[3.0, 3.0]]], [[[2.0, 1.0]], [[3.0, 5.0]]]])

@@ -192,10 +192,11 @@ def test_a_label_that_would_leave_the_results_dir_is_refused(tmp_path):
         expand(load_study(str(p)), "smoke")
 
 
-def test_a_directory_as_study_is_one_clear_error(tmp_path):
-    out = subprocess.run([*CLI, "study", "show", str(tmp_path)], env=ENV, capture_output=True,
-                         text=True, timeout=60)
-    assert out.returncode == 2 and "a directory" in out.stderr and "Traceback" not in out.stderr
+def test_a_directory_as_study_is_one_clear_error(tmp_path, capsys):
+    from mbpaac.cli import main
+
+    assert main(["study", "show", str(tmp_path)]) == 2
+    assert "a directory" in capsys.readouterr().err
 
 
 # --- 2./3. the study launcher: no orphans, Ctrl-C stops cleanly -------------------------------
@@ -205,7 +206,7 @@ experiment = "atari"
 [base]
 game = "Breakout"
 n_envs = 4
-total_steps = 400_000
+total_steps = 40_000
 log_every = 400
 checkpoint_every = 1_000_000
 eval_episodes = 1

@@ -37,6 +37,18 @@ overrides = { total_steps = 800 }
 """
 
 
+def cli(capsys, *args: str) -> tuple[int, str, str]:
+    """`mbpaac ARGS` in this process: (exit code, stdout, stderr)."""
+    from mbpaac.cli import main
+
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as e:          # argparse's usage errors
+        code = e.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
 def write(tmp_path, text, name="toy.toml"):
     p = tmp_path / name
     p.write_text(textwrap.dedent(text))
@@ -105,13 +117,10 @@ def test_unknown_keys_and_scales(tmp_path):
         expand(st, "huge")
 
 
-def test_cli_bad_study_exits_2_and_writes_nothing(tmp_path):
+def test_cli_bad_study_exits_2_and_writes_nothing(tmp_path, capsys):
     p = write(tmp_path, TOY.replace("gamma = 0.9", "gamma = 'high'"))
-    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "run", str(p), "--scale",
-                          "paper", "--results", str(tmp_path / "res")], capture_output=True,
-                         text=True, timeout=120)
-    assert out.returncode == 2
-    assert "toy.toml: key 'gamma'" in out.stderr and "Traceback" not in out.stderr
+    code, _, err = cli(capsys, "study", "run", p, "--scale", "paper", "--results", tmp_path / "res")
+    assert code == 2 and "toy.toml: key 'gamma'" in err
     assert not (tmp_path / "res").exists()
 
 
@@ -221,7 +230,7 @@ def test_gpu_slots_place_k_runs_per_gpu():
 
 
 @pytest.mark.slow
-def test_each_local_worker_sees_its_own_gpu(tmp_path):
+def test_each_local_worker_sees_its_own_gpu(tmp_path, capsys):
     """gpus 0,1: two workers, each run records the CUDA_VISIBLE_DEVICES it ran under (on a
     machine without a GPU the run falls back to the CPU; the assignment is what is tested)."""
     toml = write(tmp_path, textwrap.dedent("""
@@ -247,13 +256,12 @@ def test_each_local_worker_sees_its_own_gpu(tmp_path):
     seen = sorted(json.loads((d / "info.json").read_text())["provenance"]["cuda_visible_devices"]
                   for d in (res / "gpus" / "smoke").iterdir())
     assert seen == ["0", "1"]
-    bad = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "run", str(toml),
-                          "--gpus", "x", "--results", str(res)], capture_output=True, text=True,
-                         timeout=60)
-    assert bad.returncode == 2 and "--gpus" in bad.stderr and "Traceback" not in bad.stderr
+    code, _, err = cli(capsys, "study", "run", toml, "--gpus", "x", "--results", res)
+    assert code == 2 and "--gpus" in err
 
 
-def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_regression_study):
+def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_regression_study,
+                                                              capsys):
     from mbpaac.study.spec import run_dir_of
 
     res = tmp_path / "results"
@@ -264,15 +272,13 @@ def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_reg
         (d / "config.json").write_text("{}")
         (d / "run.json").write_text(json.dumps({"status": status, "result": {"x": 1}}))
     records.write(killed, {"perf/sps": {"steps": [10, 20], "values": [5.0, 5.0]}})
-    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "status",
-                          str(tiny_regression_study), "--results", str(res)],
-                         capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    lines = {ln.split()[0]: ln for ln in out.stdout.splitlines() if ln.startswith("  ")}
+    code, out, err = cli(capsys, "study", "status", tiny_regression_study, "--results", res)
+    assert code == 0, err
+    lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
     assert "COMPLETED" in lines[runs[0].dirname]
     # RUNNING on disk but no live owner: a killed run, shown as STOPPED with its step
     assert "STOPPED" in lines[runs[1].dirname] and " 20/" in lines[runs[1].dirname]
-    assert "2 runs: 1 COMPLETED, 1 STOPPED" in out.stdout
+    assert "2 runs: 1 COMPLETED, 1 STOPPED" in out
 
 
 @pytest.mark.slow
@@ -347,17 +353,15 @@ def test_a_completed_run_of_the_same_config_in_another_study_is_reused(tmp_path,
         == [again[0].name]
 
 
-def test_status_all_counts_a_run_shared_by_studies_once(tmp_path):
+def test_status_all_counts_a_run_shared_by_studies_once(tmp_path, capsys):
     res = tmp_path / "results"
-    out = subprocess.run([sys.executable, "-m", "mbpaac.cli", "study", "status", "all",
-                          "--scale", "cpu", "--results", str(res)],
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
+    code, out, err = cli(capsys, "study", "status", "all", "--scale", "cpu", "--results", res)
+    assert code == 0, err
     keys = [r.key for name in list_studies() if "cpu" in load_study(name).scales
             for r in expand(load_study(name), "cpu")]
     assert len(keys) > len(set(keys))  # cpu PAAC and DU seed 0 sit in several studies
     assert f"all studies at scale=cpu: {len(set(keys))} distinct runs, {len(set(keys))} to do" \
-        in out.stdout
+        in out
 
 
 def test_a_config_training_for_another_study_is_skipped_not_trained_twice(tmp_path,
