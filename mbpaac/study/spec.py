@@ -268,60 +268,28 @@ def _axis_values(path, axis: str, values) -> list[tuple[str, dict]]:
 
 
 def expand(study: Study, scale: str) -> list[RunSpec]:
-    """The ordered runs of `study` at `scale`; every key checked against the experiment."""
+    """The ordered runs of `study` at `scale`; every key checked against the experiment.
+    A run's config, in order of precedence: base < grid < matching cells' `set` < the
+    scale's presets < its overrides < matching cells' per-scale values."""
     path, data = study.path, study.data
     if scale not in study.scales:
         raise StudyError(path, "scale", f"unknown scale {scale!r}; allowed: {', '.join(study.scales)}")
     resolve, _ = experiments()[study.experiment]
-    sc = data["scales"][scale]
-    for key in sc:
-        if key not in SCALE_KEYS:
-            raise StudyError(path, f"scales.{scale}.{key}", "unknown key; allowed: "
-                             f"{', '.join(sorted(SCALE_KEYS))} (config overrides go in "
-                             f"[scales.{scale}.overrides])")
-    grid = dict(data.get("grid", {}))
-    for axis, values in sc.get("grid", {}).items():  # a scale may narrow an axis
-        if axis not in grid:
-            raise StudyError(path, f"scales.{scale}.grid.{axis}", f"no such axis; axes: "
-                             f"{', '.join(grid) or 'none'}")
-        grid[axis] = values
-    if "seeds" in sc:
-        grid["seed"] = sc["seeds"]
-    if not grid:
-        raise StudyError(path, "grid", "empty grid: give at least one axis (e.g. seed = [0])")
+    grid = _scale_grid(study, scale)
     axes = [_axis_values(path, axis, values) for axis, values in grid.items()]
-    base = dict(data.get("base", {}))
-    scale_over = {}
-    presets = load_presets(path.parent) if sc.get("presets") else {}
-    if not presets and sc.get("presets"):
-        presets = load_presets()  # a study file outside studies/ uses the shipped presets
-    for name in sc.get("presets", []):
-        if name not in presets:
-            raise StudyError(path, f"scales.{scale}.presets", f"unknown preset {name!r}; "
-                             f"allowed: {', '.join(presets) or f'none ({PRESETS_FILE} missing)'}")
-        scale_over.update(presets[name])
-    scale_over.update(sc.get("overrides", {}))
+    scale_over = _scale_overrides(study, scale)
     cells = data.get("cells", [])
     excluded = [e["match"] for e in data.get("exclude", [])
                 if scale in e.get("scales", study.scales)]  # all scales unless it names some
-    known = set(resolve({}))
-    for name, tables in (("cells", cells), ("exclude", data.get("exclude", []))):
-        for i, table in enumerate(tables):
-            for key in table["match"]:
-                if key not in known:
-                    raise StudyError(path, f"{name}[{i}].match.{key}", "unknown config key; "
-                                     f"allowed: {', '.join(sorted(known))}")
-    matches = lambda m, upd: all(upd.get(k) == v for k, v in m.items())  # noqa: E731
+    _check_match_keys(study, set(resolve({})))
     runs = []
     for combo in itertools.product(*axes):
-        updates = dict(base)
+        updates = dict(data.get("base", {}))
         for _, kv in combo:
             updates.update(kv)
-        if any(matches(m, updates) for m in excluded):
+        if any(_matches(m, updates) for m in excluded):
             continue
-        # order: base < grid < matching cells' `set` < the scale's presets < its overrides
-        # < matching cells' scale
-        matched = [c for c in cells if matches(c["match"], updates)]
+        matched = [c for c in cells if _matches(c["match"], updates)]
         for cell in matched:
             updates.update(cell.get("set", {}))
         updates.update(scale_over)
@@ -334,6 +302,63 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
         name = "-".join(label for label, _ in combo if label)  # {} = the default: no label
         labels = {axis: label for axis, (label, _) in zip(grid, combo)}
         runs.append(RunSpec(study.name, scale, name, C.run_key(cfg), updates, cfg, labels))
+    _check_runs(path, scale, runs)
+    return runs
+
+
+def _matches(match: dict, updates: dict) -> bool:
+    return all(updates.get(k) == v for k, v in match.items())
+
+
+def _scale_grid(study: Study, scale: str) -> dict:
+    """The study's grid as `scale` narrows it (its own `grid` axes and `seeds`)."""
+    path, sc = study.path, study.data["scales"][scale]
+    for key in sc:
+        if key not in SCALE_KEYS:
+            raise StudyError(path, f"scales.{scale}.{key}", "unknown key; allowed: "
+                             f"{', '.join(sorted(SCALE_KEYS))} (config overrides go in "
+                             f"[scales.{scale}.overrides])")
+    grid = dict(study.data.get("grid", {}))
+    for axis, values in sc.get("grid", {}).items():  # a scale may narrow an axis
+        if axis not in grid:
+            raise StudyError(path, f"scales.{scale}.grid.{axis}", f"no such axis; axes: "
+                             f"{', '.join(grid) or 'none'}")
+        grid[axis] = values
+    if "seeds" in sc:
+        grid["seed"] = sc["seeds"]
+    if not grid:
+        raise StudyError(path, "grid", "empty grid: give at least one axis (e.g. seed = [0])")
+    return grid
+
+
+def _scale_overrides(study: Study, scale: str) -> dict:
+    """The scale's presets (studies/presets.toml, in order) then its own overrides."""
+    path, sc = study.path, study.data["scales"][scale]
+    presets = load_presets(path.parent) if sc.get("presets") else {}
+    if not presets and sc.get("presets"):
+        presets = load_presets()  # a study file outside studies/ uses the shipped presets
+    out = {}
+    for name in sc.get("presets", []):
+        if name not in presets:
+            raise StudyError(path, f"scales.{scale}.presets", f"unknown preset {name!r}; "
+                             f"allowed: {', '.join(presets) or f'none ({PRESETS_FILE} missing)'}")
+        out.update(presets[name])
+    out.update(sc.get("overrides", {}))
+    return out
+
+
+def _check_match_keys(study: Study, known: set[str]) -> None:
+    """Every key a cell or an exclusion matches on is a config key."""
+    for name in ("cells", "exclude"):
+        for i, table in enumerate(study.data.get(name, [])):
+            for key in table["match"]:
+                if key not in known:
+                    raise StudyError(study.path, f"{name}[{i}].match.{key}", "unknown config "
+                                     f"key; allowed: {', '.join(sorted(known))}")
+
+
+def _check_runs(path: Path, scale: str, runs: list[RunSpec]) -> None:
+    """Something runs, every directory name fits, and no two runs share a config."""
     if not runs:
         raise StudyError(path, "exclude", f"every run of scale {scale!r} is excluded; "
                          "nothing would run")
@@ -345,4 +370,3 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
     if len(set(keys)) != len(keys):
         dup = sorted({r.name for r in runs if keys.count(r.key) > 1})
         raise StudyError(path, "grid", f"runs with identical configs: {', '.join(dup)}")
-    return runs
