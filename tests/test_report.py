@@ -388,3 +388,41 @@ def test_study_metrics_is_one_tidy_table_of_every_completed_runs_points(tmp_path
     assert len(df) == 7 * 10  # ten episode/return points a run
     du = df[(df["run"] == "Breakout-DU-s1")]
     assert du["step"].tolist() == list(range(100, 1001, 100)) and set(du["value"]) == {4.0}
+
+
+class _Points:
+    """What the report's tables read: a run's series by (dir, key), indexed by step."""
+
+    def __init__(self, series: dict):
+        self._s = series
+
+    def series(self, run_dir, key):
+        import pandas as pd
+
+        steps, values = self._s.get((run_dir, key), ([], []))
+        return pd.Series(values, index=steps, dtype=float)
+
+
+def test_timing_table_by_hand_without_a_results_tree():
+    import pandas as pd
+
+    from mbpaac.config import PHASES
+    from mbpaac.report.atari import timing_table
+
+    done = pd.DataFrame({"variant": ["P", "D"], "dir": ["p", "d"], "cfg.bonus": ["none", "du"],
+                         "cfg.log_every": [100, 100], "cfg.ddm_warmup": [0, 200],
+                         "res.ddm_dtype": [None, "bfloat16"]})
+    s = {("p", "perf/sps"): ([100, 200, 300], [1.0, 1000.0, 1000.0]),   # first window: start-up
+         # D: start-up, then two windows before its first DDM round (step 100 + warm-up 200)
+         ("d", "perf/sps"): ([100, 200, 300, 400, 500], [1.0, 999.0, 999.0, 200.0, 600.0]),
+         ("p", "perf/cpu_percent"): ([100, 200, 300], [50.0, 190.0, 170.0])}
+    for p in PHASES:   # D's phases: all of it in one phase, equal steps in both windows
+        s[("d", f"perf/frac_{p}")] = ([400, 500], [1.0, 1.0] if p == PHASES[0] else [0.0, 0.0])
+    t = timing_table(_Points(s), done, ["P", "D"])
+    assert t.loc["P", "steps_per_s"] == pytest.approx(1000.0)
+    # D: the windows after its warm-up (400, 500): harmonic mean of 200 and 600 = 300
+    assert t.loc["D", "steps_per_s"] == pytest.approx(300.0)
+    assert t.loc["D", "slowdown_vs_PAAC"] == pytest.approx(1000 / 300)
+    assert t.loc["P", "cpu_percent"] == pytest.approx(180.0) and t.loc["P", "cpu_percent_min"] == 170
+    assert t.loc["D", f"{PHASES[0]}_%"] == pytest.approx(100.0)
+    assert t.loc["D", "ddm_dtype"] == "bfloat16" and t.loc["P", "ddm_dtype"] == "-"

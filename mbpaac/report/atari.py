@@ -426,42 +426,59 @@ def _compute(points, done) -> pd.DataFrame | None:
     return pd.DataFrame(rows).set_index("run") if rows else None
 
 
-def _timing(points, done, variants, thesis, out) -> tuple[pd.DataFrame | None, str | None]:
+def _run_timing(points, r: pd.Series) -> dict | None:
+    """One run's steady windows (mbpaac/rates.py): steps/s, its CPU use (mean, lowest) and
+    each phase's share of wall time; None for a run with no steady window."""
+    cfg = {k: r[f"cfg.{k}"] for k in ("log_every", "ddm_warmup", "bonus")}
+    steady = lambda m: rates.steady(points.series(r["dir"], m), cfg)  # noqa: E731
+    s = steady("perf/sps")
+    if not len(s):
+        return None
+    c = steady("perf/cpu_percent")
+    out = {"sps": rates.steady_sps(s.index, s, cfg), "cpu": c.mean() if len(c) else None,
+           "cpu_min": c.min() if len(c) else None, "phases": None}
+    # windows hold equal steps but not equal time: weight each window's shares by its
+    # duration (1 / its steps/s), as the hmean does for steps/s
+    f = {p: steady(f"perf/frac_{p}") for p in PHASES}
+    if all(len(f[p]) == len(s) for p in PHASES):
+        w = 1.0 / s.to_numpy()
+        out["phases"] = {p: float(np.sum(f[p].to_numpy() * w) / w.sum()) for p in PHASES}
+    return out
+
+
+def timing_table(points, done: pd.DataFrame, variants: list[str]) -> pd.DataFrame | None:
+    """Figs. 6.10-6.11 as a table, one row per variant: steady steps/s and CPU use (means over
+    its runs), its DDM dtypes, each phase's share of wall time (`<phase>_%`) and the
+    slowdown against the PAAC variant (`variant_with(done, "none")`)."""
     rows = []
     for v in variants:
-        sps, cpu, cpu_min, phases = [], [], [], []
-        for _, r in done[done["variant"] == v].iterrows():
-            d = r["dir"]
-            cfg = {k: r[f"cfg.{k}"] for k in ("log_every", "ddm_warmup", "bonus")}
-            steady = lambda m: rates.steady(m, cfg)  # noqa: E731  (mbpaac/rates.py)
-            s = steady(points.series(d, "perf/sps"))
-            if len(s):
-                sps.append(rates.steady_sps(s.index, s, cfg))
-            c = steady(points.series(d, "perf/cpu_percent"))
-            if len(c):
-                cpu.append(c.mean())
-                cpu_min.append(c.min())
-            # windows hold equal steps but not equal time: weight each window's shares by its
-            # duration (1 / its steps/s), as the hmean above does for steps/s
-            f = {p: steady(points.series(d, f"perf/frac_{p}")) for p in PHASES}
-            if len(s) and all(len(f[p]) == len(s) for p in PHASES):
-                w = 1.0 / s.to_numpy()
-                phases.append({p: float(np.sum(f[p].to_numpy() * w) / w.sum()) for p in PHASES})
-        if sps:
-            row = {"variant": v, "steps_per_s": np.mean(sps), "cpu_percent": np.mean(cpu),
-                   "cpu_percent_min": np.min(cpu_min) if cpu_min else np.nan,
-                   "ddm_dtype": ", ".join(sorted({str(x) for x in done.loc[
-                       done["variant"] == v, "res.ddm_dtype"].dropna()})) or "-"
-                   if "res.ddm_dtype" in done else "-"}
-            if phases:  # share of wall time per phase of the loop (runs before it was logged: none)
-                row.update({f"{p}_%": 100 * np.mean([f[p] for f in phases]) for p in PHASES})
-            rows.append(row)
+        runs = [t for _, r in done[done["variant"] == v].iterrows()
+                if (t := _run_timing(points, r)) is not None]
+        if not runs:
+            continue
+        cpu = [t["cpu"] for t in runs if t["cpu"] is not None]
+        cpu_min = [t["cpu_min"] for t in runs if t["cpu_min"] is not None]
+        phases = [t["phases"] for t in runs if t["phases"]]
+        row = {"variant": v, "steps_per_s": np.mean([t["sps"] for t in runs]),
+               "cpu_percent": np.mean(cpu),
+               "cpu_percent_min": np.min(cpu_min) if cpu_min else np.nan,
+               "ddm_dtype": ", ".join(sorted({str(x) for x in done.loc[
+                   done["variant"] == v, "res.ddm_dtype"].dropna()})) or "-"
+               if "res.ddm_dtype" in done else "-"}
+        if phases:  # share of wall time per phase of the loop
+            row.update({f"{p}_%": 100 * np.mean([f[p] for f in phases]) for p in PHASES})
+        rows.append(row)
     if not rows:
-        return None, None
+        return None
     t = pd.DataFrame(rows).set_index("variant")
     paac = variant_with(done, "none")
     if paac in t.index:
         t["slowdown_vs_PAAC"] = t.loc[paac, "steps_per_s"] / t["steps_per_s"]
+    return t
+
+
+def _timing_figure(t: pd.DataFrame, points, done, variants, out: Path) -> str:
+    """Throughput, each setting's CPU use over time and where the time goes: one PNG."""
     share = [c for c in t.columns if c.endswith("_%")]
     fig, axes = plt.subplots(1, 3 if share else 2, figsize=(15 if share else 10, 3.4))
     a1, a2 = axes[0], axes[1]
@@ -485,7 +502,7 @@ def _timing(points, done, variants, thesis, out) -> tuple[pd.DataFrame | None, s
         a3.set_title("Where the time goes")
         a3.legend(fontsize=7)
     _save(fig, out / "fig_timing.png")
-    return t, "fig_timing.png"
+    return "fig_timing.png"
 
 
 def _runs_section(r: _Report) -> list[str]:
@@ -639,8 +656,9 @@ def _timing_section(r: _Report) -> list[str]:
     """Figs. 6.10, 6.11: steps/s, slowdowns, phases, and whether the machine was quiet."""
     done, variants, points, thesis, out = r.done, r.variants, r.points, r.thesis, r.out
     text: list[str] = []
-    timing, fig = _timing(points, done, variants, thesis, out)
+    timing = timing_table(points, done, variants)
     if timing is not None:
+        fig = _timing_figure(timing, points, done, variants, out)
         write_table(timing, out / "timing.csv")
         text += ["## Timing (Figs. 6.10, 6.11)", ""]
         if "slowdown_vs_PAAC" in timing:
