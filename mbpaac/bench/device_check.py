@@ -97,8 +97,8 @@ def kill_and_resume(cfg: dict, workdir: Path) -> dict:
             "ok": killed_ok and run.status == "COMPLETED" and same}
 
 
-def matmul_reference(dtype, device) -> dict:
-    """The best matmul this process does in `dtype`: square sizes 1024-4096 (8192 on a GPU),
+def matmul_reference(dtype, device, sizes=(1024, 2048, 4096)) -> dict:
+    """The best matmul this process does in `dtype`: square `sizes` (8192 on a GPU),
     through torch.mm (MKL for fp32 on a CPU, oneDNN for bf16) and, on a CPU, oneDNN's own
     matmul (`mkldnn_linear`), which on an AMD CPU may beat MKL's path for non-Intel chips.
     Returns the best GFLOP/s, what gave it, and every rate measured."""
@@ -117,7 +117,7 @@ def matmul_reference(dtype, device) -> dict:
         return 2 * n**3 * rounds / (time.perf_counter() - t0) / 1e9
 
     rates = {}
-    for n in ((8192,) if device.type == "cuda" else (1024, 2048, 4096)):
+    for n in ((8192,) if device.type == "cuda" else sizes):
         a = torch.randn(n, n, dtype=dtype, device=device)
         rates[f"torch.mm {n}^2"] = rate(lambda: a @ a, n)
         if device.type == "cpu" and torch.backends.mkldnn.is_available():
@@ -163,7 +163,7 @@ def ddm_flops(device_name: str, reduced: bool = False) -> dict:
     model = CuriosityModel(cfg, 4, device, np.random.default_rng(0))
     dtype = str(model.dtype).replace("torch.", "").replace("bfloat16", "bf16").replace(
         "float32", "fp32")
-    mm = matmul_reference(model.dtype, device)
+    mm = matmul_reference(model.dtype, device, (512,) if reduced else (1024, 2048, 4096))
     roll = Rollout(cfg["t_max"], cfg["n_envs"], device)
     roll.obs.random_(0, 255)
     model.begin(roll.obs[0])

@@ -460,7 +460,7 @@ def timing_table(points, done: pd.DataFrame, variants: list[str]) -> pd.DataFram
         cpu_min = [t["cpu_min"] for t in runs if t["cpu_min"] is not None]
         phases = [t["phases"] for t in runs if t["phases"]]
         row = {"variant": v, "steps_per_s": np.mean([t["sps"] for t in runs]),
-               "cpu_percent": np.mean(cpu),
+               "cpu_percent": np.mean(cpu) if cpu else np.nan,
                "cpu_percent_min": np.min(cpu_min) if cpu_min else np.nan,
                "ddm_dtype": ", ".join(sorted({str(x) for x in done.loc[
                    done["variant"] == v, "res.ddm_dtype"].dropna()})) or "-"
