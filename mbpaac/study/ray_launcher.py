@@ -67,27 +67,67 @@ def _remote_run(experiment: str, spec: RunSpec, sink, threads: int) -> tuple[str
         return status, pack(run_dir)
 
 
+class CheckpointSink:
+    """Driver-side home of each run's newest checkpointed run directory (a Ray actor: see
+    launch_ray). It runs on the driver's node and unpacks every checkpoint into results/ as
+    it arrives, so a driver that dies mid-study (SIGKILL included) leaves each run's last
+    checkpoint behind. It holds no checkpoint in memory (50 paper runs' would be tens of GB):
+    `latest` packs the run directory from disk when a (retried) task asks for it."""
+
+    def __init__(self, homes: dict[str, str]):
+        self.homes = homes
+
+    def store(self, key: str, blob: bytes) -> None:
+        unpack(blob, Path(self.homes[key]))
+
+    def latest(self, key: str) -> bytes | None:
+        home = Path(self.homes[key])
+        return pack(home) if home.exists() else None
+
+
+def _connect() -> bool:
+    """Join RAY_ADDRESS's cluster, or start one on this machine (stopped by a reaper even if
+    this driver is SIGKILLed). True where this driver started Ray (and so shuts it down)."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    address = os.environ.get("RAY_ADDRESS")
+    ray.init(address=address, include_dashboard=False, log_to_driver=False,
+             **({} if address else {"num_cpus": os.cpu_count()}))
+    if not address:
+        from mbpaac.study import ray_reaper
+
+        ray_reaper.start(os.getpid())
+    return True
+
+
+def _collect(refs: dict, sink, results: Path, bar) -> dict[str, str]:
+    """Each task's status as it finishes, its run directory unpacked into results/; a task
+    that failed for good after its retries leaves the last checkpoint that reached the sink."""
+    import ray
+
+    out, remaining = {}, list(refs)
+    while remaining:
+        ready, remaining = ray.wait(remaining, num_returns=1)
+        spec = refs[ready[0]]
+        try:
+            status, blob = ray.get(ready[0])
+            unpack(blob, run_dir_of(spec, results))
+        except Exception as e:
+            status = f"FAILED (ray: {e.__class__.__name__}: {e})"
+            blob = ray.get(sink.latest.remote(spec.key))
+            if blob:  # keep the last checkpoint that reached us, for a later resume
+                unpack(blob, run_dir_of(spec, results))
+        out[spec.name] = status
+        bar.update(1)
+    return out
+
+
 def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run: int = 1,
                gpus_per_run: float = 0, max_retries: int = 3) -> dict[str, str]:
     import ray
-
-    @ray.remote
-    class CheckpointSink:
-        """Driver-side home of each run's newest checkpointed run directory. It runs on the
-        driver's node and unpacks every checkpoint into results/ as it arrives, so a driver
-        that dies mid-study (SIGKILL included) leaves each run's last checkpoint behind. It
-        holds no checkpoint in memory (50 paper runs' would be tens of GB): `latest` packs
-        the run directory from disk when a (retried) task asks for it."""
-
-        def __init__(self, homes: dict[str, str]):
-            self.homes = homes
-
-        def store(self, key: str, blob: bytes) -> None:
-            unpack(blob, Path(self.homes[key]))
-
-        def latest(self, key: str) -> bytes | None:
-            home = Path(self.homes[key])
-            return pack(home) if home.exists() else None
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     todo, problems = pending(runs, results)
     for p in problems:
@@ -95,44 +135,22 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
     out = {r.name: not_todo_status(r, results) for r in runs if r not in todo}
     if not todo:
         return out
-    started_here = not ray.is_initialized()
-    if started_here:
-        address = os.environ.get("RAY_ADDRESS")
-        ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                 **({} if address else {"num_cpus": os.cpu_count()}))
-        if not address:  # a local cluster of ours: stopped even if this driver is SIGKILLed
-            from mbpaac.study import ray_reaper
-
-            ray_reaper.start(os.getpid())
+    started_here = _connect()
     # SIGTERM (a scheduler's stop) becomes KeyboardInterrupt: the finally below shuts the
     # cluster this driver started down on every exit it can catch
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
         homes = {s.key: str(run_dir_of(s, results).resolve()) for s in todo}
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
-        sink = CheckpointSink.options(num_cpus=0, scheduling_strategy=here).remote(homes)
+        sink = ray.remote(CheckpointSink).options(num_cpus=0, scheduling_strategy=here)
+        sink = sink.remote(homes)
         task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run,
                           max_retries=max_retries, retry_exceptions=False)(_remote_run)
         threads = max(1, int(cpus_per_run))
         refs = {task.remote(experiment, s, sink, threads): s for s in todo}
-        bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study (ray)")
-        remaining = list(refs)
-        while remaining:
-            ready, remaining = ray.wait(remaining, num_returns=1)
-            spec = refs[ready[0]]
-            try:
-                status, blob = ray.get(ready[0])
-                unpack(blob, run_dir_of(spec, results))
-            except Exception as e:  # the task failed for good after its retries
-                status = f"FAILED (ray: {e.__class__.__name__}: {e})"
-                blob = ray.get(sink.latest.remote(spec.key))
-                if blob:  # keep the last checkpoint that reached us, for a later resume
-                    unpack(blob, run_dir_of(spec, results))
-            out[spec.name] = status
-            bar.update(1)
-        bar.close()
+        with tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run",
+                  desc="study (ray)") as bar:
+            out.update(_collect(refs, sink, results, bar))
     finally:
         signal.signal(signal.SIGTERM, old_term)
         if started_here:
