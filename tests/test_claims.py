@@ -242,3 +242,12 @@ def test_of_two_du_variants_the_one_otherwise_like_the_baseline_is_du():
     assert variant_with(runs, "bdu") is None
     tie = runs.assign(**{"cfg.beta_schedule": "text"})    # two DU variants alike: ambiguous
     assert variant_with(tie, "du") is None
+
+
+def test_a_per_game_claim_lists_only_that_games_pending_runs():
+    ev = _finals({"DU": [10, 11, 12], "PAAC": [5, 6, 5.5]})
+    ev.pending = pd.DataFrame({"name": ["Breakout-AL-s0", "Pong-DU-s0"], "variant": ["AL", "DU"],
+                               "game": ["Breakout", "Pong"]})
+    row = C.check(["du_best_final"], ev).iloc[0]
+    assert "provisional: Breakout-AL-s0 not COMPLETED yet" in row["evidence"]
+    assert "Pong-DU-s0" not in row["evidence"]

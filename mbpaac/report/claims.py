@@ -50,11 +50,14 @@ class Evidence:
     auc_noise: float | None = None
 
 
-def _so_far(ev: Evidence, variants=None) -> str:
-    """'; provisional: ... not COMPLETED yet' for the pending runs (of `variants`), else ''."""
+def _so_far(ev: Evidence, variants=None, game: str | None = None) -> str:
+    """'; provisional: ... not COMPLETED yet' for the pending runs (of `variants`, on
+    `game`), else ''."""
     p = ev.pending
     if p is not None and variants is not None and "variant" in p:
         p = p[p["variant"].isin(list(variants))]
+    if p is not None and game is not None and "game" in p:
+        p = p[p["game"] == game]
     if p is None or p.empty:
         return ""
     return f"; provisional: {', '.join(p['name'])} not COMPLETED yet"
@@ -179,12 +182,12 @@ def du_best_final(ev: Evidence) -> list[dict]:
                 finals.setdefault(r["variant"], []).append(float(x.mean()))
         if du not in finals or len(finals) < 2:
             rows.append(_row(claim, UNTESTABLE, "needs DU and another method with final "
-                             "evaluations" + _so_far(ev)))
+                             "evaluations" + _so_far(ev, game=game)))
             continue
         best = ", ".join(f"{v} {max(x):.2f}" for v, x in
                          sorted(finals.items(), key=lambda kv: -max(kv[1])))
         values = {v: {game: np.asarray(x)} for v, x in finals.items()}
-        row = _lead(claim, du, values, "{:.2f}", _so_far(ev))
+        row = _lead(claim, du, values, "{:.2f}", _so_far(ev, game=game))
         row["evidence"] = f"best runs: {best}; means over seeds: " + row["evidence"]
         rows.append(row)
     return rows
