@@ -20,7 +20,8 @@ found the time outside the kernels, and these remove it:
 Tried and left out, with the profile's reasons in README "Measured": the 1-channel first
 conv and last deconv as a matmul over im2col patches (`unfold`/`fold` cost more than the
 kernels they replace), the first conv in sub-pixel form (`pixel_unshuffle`: its copy eats
-the gain), and inference mode for the no-grad encodes (no gain over no_grad).
+the gain), inference mode for the no-grad encodes (no gain over no_grad), and
+torch.compile of the AE's step (inductor's CPU code was slower than oneDNN's kernels).
 """
 from __future__ import annotations
 
