@@ -426,3 +426,10 @@ def test_timing_table_by_hand_without_a_results_tree():
     assert t.loc["P", "cpu_percent"] == pytest.approx(180.0) and t.loc["P", "cpu_percent_min"] == 170
     assert t.loc["D", f"{PHASES[0]}_%"] == pytest.approx(100.0)
     assert t.loc["D", "ddm_dtype"] == "bfloat16" and t.loc["P", "ddm_dtype"] == "-"
+
+
+def test_table_numbers_by_hand():
+    from mbpaac.report.common import number
+
+    assert [number(x) for x in (1760.0, 1121.4, -20.56, 0.012345, 464.0, 15000.0)] == \
+        ["1,760", "1,121", "-20.6", "0.0123", "464", "15,000"]

@@ -60,7 +60,15 @@ def write_table(df: pd.DataFrame, path: Path, float_format: str = "%.4g") -> Non
     df.to_csv(path, float_format=float_format, lineterminator="\n")
 
 
-def md_table(df: pd.DataFrame, float_format: str = "{:.3g}") -> str:
+def number(v: float) -> str:
+    """A table's float: three significant digits, and whole numbers with thousands
+    separators from 1,000 on (1,760, not 1.76e+03)."""
+    return f"{v:,.0f}" if abs(v) >= 1000 else f"{v:.3g}"
+
+
+def md_table(df: pd.DataFrame, float_format: str | None = None) -> str:
+    """A Markdown table of df (its index as the first column); NaN shows as a dash."""
+    fmt = float_format.format if float_format else number
     cols = [str(c) for c in df.columns]
     out = ["| " + " | ".join([str(df.index.name or "")] + cols) + " |",
            "|" + "---|" * (len(cols) + 1)]
@@ -68,7 +76,7 @@ def md_table(df: pd.DataFrame, float_format: str = "{:.3g}") -> str:
         cells = []
         for v in row:
             if isinstance(v, float):
-                cells.append("—" if pd.isna(v) else float_format.format(v))
+                cells.append("—" if pd.isna(v) else fmt(v))
             else:
                 cells.append(str(v))
         out.append("| " + " | ".join([str(idx)] + cells) + " |")
