@@ -40,11 +40,9 @@ class ConvTranspose2d(nn.ConvTranspose2d):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.device.type != "cpu" or self.bias is None or self.groups != 1:
             return super().forward(x)
-        (s, _), (k, _) = self.stride, self.kernel_size
-        if self.out_channels == 1 and self.padding == (0, 0) and k % s == 0 and (
-                self.stride[0] == self.stride[1] and self.kernel_size[0] == self.kernel_size[1]
-                and self.dilation == (1, 1) and self.output_padding == (0, 0)):
+        if self._sub_pixel():
             # w[i, c, s*ky + dy, s*kx + dx] -> w'[i, c*s*s + dy*s + dx, ky, kx]
+            (s, _), (k, _) = self.stride, self.kernel_size
             i, c, m = self.in_channels, self.out_channels, k // s
             w = self.weight.view(i, c, m, s, m, s).permute(0, 1, 3, 5, 2, 4)
             y = F.pixel_shuffle(F.conv_transpose2d(x, w.reshape(i, c * s * s, m, m)), s)
@@ -52,6 +50,13 @@ class ConvTranspose2d(nn.ConvTranspose2d):
             y = F.conv_transpose2d(x, self.weight, None, self.stride, self.padding,
                                    self.output_padding, self.groups, self.dilation)
         return y + self.bias.to(y.dtype)[:, None, None]
+
+    def _sub_pixel(self) -> bool:
+        """One output channel, a square kernel that the stride divides, nothing else set."""
+        (s, s2), (k, k2) = self.stride, self.kernel_size
+        return (self.out_channels == 1 and s == s2 and k == k2 and k % s == 0
+                and self.padding == (0, 0) and self.dilation == (1, 1)
+                and self.output_padding == (0, 0))
 
 
 def adam(params, lr: float) -> torch.optim.Adam:
