@@ -82,7 +82,6 @@ def cmd_rehearse(args) -> int:
     folder (one DU run killed after its first checkpoint and resumed); print and store each
     run's cost (results/rehearsal/<study>/<scale>.json, read by `study show`)."""
     import datetime
-    import json
     import shutil
     import tempfile
 
@@ -112,14 +111,7 @@ def cmd_rehearse(args) -> int:
         return 1
     finally:
         bar.close()
-    for check in sorted(Path(args.results).glob("device_check/cuda*.json")):  # GPU checks
-        try:
-            rates = {r["bonus"]: r["steps_per_s"] for r in json.loads(check.read_text())["rows"]}
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-        for c in costs:
-            if c.bonus in rates:
-                c.device_hours[check.stem] = c.total_steps / rates[c.bonus] / 3600
+    rehearse.price_on_devices(costs, Path(args.results))
     if not args.scratch:
         shutil.rmtree(scratch, ignore_errors=True)
     out = rehearsal_path(Path(args.results), st.name, args.scale)
@@ -127,13 +119,9 @@ def cmd_rehearse(args) -> int:
             "device": f"{cpu_model()} ({os.cpu_count()} cores)",
             "when": datetime.date.today().isoformat()}
     rows = [c.row() for c in costs]
-    earlier = rehearse.load(out) if args.only else None
-    if earlier and {k: earlier.get(k) for k in ("steps", "device")} == {
-            k: meta[k] for k in ("steps", "device")}:  # --only: the other runs' rows stay
-        new = {r["run"]: r for r in rows}
-        old = {r["run"]: r for r in earlier["runs"]}
-        rows = [new.get(r.name) or old[r.name] for r in expand(st, args.scale)
-                if r.name in new or r.name in old]
+    if args.only:  # the other runs' rows of an earlier rehearsal stay
+        rows = rehearse.merged(rows, rehearse.load(out), meta,
+                               [r.name for r in expand(st, args.scale)])
     rehearse.save(rows, out, meta)
     print(_rehearsal_table(out))
     print(f"rehearsal of {len(costs)} runs: all COMPLETED; table stored in {out}")

@@ -41,3 +41,14 @@ def test_rehearsing_a_study_runs_each_config_kills_and_resumes_one_and_prices_it
     show = subprocess.run([*cli, "show", "thesis_code", "--scale", "smoke", "--results",
                            str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert "From the rehearsal of every run" in show.stdout and "code-s0" in show.stdout
+
+
+def test_a_partial_rehearsal_keeps_the_other_rows_only_of_a_table_measured_alike():
+    from mbpaac.study.rehearse import merged
+
+    meta = {"steps": 2000, "device": "cpu A"}
+    earlier = {"steps": 2000, "device": "cpu A", "runs": [{"run": "a", "h": 1}, {"run": "b", "h": 2}]}
+    assert merged([{"run": "b", "h": 3}], earlier, meta, ["a", "b", "c"]) == \
+        [{"run": "a", "h": 1}, {"run": "b", "h": 3}]
+    for other in ({**earlier, "steps": 4000}, {**earlier, "device": "cpu B"}, None):
+        assert merged([{"run": "b", "h": 3}], other, meta, ["a", "b"]) == [{"run": "b", "h": 3}]

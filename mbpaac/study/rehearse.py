@@ -219,5 +219,27 @@ def load(path: Path) -> dict | None:
         return None
 
 
+def price_on_devices(costs: list[Cost], results: Path) -> None:
+    """Each run's hours on every GPU a device check measured (results/device_check/cuda*.json:
+    its steps/s per bonus), into `Cost.device_hours`."""
+    for check in sorted(results.glob("device_check/cuda*.json")):
+        try:
+            rates = {r["bonus"]: r["steps_per_s"] for r in json.loads(check.read_text())["rows"]}
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        for c in costs:
+            if c.bonus in rates:
+                c.device_hours[check.stem] = c.total_steps / rates[c.bonus] / 3600
+
+
+def merged(rows: list[dict], earlier: dict | None, meta: dict, order: list[str]) -> list[dict]:
+    """A partial rehearsal's rows (`--only`) with an earlier table's other rows, where the
+    earlier one was measured alike (same steps, same device), in the study's run order."""
+    if not earlier or any(earlier.get(k) != meta[k] for k in ("steps", "device")):
+        return rows
+    new, old = {r["run"]: r for r in rows}, {r["run"]: r for r in earlier["runs"]}
+    return [new.get(name) or old[name] for name in order if name in new or name in old]
+
+
 if __name__ == "__main__":
     sys.exit(_child_main(sys.argv[1:]))
