@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     import torch
 
     from mbpaac import config as C
-    from mbpaac.bench.device_check import matmul_reference
+    from mbpaac.bench.device_check import dtype_name, matmul_reference
     from mbpaac.ddm.model import CuriosityModel
     from mbpaac.machine import fma_peak
 
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
         m.train_round(0, lambda *a: None)
         times.append((time.perf_counter() - t0) / cfg["ddm_batches"])
     mm = matmul_reference(m.dtype, torch.device("cpu"))
-    dtype = "bf16" if m.dtype == torch.bfloat16 else "fp32"
+    dtype = dtype_name(m.dtype)
     nominal = fma_peak(dtype)
     rate = flops / min(times) / 1e9
     print(f"DDM minibatch ({dtype}, allocator tuned: {tuned}): {min(times) * 1000:.0f} ms "

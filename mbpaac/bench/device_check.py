@@ -97,6 +97,11 @@ def kill_and_resume(cfg: dict, workdir: Path) -> dict:
             "ok": killed_ok and run.status == "COMPLETED" and same}
 
 
+def dtype_name(dtype) -> str:
+    """"bf16" or "fp32", as `machine.fma_peak` names them."""
+    return "bf16" if str(dtype) == "torch.bfloat16" else "fp32"
+
+
 def matmul_reference(dtype, device, sizes=(1024, 2048, 4096)) -> dict:
     """The best matmul this process does in `dtype`: square `sizes` (8192 on a GPU),
     through torch.mm (MKL for fp32 on a CPU, oneDNN for bf16) and, on a CPU, oneDNN's own
@@ -161,8 +166,7 @@ def ddm_flops(device_name: str, reduced: bool = False) -> dict:
     small = dict(n_envs=8, mc_passes=4, ddm_batch_size=8) if reduced else {}
     cfg = C.resolve({"bonus": "du", "device": device_name, "ddm_batches": 5, **small})
     model = CuriosityModel(cfg, 4, device, np.random.default_rng(0))
-    dtype = str(model.dtype).replace("torch.", "").replace("bfloat16", "bf16").replace(
-        "float32", "fp32")
+    dtype = dtype_name(model.dtype)
     mm = matmul_reference(model.dtype, device, (512,) if reduced else (1024, 2048, 4096))
     roll = Rollout(cfg["t_max"], cfg["n_envs"], device)
     roll.obs.random_(0, 255)

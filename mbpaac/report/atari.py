@@ -195,13 +195,13 @@ def _final_scores(done, games, v) -> dict[str, np.ndarray]:
     return out
 
 
-def _normalised(done, games, v) -> dict[str, np.ndarray]:
-    """game -> (runs,) PAAC-normalised final scores (score - random) / (PAAC - random)."""
+def _normalised(done, games, v, paac: str) -> dict[str, np.ndarray]:
+    """game -> (runs,) PAAC-normalised final scores (score - random) / (PAAC - random), with
+    `paac` the baseline variant's label."""
     out = {}
     for g, x in _final_scores(done, games, v).items():
-        paac = done[(done["game"] == g) & (done["variant"] == variant_with(done, "none"))][
-            "res.eval_mean"].mean()
-        vals = [M.normalised_score(s, RANDOM_SCORES.get(g, 0.0), paac) for s in x]
+        base = done[(done["game"] == g) & (done["variant"] == paac)]["res.eval_mean"].mean()
+        vals = [M.normalised_score(s, RANDOM_SCORES.get(g, 0.0), base) for s in x]
         vals = [s for s in vals if np.isfinite(s)]
         if vals:
             out[g] = np.array(vals)
@@ -217,7 +217,7 @@ def _aggregates(done, games, variants, seed=0):
     rows, poi, norm = [], [], {}
     paac_raw = _final_scores(done, games, paac)
     for v in variants:
-        scores = _normalised(done, games, v)
+        scores = _normalised(done, games, v, paac)
         if not scores:
             continue
         norm[v] = scores
