@@ -50,12 +50,17 @@ def test_registry_refuses_duplicates_and_names_the_allowed_values():
 def test_an_installed_plugin_bonus_is_allowed_by_the_config(monkeypatch):
     from importlib import metadata
 
-    ep = metadata.EntryPoint("mine", "math:sqrt", "mbpaac.thing")
+    ep = metadata.EntryPoint("mine", "math:sqrt", "mbpaac.bonus")
     monkeypatch.setattr(R.metadata, "entry_points",
-                        lambda group: [ep] if group == "mbpaac.thing" else [])
-    reg = R.Registry("thing")
-    reg.register("builtin", "math:floor")
-    assert reg.names() == ("builtin", "mine") and reg["mine"](4.0) == 2.0
+                        lambda group: [ep] if group == "mbpaac.bonus" else [])
+    bonuses = R.Registry("bonus")
+    bonuses.register("builtin", "math:floor")
+    monkeypatch.setattr(R, "BONUSES", bonuses)
+    assert C.SCHEMA["bonus"].choices() == ("none", "builtin", "mine")
+    assert C.resolve({"bonus": "mine"})["bonus"] == "mine"
+    with pytest.raises(C.ConfigError, match="allowed: none, builtin, mine"):
+        C.resolve({"bonus": "theirs"})
+    assert bonuses["mine"](4.0) == 2.0      # the plugin's target, imported on first use
 
 
 # --- ICM -------------------------------------------------------------------------------------

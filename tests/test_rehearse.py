@@ -40,7 +40,11 @@ def test_rehearsing_a_study_runs_each_config_kills_and_resumes_one_and_prices_it
         assert r["checkpoint_mb"] > 0 and r["full_disk_gb"] > 0 and r["full_hours"] > 0
     show = subprocess.run([*cli, "show", "thesis_code", "--scale", "smoke", "--results",
                            str(tmp_path)], capture_output=True, text=True, timeout=60)
-    assert "From the rehearsal of every run" in show.stdout and "code-s0" in show.stdout
+    rows = {line.split()[0]: line.split() for line in show.stdout.splitlines()
+            if line.split()[:1] in (["text-s0"], ["code-s0"])}
+    for r in runs:  # each run's row: its stored steps/s (column 1), the hours from it (column 6)
+        assert float(rows[r["run"]][1]) == pytest.approx(r["sps"], abs=0.5)
+        assert float(rows[r["run"]][6]) == pytest.approx(r["full_hours"], abs=0.05 + 1e-9)
 
 
 def test_a_partial_rehearsal_keeps_the_other_rows_only_of_a_table_measured_alike():
