@@ -400,7 +400,12 @@ def _run_study(st, args, results: Path) -> int:
                               gpus_per_run=args.gpus_per_run)
     else:
         gpus = args.gpus.split(",") if args.gpus else None
-        statuses = launch_local(st.experiment, runs, results, workers=args.workers,
+        workers = args.workers
+        if st.timed and not gpus and (workers or os.cpu_count() or 1) > 1:
+            print(f"{st.name}: its runs are timed, so they run one at a time with every core "
+                  f"(not {workers or os.cpu_count()} side by side)", file=sys.stderr)
+            workers = 1
+        statuses = launch_local(st.experiment, runs, results, workers=workers,
                                 gpus=gpus, runs_per_gpu=args.runs_per_gpu,
                                 share=not args.no_reuse)
     skipped = {n: s for n, s in statuses.items() if s.startswith(SKIPPED)}

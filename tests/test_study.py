@@ -500,3 +500,32 @@ def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
             {"bonus": "du", "steps_per_s": du}]}))
         rates, source = measured_rates(tmp_path)
         assert rates["du"] == pytest.approx(200.0 if du == 10.0 else 300.0)
+
+
+@pytest.mark.parametrize("timed,asked,workers", [(True, None, 1), (True, "2", 1),
+                                                 (False, "2", 2), (False, None, None)])
+def test_a_timed_studys_runs_go_one_at_a_time_whatever_the_workers(
+        tmp_path, monkeypatch, capsys, tiny_regression_study, timed, asked, workers):
+    from mbpaac import cli
+    from mbpaac.study import launch
+
+    path = tmp_path / "t.toml"
+    path.write_text(("timed = true\n" if timed else "") + tiny_regression_study.read_text())
+    assert load_study(str(path)).timed is timed
+    seen = []
+    monkeypatch.setattr(launch, "launch_local", lambda exp, runs, res, workers=None, **k:
+                        seen.append(workers) or {r.name: "COMPLETED" for r in runs})
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    argv = ["study", "run", str(path), "--scale", "smoke", "--results", str(tmp_path / "r"),
+            "--no-report"] + (["--workers", asked] if asked else [])
+    assert cli.main(argv) == 0
+    assert seen == [workers]
+    assert ("its runs are timed" in capsys.readouterr().err) is timed
+
+
+def test_timed_takes_only_true_or_false(tmp_path, tiny_regression_study):
+    path = tmp_path / "t.toml"
+    path.write_text('timed = "yes"\n' + tiny_regression_study.read_text())
+    with pytest.raises(StudyError, match="key 'timed': expected true or false"):
+        load_study(str(path))
+    assert load_study("timing").timed and not load_study("bonus_comparison").timed

@@ -12,6 +12,8 @@ A study file (TOML) holds:
                       studies/presets.toml, applied in order), `overrides` of the config,
                       `seeds` (replaces the seed axis), `grid` (narrows other axes)
     [report], [thesis]  read by the report layer only
+    timed = true      its runs measure wall time: a local launch runs them one at a time,
+                      each with every core (the timing study)
 """
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ def _studies_dir() -> Path:
 
 STUDIES_DIR = _studies_dir()
 TOP_KEYS = {"title", "thesis_section", "experiment", "description", "base", "grid", "cells",
-            "exclude", "scales", "report", "thesis"}
+            "exclude", "scales", "report", "thesis", "timed"}
 SCALE_KEYS = {"seeds", "description", "overrides", "grid", "presets"}
 CELL_KEYS = {"match", "set", "scales"}
 # What a study's [report] may ask for, per experiment (the report builds these and no others)
@@ -119,6 +121,11 @@ class Study:
     @property
     def scales(self) -> list[str]:
         return list(self.data.get("scales", {}))
+
+    @property
+    def timed(self) -> bool:
+        """Its runs measure wall time, so none may share the CPU with another."""
+        return self.data.get("timed", False)
 
 
 def find_study(name_or_path: str) -> Path:
@@ -209,6 +216,8 @@ def load_study(name_or_path: str) -> Study:
         if key in data and not isinstance(data[key], dict):
             raise StudyError(path, key, f"expected a table ([{key}] or {key} = {{...}}), got "
                              f"{type(data[key]).__name__} {data[key]!r}")
+    if not isinstance(data.get("timed", False), bool):
+        raise StudyError(path, "timed", f"expected true or false, got {data['timed']!r}")
     for scale, sc in data.get("scales", {}).items():
         if not isinstance(sc, dict):
             raise StudyError(path, f"scales.{scale}", f"expected a table, got {sc!r}")
