@@ -36,8 +36,8 @@ def test_iqm_and_interval_against_scipy():
     assert M.iqm(x) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
     assert M.iqm(x) == pytest.approx(stats.trim_mean(x, 0.25))
     scores = {"a": np.array([1.0, 2.0, 3.0, 4.0]), "b": np.array([5.0, 6.0, 7.0, 8.0])}
-    m, lo, hi = M.iqm_with_ci(scores, seed=0)
-    m2, lo2, hi2 = M.iqm_with_ci(scores, seed=0)
+    m, lo, hi = M.aggregate_with_ci(scores, "iqm", seed=0)
+    m2, lo2, hi2 = M.aggregate_with_ci(scores, "iqm", seed=0)
     assert (m, lo, hi) == (m2, lo2, hi2)  # seeded: reproducible
     assert m == pytest.approx(4.5) and lo < m < hi
     # stratified: every resample keeps 4 runs of each task, so the IQM never leaves [2.5, 6.5]
@@ -277,13 +277,6 @@ def test_seed_spread_is_the_largest_stray_from_one_either_way():
     assert np.isnan(M.seed_spread(np.array([]))) and np.isnan(M.seed_spread(np.array([-1.0])))
 
 
-def test_mean_diff_ci_is_welchs_interval():
-    d, lo, hi = M.mean_diff_ci([9.0, 10.0, 11.0, 10.0], [5.0, 6.0, 5.0, 6.0])
-    # se 0.5, Welch df 5.4, t(0.975, 5.4) = 2.514 (by hand, see test_claims)
-    assert (d, lo, hi) == pytest.approx((4.5, 4.5 - 1.257, 4.5 + 1.257), abs=2e-3)
-    assert np.isnan(M.mean_diff_ci([1.0], [2.0, 3.0])[1])
-
-
 def test_clearly_above_by_hand():
     assert M.clearly_above(np.array([3.0, 3.0, 3.0]), 1.7)          # no spread, above
     assert not M.clearly_above(np.array([0.7, 2.7, 0.7, 2.7]), 1.7)  # mean at the level
@@ -302,7 +295,7 @@ def test_a_one_run_task_enters_each_bootstrap_resample_once(monkeypatch):
 
     monkeypatch.setattr(M.stats, "bootstrap", spy)
     scores = {"a": np.array([1.0, 2.0, 3.0, 4.0]), "b": np.array([10.0])}
-    point, lo, hi = M.iqm_with_ci(scores, seed=0)
+    point, lo, hi = M.aggregate_with_ci(scores, "iqm", seed=0)
     assert seen["value"] == pytest.approx(point)  # b weighs the same as in the point estimate
     assert point == pytest.approx(stats.trim_mean([1, 2, 3, 4, 10], 0.25))
 

@@ -110,12 +110,6 @@ def aggregate_with_ci(scores: dict[str, np.ndarray], name: str = "iqm", seed: in
     return point, float(lo), float(hi)
 
 
-def iqm_with_ci(scores: dict[str, np.ndarray], seed: int = 0, n_resamples: int = 2000,
-                confidence: float = 0.95) -> tuple[float, float, float]:
-    """IQM over all runs of all tasks, with a stratified bootstrap CI."""
-    return aggregate_with_ci(scores, "iqm", seed, n_resamples, confidence)
-
-
 def prob_greater(x: np.ndarray, y: np.ndarray) -> float:
     """P(X > Y) + P(X = Y) / 2 over all pairs of a run of X and a run of Y (the
     Mann-Whitney U statistic over |X||Y|): rliable's per-task probability of improvement."""
@@ -217,18 +211,6 @@ def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float,
         return m, float("nan"), float("nan")
     lo, hi = stats.t.interval(confidence, len(x) - 1, loc=m, scale=stats.sem(x))
     return m, float(lo), float(hi)
-
-
-def mean_diff_ci(a: np.ndarray, b: np.ndarray,
-                 confidence: float = 0.95) -> tuple[float, float, float]:
-    """mean(a) - mean(b) and its Welch t-interval (unequal variances; nan bounds below two
-    values a side)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    d = float(np.mean(a) - np.mean(b)) if len(a) and len(b) else float("nan")
-    if len(a) < 2 or len(b) < 2:
-        return d, float("nan"), float("nan")
-    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(confidence)
-    return d, float(ci.low), float(ci.high)
 
 
 def seed_spread(ratios: np.ndarray) -> float:
