@@ -277,6 +277,19 @@ def test_seed_spread_is_the_largest_stray_from_one_either_way():
     assert np.isnan(M.seed_spread(np.array([]))) and np.isnan(M.seed_spread(np.array([-1.0])))
 
 
+def test_mean_with_ci_is_students_interval_and_quiet_without_spread():
+    import warnings
+
+    m, lo, hi = M.mean_with_ci(np.array([1.0, 2.0, 3.0]))
+    # sem 1/sqrt(3) = 0.5774, t(0.975, 2) = 4.303 (tables): 2 -+ 2.484
+    assert (m, lo, hi) == pytest.approx((2.0, 2.0 - 2.484, 2.0 + 2.484), abs=2e-3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # scipy warns at scale 0; no spread is nan, silently
+        m, lo, hi = M.mean_with_ci(np.array([5.0, 5.0, 5.0]))
+    assert m == 5.0 and np.isnan(lo) and np.isnan(hi)
+    assert np.isnan(M.mean_with_ci(np.array([4.0]))[1])
+
+
 def test_clearly_above_by_hand():
     assert M.clearly_above(np.array([3.0, 3.0, 3.0]), 1.7)          # no spread, above
     assert not M.clearly_above(np.array([0.7, 2.7, 0.7, 2.7]), 1.7)  # mean at the level

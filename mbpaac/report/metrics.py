@@ -204,10 +204,11 @@ def curve_band(ys: np.ndarray, seed: int = 0, n_resamples: int = 1000,
 
 
 def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
-    """Mean and Student-t interval (nan bounds with fewer than two values)."""
+    """Mean and Student-t interval (nan bounds with fewer than two values, or none apart:
+    scipy's interval at scale 0 is nan, and warns)."""
     x = np.asarray(x, float)
     m = float(np.mean(x)) if len(x) else float("nan")
-    if len(x) < 2:
+    if len(x) < 2 or np.ptp(x) == 0:
         return m, float("nan"), float("nan")
     lo, hi = stats.t.interval(confidence, len(x) - 1, loc=m, scale=stats.sem(x))
     return m, float(lo), float(hi)
