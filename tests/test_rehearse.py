@@ -56,3 +56,21 @@ def test_a_partial_rehearsal_keeps_the_other_rows_only_of_a_table_measured_alike
         [{"run": "a", "h": 1}, {"run": "b", "h": 3}]
     for other in ({**earlier, "steps": 4000}, {**earlier, "device": "cpu B"}, None):
         assert merged([{"run": "b", "h": 3}], other, meta, ["a", "b"]) == [{"run": "b", "h": 3}]
+
+
+def test_a_run_is_priced_on_each_gpu_a_device_check_measured_its_bonus_on(tmp_path):
+    from mbpaac.study.rehearse import Cost, price_on_devices
+
+    checks = tmp_path / "device_check"
+    checks.mkdir()
+    (checks / "cuda-h100.json").write_text(json.dumps({"rows": [
+        {"bonus": "du", "steps_per_s": 2000.0}, {"bonus": "none", "steps_per_s": 8000.0}]}))
+    (checks / "cuda-broken.json").write_text("{not json")
+    (checks / "cpu-5120steps.json").write_text(json.dumps({"rows": [
+        {"bonus": "du", "steps_per_s": 1.0}]}))  # a CPU check prices nothing
+    du, bdu = (Cost(name, bonus, 72_000_000, 1.0, 0, 0, 0, 0, 0, 0, 0)
+               for name, bonus in (("du-s0", "du"), ("bdu-s0", "bdu")))
+    price_on_devices([du, bdu], tmp_path)
+    assert du.device_hours == {"cuda-h100": pytest.approx(10.0)}  # 72M / 2000 / 3600
+    assert bdu.device_hours == {}                                  # not measured there
+    assert du.row()["hours on cuda-h100"] == pytest.approx(10.0)
