@@ -120,7 +120,7 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
             continue
         r = np.concatenate(list(by_game.values()))
         d, lo, hi, n = M.difference_with_ci({g: x - 1 for g, x in by_game.items()})
-        spread = f" (seeds {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
+        spread = f" (runs {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
         text = f"ratio {1 + d:.3f} over {_games(by_game)}{spread}; ratio - 1 = {d:+.3f}"
         row = _by_interval(claim.format(v=v), d, lo, hi, n, text + _noise_text(ev))
         row["evidence"] += _so_far(ev, [v, variant_with(ev.done, "none")])
