@@ -76,9 +76,12 @@ Pong = { Random = -20.7, PAAC = 20.4, DU = 20.6 }
 """
 
 
-def fabricate(tmp_path, skip=()):
+def fabricate(tmp_path, skip=(), games=None):
     p = tmp_path / "fab.toml"
-    p.write_text(textwrap.dedent(STUDY))
+    study = textwrap.dedent(STUDY)
+    if games:
+        study = study.replace('game = ["Breakout", "Pong"]', f"game = {json.dumps(games)}")
+    p.write_text(study)
     st = load_study(str(p))
     res = tmp_path / "results"
     for spec in expand(st, "cpu"):
@@ -167,6 +170,21 @@ def test_report_from_a_fabricated_tree_has_the_expected_cells(tmp_path):
     before = {f.name: f.read_bytes() for f in out.parent.glob("*.csv")}
     build_report(st, "cpu", res, tmp_path / "reports")
     assert before == {f.name: f.read_bytes() for f in out.parent.glob("*.csv")}
+
+
+def test_an_average_over_fewer_games_than_the_thesis_says_how_many(tmp_path):
+    # three games; Breakout's PAAC seed 0 (1.0) is below random (1.7): its ratio is undefined,
+    # so "all games" averages Pong and Montezuma (random 0) only, and must say so
+    (tmp_path / "s").mkdir()
+    st, res = fabricate(tmp_path / "s", games=["Breakout", "Pong", "MontezumaRevenge"])
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    import pandas as pd
+    summary = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0)
+    pong = ((2 + 20.7) / (1 + 20.7) + (4 + 20.7) / (2 + 20.7)) / 2
+    mr = 2.0  # DU's level over PAAC's, each seed
+    assert summary.loc["all games", "DU (ours)"] == f"{(pong + mr) / 2:.3g} (2 of 3 games)"
+    assert summary.loc["without MontezumaRevenge", "DU (ours)"] == "n/a (1 game)"
+    assert "(2 of 3 games)" in out.read_text()
 
 
 def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):

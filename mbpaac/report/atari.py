@@ -151,8 +151,11 @@ def _auc_tables(points, done, games, variants, window, thesis) -> tuple[pd.DataF
     summary = pd.DataFrame(index=["all games", "without MontezumaRevenge"], columns=[])
 
     def across(col: pd.Series) -> object:  # an aggregate needs >= 2 games with a ratio
-        col = col.dropna()
-        return col.mean() if len(col) >= 2 else f"n/a ({len(col)} game{'s' * (len(col) != 1)})"
+        n, col = len(col), col.dropna()
+        if len(col) < 2:
+            return f"n/a ({len(col)} game{'s' * (len(col) != 1)})"
+        # the thesis's row averages every game: say when ours averages fewer
+        return col.mean() if len(col) == n else f"{col.mean():.3g} ({len(col)} of {n} games)"
 
     for v in cols:
         summary[f"{v} (ours)"] = [across(table[v]), across(table[v].drop("MontezumaRevenge",
