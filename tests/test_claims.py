@@ -251,3 +251,48 @@ def test_a_per_game_claim_lists_only_that_games_pending_runs():
     row = C.check(["du_best_final"], ev).iloc[0]
     assert "provisional: Breakout-AL-s0 not COMPLETED yet" in row["evidence"]
     assert "Pong-DU-s0" not in row["evidence"]
+
+
+def test_a_game_whose_ratio_is_undefined_is_left_out_and_named_not_the_whole_claim():
+    # four games of three DU seeds at 1.2; Montezuma's PAAC is at random level (NaN ratios)
+    games = ["Pong", "Breakout", "Seaquest", "Qbert"]
+    rows = [(g, "DU", s, 1.2) for g in games for s in range(3)]
+    rows += [("MontezumaRevenge", "DU", s, np.nan) for s in range(3)]
+    rows += [(g, "AL", s, 0.8) for g in games for s in range(3)]
+    auc = _auc(rows)
+    got = C.check(["bonus_matches_paac", "du_best"], C.Evidence(_done(auc), auc)).set_index("claim")
+    du = got.loc["6.4: DU's AUC at least matches PAAC's (ratio >= 1)"]
+    assert du["verdict"] == C.SUPPORTED and "over 4 games" in du["evidence"]
+    assert "MontezumaRevenge left out (ratio undefined" in du["evidence"]
+    best = got.loc["6.4: DU has the best AUC ratio of the bonuses"]
+    assert best["verdict"] == C.SUPPORTED and "DU - AL = +0.400" in best["evidence"]
+    assert "MontezumaRevenge left out" in best["evidence"]
+    # every game undefined: no ratio to speak of
+    nan = _auc([("MontezumaRevenge", "DU", s, np.nan) for s in range(3)])
+    row = C.check(["bonus_matches_paac"], C.Evidence(_done(nan), nan)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE and "undefined" in row["evidence"]
+
+
+def test_best_of_all_methods_waits_for_the_rivals_not_run_yet_but_a_clear_loss_does_not():
+    claim = "6.4: DU's final score is the best of all methods on Breakout (Table 6.2)"
+    ev = _finals({"DU": [10, 11, 12], "PAAC": [5, 6, 5.5]})
+    ev.pending = pd.DataFrame({"name": ["Breakout-AL-s0", "Breakout-BDU-s0", "Pong-DL-s0"],
+                               "variant": ["AL", "BDU", "DL"],
+                               "game": ["Breakout", "Breakout", "Pong"]})
+    row = C.check(["du_best_final"], ev).iloc[0]
+    assert (row["claim"], row["verdict"]) == (claim, C.UNTESTABLE + " (AL, BDU not run yet)")
+    assert "ahead of PAAC, the rivals run so far" in row["evidence"]
+    ev.pending = ev.pending[ev.pending["game"] == "Pong"]          # only another game's run
+    assert C.check(["du_best_final"], ev).iloc[0]["verdict"] == C.SUPPORTED
+    behind = _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11]})
+    behind.pending = pd.DataFrame({"name": ["Breakout-AL-s0"], "variant": ["AL"],
+                                   "game": ["Breakout"]})
+    assert C.check(["du_best_final"], behind).iloc[0]["verdict"] == C.NOT_SUPPORTED
+    # the AUC claim: DU ahead of DL, AL's runs all pending
+    auc = _auc([("Breakout", "DU", s, 1.3) for s in range(3)]
+               + [("Breakout", "DL", s, 0.8 + 0.01 * s) for s in range(3)])
+    pending = pd.DataFrame({"name": ["Breakout-AL-s0", "Breakout-PAAC-s3"],
+                            "variant": ["AL", "PAAC"], "game": ["Breakout"] * 2})
+    done = _done(pd.concat([auc, _auc([("Breakout", "PAAC", 0, 1.0)])]), {"PAAC": "none"})
+    row = C.check(["du_best"], C.Evidence(done, auc, pending=pending)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (AL not run yet)"     # PAAC is no rival here

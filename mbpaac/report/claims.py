@@ -7,7 +7,9 @@ interval over seeds (a stratified bootstrap over games where there are several) 
 side of 0; otherwise it is not testable at this scale, with the interval in the evidence.
 Under RUNS_FOR_INTERVAL runs a side there is no interval, and the verdict itself says how
 few ("not testable at this scale (one run a side)"); a claim about single runs says so too
-("supported (one run)").
+("supported (one run)"). A claim that one method beats all the others is not supported
+while a rival has no COMPLETED run ("not testable at this scale (AL not run yet)"); a claim
+over AUC ratios leaves out, and names, a game whose PAAC is at random level.
 
 A study lists the claims its report checks in `[report] claims = [...]`: names from
 mbpaac.study.spec.ATARI_CLAIMS (the one list, which validates study files below the report
@@ -100,8 +102,27 @@ def _noise_text(ev: Evidence) -> str:
                                                 "auc_paac_seeds.csv)")
 
 
-def _undefined(by_game: dict[str, np.ndarray]) -> bool:
-    return not by_game or any(not len(r) or np.isnan(r).any() for r in by_game.values())
+def _defined(by_game: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The games whose ratio is defined (no PAAC seed at random level), and the others: a
+    claim over games leaves those out, as Table 6.1's average rows do, and says which."""
+    kept = {g: r for g, r in by_game.items() if len(r) and not np.isnan(r).any()}
+    return kept, sorted(set(by_game) - set(kept))
+
+
+def _left_out(games: list[str]) -> str:
+    return (f"; {', '.join(games)} left out (ratio undefined: PAAC at random level)"
+            if games else "")
+
+
+def _unrun(ev: Evidence, have, game: str | None = None, exclude=()) -> list[str]:
+    """The study's variants (on `game`) with no COMPLETED run yet among `have`: rivals a
+    claim that one method beats all the others has not met yet."""
+    p = ev.pending
+    if p is None or p.empty or "variant" not in p:
+        return []
+    if game is not None and "game" in p:
+        p = p[p["game"] == game]
+    return sorted(set(p["variant"]) - set(have) - set(exclude))
 
 
 def _games(by_game: dict) -> str:
@@ -114,14 +135,16 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
     claim = "6.4: {v}'s AUC at least matches PAAC's (ratio >= 1)"
     rows = []
     for v, by_game in _ratios(ev).items():
-        if _undefined(by_game):
+        by_game, dropped = _defined(by_game)
+        if not by_game:
             rows.append(_row(claim.format(v=v), UNTESTABLE, "AUC ratio undefined: PAAC's "
                              "returns are not clearly above random over the span"))
             continue
         r = np.concatenate(list(by_game.values()))
         d, lo, hi, n = M.difference_with_ci({g: x - 1 for g, x in by_game.items()})
         spread = f" (runs {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
-        text = f"ratio {1 + d:.3f} over {_games(by_game)}{spread}; ratio - 1 = {d:+.3f}"
+        text = (f"ratio {1 + d:.3f} over {_games(by_game)}{spread}{_left_out(dropped)}; "
+                f"ratio - 1 = {d:+.3f}")
         row = _by_interval(claim.format(v=v), d, lo, hi, n, text + _noise_text(ev))
         row["evidence"] += _so_far(ev, [v, variant_with(ev.done, "none")])
         rows.append(row)
@@ -129,10 +152,11 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
 
 
 def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: str,
-          so_far: str) -> dict:
+          so_far: str, unrun: list[str] = ()) -> dict:
     """`mine` beats every other variant: values variant -> game -> per-seed values. Supported
-    when every gap's interval lies above 0, not supported when one lies below (a rival clearly
-    ahead), else not testable; the fewest runs a side decide whether there is an interval."""
+    when every gap's interval lies above 0 and no rival is `unrun` (none of its runs done
+    yet), not supported when one lies below (a rival clearly ahead), else not testable; the
+    fewest runs a side decide whether there is an interval."""
     means = {v: float(np.mean([x.mean() for x in g.values()])) for v, g in values.items()}
     text = ", ".join(f"{v} {fmt.format(m)}" for v, m in sorted(means.items(), key=lambda x: -x[1]))
     gaps = {v: M.difference_with_ci(values[mine], values[v]) for v in values if v != mine}
@@ -145,23 +169,27 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
                     f"{RUNS_TEXT.get(n, f'{n} runs')} a side")
     below = [v for v, g in gaps.items() if g[2] < 0]
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
-    if all(g[1] > 0 for g in gaps.values()):
-        return _row(claim, SUPPORTED, text + so_far)
     if below:
         return _row(claim, NOT_SUPPORTED, text + f": {', '.join(below)} clearly ahead" + so_far)
+    if all(g[1] > 0 for g in gaps.values()):
+        if unrun:  # ahead of every rival run so far; "best of all" waits for the others
+            return _row(claim, UNTESTABLE, text + f": ahead of {', '.join(sorted(gaps))}, "
+                        "the rivals run so far" + so_far, f"{', '.join(unrun)} not run yet")
+        return _row(claim, SUPPORTED, text + so_far)
     return _row(claim, UNTESTABLE, text + ": an interval spans 0" + so_far)
 
 
 def du_best(ev: Evidence) -> list[dict]:
     """6.4: DU has the best AUC ratio of the bonuses (Table 6.1: 1.111)."""
     claim = "6.4: DU has the best AUC ratio of the bonuses"
-    ratios, du = _ratios(ev), variant_with(ev.done, "du")
+    split, du = {v: _defined(g) for v, g in _ratios(ev).items()}, variant_with(ev.done, "du")
+    dropped = _left_out(sorted({g for _, d in split.values() for g in d}))
+    ratios = {v: g for v, (g, _) in split.items() if g}
     if du not in ratios or len(ratios) < 2:
-        return [_row(claim, UNTESTABLE, "needs DU and another bonus with AUC ratios"
-                     + _so_far(ev))]
-    if any(_undefined(g) for g in ratios.values()):
-        return [_row(claim, UNTESTABLE, "some AUC ratios undefined (PAAC at random level)")]
-    return [_lead(claim, du, ratios, "{:.3f}", _noise_text(ev) + _so_far(ev))]
+        return [_row(claim, UNTESTABLE, "needs DU and another bonus with defined AUC ratios"
+                     + dropped + _so_far(ev))]
+    unrun = _unrun(ev, ratios, exclude=[variant_with(ev.done, "none")])
+    return [_lead(claim, du, ratios, "{:.3f}", dropped + _noise_text(ev) + _so_far(ev), unrun)]
 
 
 def du_best_final(ev: Evidence) -> list[dict]:
@@ -187,7 +215,8 @@ def du_best_final(ev: Evidence) -> list[dict]:
         best = ", ".join(f"{v} {max(x):.2f}" for v, x in
                          sorted(finals.items(), key=lambda kv: -max(kv[1])))
         values = {v: {game: np.asarray(x)} for v, x in finals.items()}
-        row = _lead(claim, du, values, "{:.2f}", _so_far(ev, game=game))
+        row = _lead(claim, du, values, "{:.2f}", _so_far(ev, game=game),
+                    _unrun(ev, finals, game=game))
         row["evidence"] = f"best runs: {best}; means over seeds: " + row["evidence"]
         rows.append(row)
     return rows
