@@ -52,14 +52,20 @@ class Evidence:
     auc_noise: float | None = None
 
 
-def _so_far(ev: Evidence, variants=None, game: str | None = None) -> str:
-    """'; provisional: ... not COMPLETED yet' for the pending runs (of `variants`, on
-    `game`), else ''."""
+def _pending(ev: Evidence, variants=None, game: str | None = None) -> pd.DataFrame | None:
+    """The study's runs not COMPLETED yet (of `variants`, on `game`)."""
     p = ev.pending
     if p is not None and variants is not None and "variant" in p:
         p = p[p["variant"].isin(list(variants))]
     if p is not None and game is not None and "game" in p:
         p = p[p["game"] == game]
+    return p
+
+
+def _so_far(ev: Evidence, variants=None, game: str | None = None) -> str:
+    """'; provisional: ... not COMPLETED yet' for the pending runs (of `variants`, on
+    `game`), else ''."""
+    p = _pending(ev, variants, game)
     if p is None or p.empty:
         return ""
     return f"; provisional: {', '.join(p['name'])} not COMPLETED yet"
@@ -117,11 +123,9 @@ def _left_out(games: list[str]) -> str:
 def _unrun(ev: Evidence, have, game: str | None = None, exclude=()) -> list[str]:
     """The study's variants (on `game`) with no COMPLETED run yet among `have`: rivals a
     claim that one method beats all the others has not met yet."""
-    p = ev.pending
-    if p is None or p.empty or "variant" not in p:
+    p = _pending(ev, game=game)
+    if p is None or "variant" not in p:
         return []
-    if game is not None and "game" in p:
-        p = p[p["game"] == game]
     return sorted(set(p["variant"]) - set(have) - set(exclude))
 
 
