@@ -264,7 +264,8 @@ def _paac_vs_du_study(tmp_path, seeds, curve):
         vals = curve(spec.labels["bonus"], spec.config["seed"])
         (d / "config.json").write_text(json.dumps(spec.config))
         (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
-            "eval_mean": vals[-1], "steps": 1000, "device": "cpu"}}))
+            "eval_mean": vals[-1], "eval_returns": [vals[-1] - 1, vals[-1], vals[-1] + 1],
+            "steps": 1000, "device": "cpu"}}))
         records.write(d, {"episode/return": {"values": vals, "steps": list(range(100, 1001, 100))}})
     return st, res
 
@@ -280,13 +281,43 @@ def test_guards_near_zero_denominator_one_game_one_run(tmp_path):
     auc = pd.read_csv(out.parent / "auc_ratio_per_game.csv", index_col=0)
     assert auc.loc["Breakout", "DU"] == "undefined (PAAC at random level)"
     agg = pd.read_csv(out.parent / "aggregate.csv", index_col=0)
-    for name in ("iqm", "median", "mean"):
-        assert agg.loc["DU", name].startswith("n/a (1 game, 1 run)")
+    assert "DU" not in agg.index  # PAAC's final evaluation 0.7 +- 1 vs random 1.7: no game
+    assert "Left out (a PAAC run's final evaluation within noise of random): Breakout." in (
+        out.read_text())
     poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
     assert poi.loc["DU", "P(bonus > PAAC)"] == "n/a (1 vs 1 runs)"
     (out.parent / "fig_timing.png").write_bytes(b"from an older build")
     build_report(st, "cpu", res, tmp_path / "reports")  # rebuilt whole: no stale figure
     assert not (out.parent / "fig_timing.png").exists()
+
+
+def test_a_game_whose_paac_final_evaluation_is_at_random_level_leaves_the_aggregates(tmp_path):
+    """PAAC-normalised scores divide by PAAC - random: Pong's PAAC seed 1 ends at the random
+    -20.7, so Pong leaves IQM / median / mean (and is named); the probability of improvement
+    compares raw scores, so Pong stays in it."""
+    import pandas as pd
+
+    st, res = fabricate(tmp_path, games=["Breakout", "Pong", "Seaquest"])
+    final = {("Breakout", "PAAC"): (10, 20), ("Breakout", "DU"): (20, 40),
+             ("Seaquest", "PAAC"): (100, 120), ("Seaquest", "DU"): (110, 151.6),
+             ("Pong", "PAAC"): (-18, -20.7), ("Pong", "DU"): (-10, -15)}
+    for d in (res / st.name / "cpu").iterdir():
+        cfg = json.loads((d / "config.json").read_text())
+        label = "DU" if cfg["bonus"] == "du" else "PAAC"
+        m = final[cfg["game"], label][cfg["seed"]]
+        (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
+            "eval_mean": m, "eval_returns": [m - 1, m, m + 1], "steps": 1000, "device": "cpu"}}))
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    agg = pd.read_csv(out.parent / "aggregate.csv", index_col=0)
+    assert (agg.loc["DU", "games"], agg.loc["DU", "runs"]) == (2, 4)
+    # by hand: Breakout (20 - 1.7) / (15 - 1.7) = 1.376, (40 - 1.7) / 13.3 = 2.880;
+    # Seaquest (110 - 68.4) / (110 - 68.4) = 1, 2; mean 1.814, median (1.376 + 2) / 2 = 1.688
+    assert float(agg.loc["DU", "mean"].split()[0]) == pytest.approx(1.814, abs=1e-3)
+    assert float(agg.loc["DU", "median"].split()[0]) == pytest.approx(1.688, abs=1e-3)
+    assert "Left out (a PAAC run's final evaluation within noise of random): Pong." in (
+        out.read_text())
+    poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
+    assert poi.loc["DU", "games"] == 3
 
 
 def test_seed_spread_is_the_largest_stray_from_one_either_way():

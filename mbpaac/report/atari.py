@@ -198,9 +198,35 @@ def _final_scores(done, games, v) -> dict[str, np.ndarray]:
     return out
 
 
+def _eval_returns(done) -> dict[str, np.ndarray]:
+    """run name -> the episode returns of its final evaluation (empty where none is stored)."""
+    out = {}
+    for _, r in done.iterrows():
+        try:
+            res = json.loads((Path(r["dir"]) / "run.json").read_text()).get("result") or {}
+        except (OSError, ValueError):
+            continue
+        out[r["name"]] = np.asarray(res.get("eval_returns") or [], float)
+    return out
+
+
+def _normalisable(done, games, paac: str) -> list[str]:
+    """The guard of every PAAC-normalised score, as Table 6.1's of every AUC ratio: the games
+    where each PAAC run's final evaluation lies clearly (2 standard errors over its episodes)
+    above the random score. Elsewhere (PAAC - random) is noise and the score divides by it."""
+    returns = _eval_returns(done)
+    ok = []
+    for g in games:
+        names = done[(done["game"] == g) & (done["variant"] == paac)]["name"]
+        if len(names) and all(M.clearly_above(returns.get(n, np.array([])),
+                                              RANDOM_SCORES.get(g, 0.0)) for n in names):
+            ok.append(g)
+    return ok
+
+
 def _normalised(done, games, v, paac: str) -> dict[str, np.ndarray]:
     """game -> (runs,) PAAC-normalised final scores (score - random) / (PAAC - random), with
-    `paac` the baseline variant's label."""
+    `paac` the baseline variant's label; `games` only those that pass `_normalisable`."""
     out = {}
     for g, x in _final_scores(done, games, v).items():
         base = done[(done["game"] == g) & (done["variant"] == paac)]["res.eval_mean"].mean()
@@ -211,49 +237,60 @@ def _normalised(done, games, v, paac: str) -> dict[str, np.ndarray]:
     return out
 
 
+def _aggregate_row(v: str, scores: dict[str, np.ndarray], seed: int) -> dict:
+    """IQM, median and mean of one variant's normalised scores, each with its interval."""
+    n_runs = sum(len(s) for s in scores.values())
+    row = {"variant": v, "games": len(scores), "runs": n_runs}
+    for name in M.AGGREGATES:
+        if len(scores) < 2 or n_runs < 2:  # an aggregate of one is no aggregate
+            row[name] = (f"n/a ({len(scores)} game{'s' * (len(scores) != 1)}, "
+                         f"{n_runs} run{'s' * (n_runs != 1)})")
+            continue
+        m, lo, hi = M.aggregate_with_ci(scores, name, seed=seed)
+        row[name] = (f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}" + (
+            " (no interval: one run a game)" if n_runs == len(scores) else ""))
+    return row
+
+
+def _improvement_row(v: str, raw: dict, paac_raw: dict, seed: int) -> dict:
+    """P(a run of v scores above a run of PAAC on the same game), over the games both ran."""
+    both = [g for g in raw if g in paac_raw]
+    nx, ny = sum(len(raw[g]) for g in both), sum(len(paac_raw[g]) for g in both)
+    if nx < 2 or ny < 2:  # one run against one run is a coin, not a probability
+        return {"variant": v, "P(bonus > PAAC)": f"n/a ({nx} vs {ny} runs)", "games": len(both)}
+    m, lo, hi = M.probability_of_improvement({g: raw[g] for g in both},
+                                             {g: paac_raw[g] for g in both}, seed=seed)
+    fewest = min(len(d[g]) for g in both for d in (raw, paac_raw))
+    interval = (f" [{lo:.2f}, {hi:.2f}]" if fewest >= 3 else  # as the curves' bands
+                f" (no interval: {fewest} run{'s' * (fewest != 1)} of a side on a game)")
+    return {"variant": v, "P(bonus > PAAC)": f"{m:.2f}{interval}", "games": len(both),
+            "runs": f"{nx} vs {ny}"}
+
+
 def _aggregates(done, games, variants, seed=0):
     """(IQM / median / mean of PAAC-normalised scores with stratified bootstrap CIs,
-    probability of improvement over PAAC, normalised scores per variant) or None."""
+    probability of improvement over PAAC, normalised scores per variant, the games left out
+    of the normalised scores) or None."""
     paac = variant_with(done, "none")
     if paac not in variants:
         return None
     rows, poi, norm = [], [], {}
     paac_raw = _final_scores(done, games, paac)
+    normalisable = _normalisable(done, games, paac)
+    left_out = [g for g in games if g not in normalisable and g in paac_raw]
     for v in variants:
-        scores = _normalised(done, games, v, paac)
-        if not scores:
-            continue
-        norm[v] = scores
-        n_runs = sum(len(s) for s in scores.values())
-        row = {"variant": v, "games": len(scores), "runs": n_runs}
-        for name in M.AGGREGATES:
-            if len(scores) < 2 or n_runs < 2:  # an aggregate of one is no aggregate
-                row[name] = (f"n/a ({len(scores)} game{'s' * (len(scores) != 1)}, "
-                             f"{n_runs} run{'s' * (n_runs != 1)})")
-                continue
-            m, lo, hi = M.aggregate_with_ci(scores, name, seed=seed)
-            row[name] = f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"
-        rows.append(row)
-        if v == paac:
-            continue
+        scores = _normalised(done, normalisable, v, paac)
+        if scores:
+            norm[v] = scores
+            rows.append(_aggregate_row(v, scores, seed))
         raw = _final_scores(done, games, v)
-        both = [g for g in raw if g in paac_raw]
-        nx, ny = sum(len(raw[g]) for g in both), sum(len(paac_raw[g]) for g in both)
-        if nx < 2 or ny < 2:  # one run against one run is a coin, not a probability
-            poi.append({"variant": v, "P(bonus > PAAC)": f"n/a ({nx} vs {ny} runs)",
-                        "games": len(both)})
-            continue
-        m, lo, hi = M.probability_of_improvement({g: raw[g] for g in both},
-                                                 {g: paac_raw[g] for g in both}, seed=seed)
-        fewest = min(len(d[g]) for g in both for d in (raw, paac_raw))
-        interval = (f" [{lo:.2f}, {hi:.2f}]" if fewest >= 3 else  # as the curves' bands
-                    f" (no interval: {fewest} run{'s' * (fewest != 1)} of a side on a game)")
-        poi.append({"variant": v, "P(bonus > PAAC)": f"{m:.2f}{interval}",
-                    "games": len(both), "runs": f"{nx} vs {ny}"})
-    if not rows:
+        if v != paac and raw:  # raw scores: no division, so every game counts
+            poi.append(_improvement_row(v, raw, paac_raw, seed))
+    if not rows and not poi:
         return None
-    return (pd.DataFrame(rows).set_index("variant"),
-            pd.DataFrame(poi).set_index("variant") if poi else None, norm)
+    return (pd.DataFrame(rows, columns=["variant", "games", "runs", *M.AGGREGATES]
+                         ).set_index("variant"),
+            pd.DataFrame(poi).set_index("variant") if poi else None, norm, left_out)
 
 
 def _performance_profiles(norm: dict, out: Path, seed=0) -> str | None:
@@ -601,15 +638,22 @@ def _aggregate_section(r: _Report) -> list[str]:
     text: list[str] = []
     agg = _aggregates(done, games, variants)
     if agg is not None:
-        table, poi, norm = agg
+        table, poi, norm, left_out = agg
         write_table(table, out / "aggregate.csv")
         text += ["## Aggregates across games and runs (Agarwal et al. 2021)", "",
                  "The field's aggregates, which the thesis does not report. IQM (mean of the "
                  "middle 50% of runs), median and mean of PAAC-normalised final scores, "
                  "(score - random) / (PAAC - random), pooled over games and runs, each with a "
                  "95% stratified bootstrap interval (each game's runs resampled on their own; "
-                 "scipy, seed 0). An aggregate over fewer than two games or runs is n/a.", "",
-                 md_table(table), ""]
+                 "scipy, seed 0). An aggregate over fewer than two games or runs is n/a. "
+                 "A game enters only where every PAAC run's final evaluation lies clearly "
+                 "(2 standard errors over its episodes) above the random score, as Table "
+                 "6.1's guard: elsewhere PAAC - random is noise and the score divides by it.",
+                 ""]
+        if left_out:
+            text += [f"Left out (a PAAC run's final evaluation within noise of random): "
+                     f"{', '.join(left_out)}.", ""]
+        text += [md_table(table) if len(table) else "No game passes the guard.", ""]
         if poi is not None:
             write_table(poi, out / "probability_of_improvement.csv")
             text += ["Probability of improvement over PAAC: the chance that a run of the bonus "
@@ -794,13 +838,7 @@ def _agent_section(study, scale, runs, out) -> list[str]:
 def _claims_section(names, done, pending, aucs, out) -> list[str]:
     from mbpaac.report import claims as C
 
-    eval_returns = {}
-    for _, r in done.iterrows():
-        try:
-            res = json.loads((Path(r["dir"]) / "run.json").read_text()).get("result") or {}
-            eval_returns[r["name"]] = res.get("eval_returns") or []
-        except (OSError, ValueError):
-            pass
+    eval_returns = {n: list(x) for n, x in _eval_returns(done).items()}
     per_run = aucs[2].reset_index() if aucs else None
     seeds = aucs[3] if aucs else None
     noise = (None if seeds is None or seeds.empty else
