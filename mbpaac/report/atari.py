@@ -65,8 +65,9 @@ def _learning_curves(points, done, games, variants, window, out, title) -> str |
             grid = np.linspace(0, hi, 200)
             ys = np.stack([M.on_grid(s, y, grid) for s, y in curves])
             lo, hi, band = M.curve_band(ys)
-            line, = ax.plot(grid, ys.mean(0), label=f"{v} (n={len(ys)}; band: {band})"
-                            if len(ys) > 1 else f"{v} (n=1)", lw=1.3)
+            # each game its own legend: a variant's seeds (and so its band) differ by game
+            line, = ax.plot(grid, ys.mean(0), label=f"{v} ({len(ys)} seeds, band {band})"
+                            if len(ys) > 1 else f"{v} (1 seed)", lw=1.3)
             if len(ys) > 1:
                 ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
         if game in RANDOM_SCORES:
@@ -74,8 +75,8 @@ def _learning_curves(points, done, games, variants, window, out, title) -> str |
         ax.set_title(game)
         ax.set_xlabel("agent steps")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        ax.legend(fontsize=6)
     axes[0][0].set_ylabel(f"raw return (moving avg, {window} ep.)")
-    axes[0][-1].legend(fontsize=7)
     fig.suptitle(title)
     _save(fig, out / "fig_learning_curves.png")
     return "fig_learning_curves.png"

@@ -193,14 +193,14 @@ def curve_band(ys: np.ndarray, seed: int = 0, n_resamples: int = 1000,
     two values is no interval), nothing for one."""
     ys = np.asarray(ys, float)
     if len(ys) < 2:
-        return ys[0], ys[0], "none (1 seed)"
+        return ys[0], ys[0], "none"
     if len(ys) == 2:
-        return ys.min(0), ys.max(0), "min..max of 2 seeds"
+        return ys.min(0), ys.max(0), "min..max"
     res = stats.bootstrap((ys,), np.mean, axis=0, n_resamples=n_resamples,
                           confidence_level=confidence, method="percentile",
                           random_state=np.random.default_rng(seed))
     return (np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high),
-            f"{confidence:.0%} bootstrap CI of the mean over {len(ys)} seeds")
+            f"{confidence:.0%} bootstrap CI")
 
 
 def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
