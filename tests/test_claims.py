@@ -105,6 +105,23 @@ def test_five_games_of_one_seed_are_still_one_run_a_side_and_three_seeds_give_an
     assert row["verdict"] == C.SUPPORTED and "[95% CI +0.2" in row["evidence"]
 
 
+def test_the_verdict_names_the_games_with_one_run_a_side_when_others_have_more():
+    auc = _auc([("Breakout", "DU", s, 1.0 + 0.1 * s) for s in range(3)]
+               + [("Qbert", "DU", 0, 0.9), ("Seaquest", "DU", 0, 1.1)]
+               + [("Breakout", "AL", 0, 0.8), ("Qbert", "AL", 0, 0.7)])
+    rows = C.check(["bonus_matches_paac", "du_best"],
+                   C.Evidence(_done(auc), auc)).set_index("claim")
+    matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
+    # DU: three seeds on Breakout, one on Qbert and Seaquest
+    assert rows.loc[matches.format("DU"), "verdict"] == (
+        C.UNTESTABLE + " (one run a side on Qbert, Seaquest)")
+    # AL: one run on every game it has: nothing to single out
+    assert rows.loc[matches.format("AL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
+    # DU against AL: one AL run on each game both have
+    best = rows.loc["6.4: DU has the best AUC ratio of the bonuses", "verdict"]
+    assert best == C.UNTESTABLE + ONE_SIDE
+
+
 def test_beats_random_needs_the_interval_above_the_random_score_and_says_one_run():
     done = pd.DataFrame({"name": ["a", "b", "c"], "variant": ["DU", "DL", "DU"],
                          "game": ["Breakout"] * 3})

@@ -6,7 +6,8 @@ MSE, CD against the other architectures) is supported or not supported only when
 interval over seeds (a stratified bootstrap over games where there are several) lies on one
 side of 0; otherwise it is not testable at this scale, with the interval in the evidence.
 Under RUNS_FOR_INTERVAL runs a side there is no interval, and the verdict itself says how
-few ("not testable at this scale (one run a side)"); a claim about single runs says so too
+few ("not testable at this scale (one run a side)", "... (one run a side on Qbert)" where
+only some games are that thin); a claim about single runs says so too
 ("supported (one run)"). A claim that one method beats all the others is not supported
 while a rival has no COMPLETED run ("not testable at this scale (AL not run yet)"); a claim
 over AUC ratios leaves out, and names, a game whose PAAC is at random level.
@@ -78,13 +79,29 @@ def _row(claim: str, verdict: str, evidence: str, runs: str | None = None) -> di
             "evidence": evidence}
 
 
-def _by_interval(claim: str, d: float, lo: float, hi: float, n: int, text: str) -> dict:
+def _few(n: int, pairs) -> str:
+    """'one run a side', and where only some games are that thin, on which: pairs are the
+    (a, b) sides (game -> per-seed values; b None for a one-sided claim) of the claim's
+    comparisons; a game counts its fewer runs of the two sides."""
+    counts: dict[str, int] = {}
+    for a, b in pairs:
+        for g in a:
+            if len(a[g]) and (b is None or len(b.get(g, ()))):
+                k = min(len(a[g]), len(b[g]) if b is not None else len(a[g]))
+                counts[g] = min(counts.get(g, k), k)
+    thin = [g for g, k in counts.items() if k == n]
+    where = f" on {', '.join(thin)}" if thin and len(thin) < len(counts) else ""
+    return f"{RUNS_TEXT.get(n, f'{n} runs')} a side{where}"
+
+
+def _by_interval(claim: str, d: float, lo: float, hi: float, n: int, text: str,
+                 pairs=()) -> dict:
     """A claim that a difference d is > 0 (95% interval over seeds, stratified over games):
     supported when the interval lies above 0, not supported when below, else not testable;
-    under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict says how many."""
+    under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict says how many
+    (and on which games, of the `pairs` compared, where only some are that thin)."""
     if n < M.RUNS_FOR_INTERVAL:
-        return _row(claim, UNTESTABLE, text + ": no interval from so few runs",
-                    f"{RUNS_TEXT.get(n, f'{n} runs')} a side")
+        return _row(claim, UNTESTABLE, text + ": no interval from so few runs", _few(n, pairs))
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
     if lo > 0:
         return _row(claim, SUPPORTED, text)
@@ -149,7 +166,8 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
         spread = f" (runs {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
         text = (f"ratio {1 + d:.3f} over {_games(by_game)}{spread}{_left_out(dropped)}; "
                 f"ratio - 1 = {d:+.3f}")
-        row = _by_interval(claim.format(v=v), d, lo, hi, n, text + _noise_text(ev))
+        row = _by_interval(claim.format(v=v), d, lo, hi, n, text + _noise_text(ev),
+                           [(by_game, None)])
         row["evidence"] += _so_far(ev, [v, variant_with(ev.done, "none")])
         rows.append(row)
     return rows
@@ -170,7 +188,7 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
     text += f"; {mine} - {rival} = {d:+.3f}"
     if n < M.RUNS_FOR_INTERVAL:
         return _row(claim, UNTESTABLE, text + ": no interval from so few runs" + so_far,
-                    f"{RUNS_TEXT.get(n, f'{n} runs')} a side")
+                    _few(n, [(values[mine], values[v]) for v in gaps]))
     below = [v for v, g in gaps.items() if g[2] < 0]
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
     if below:
