@@ -839,7 +839,7 @@ def _agent_section(study, scale, runs, out) -> list[str]:
 def _claims_section(names, done, pending, aucs, out) -> list[str]:
     from mbpaac.report import claims as C
 
-    eval_returns = {n: list(x) for n, x in _eval_returns(done).items()}
+    eval_returns = _eval_returns(done)
     per_run = aucs[2].reset_index() if aucs else None
     seeds = aucs[3] if aucs else None
     noise = (None if seeds is None or seeds.empty else

@@ -87,7 +87,7 @@ def _few(n: int, pairs) -> str:
     for a, b in pairs:
         for g in a:
             if len(a[g]) and (b is None or len(b.get(g, ()))):
-                k = min(len(a[g]), len(b[g]) if b is not None else len(a[g]))
+                k = len(a[g]) if b is None else min(len(a[g]), len(b[g]))
                 counts[g] = min(counts.get(g, k), k)
     thin = [g for g, k in counts.items() if k == n]
     where = f" on {', '.join(thin)}" if thin and len(thin) < len(counts) else ""
