@@ -43,6 +43,12 @@ def test_difference_with_ci_by_hand():
     assert (d, n) == (2.0, 2) and np.isnan(lo) and np.isnan(hi)
 
 
+def test_runs_per_task_counts_the_fewer_side_on_the_tasks_both_have():
+    a = {"x": np.ones(3), "y": np.ones(1), "z": np.array([])}
+    assert M.runs_per_task(a) == {"x": 3, "y": 1}
+    assert M.runs_per_task(a, {"x": np.ones(2), "w": np.ones(4)}) == {"x": 2}
+
+
 ONE_SIDE = " (one run a side)"
 
 

@@ -85,10 +85,8 @@ def _few(n: int, pairs) -> str:
     comparisons; a game counts its fewer runs of the two sides."""
     counts: dict[str, int] = {}
     for a, b in pairs:
-        for g in a:
-            if len(a[g]) and (b is None or len(b.get(g, ()))):
-                k = len(a[g]) if b is None else min(len(a[g]), len(b[g]))
-                counts[g] = min(counts.get(g, k), k)
+        for g, k in M.runs_per_task(a, b).items():
+            counts[g] = min(counts.get(g, k), k)
     thin = [g for g, k in counts.items() if k == n]
     where = f" on {', '.join(thin)}" if thin and len(thin) < len(counts) else ""
     return f"{RUNS_TEXT.get(n, f'{n} runs')} a side{where}"

@@ -158,6 +158,14 @@ def performance_profile(scores: dict[str, np.ndarray], taus: np.ndarray, seed: i
 RUNS_FOR_INTERVAL = 3  # runs a side in every task below which a bootstrap gives no interval
 
 
+def runs_per_task(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None
+                  ) -> dict[str, int]:
+    """task -> the fewer runs of the two sides, over the tasks both sides have runs of (b None:
+    a's runs): what a comparison of a and b rests on, task by task."""
+    return {t: len(a[t]) if b is None else min(len(a[t]), len(b[t])) for t in a
+            if len(a[t]) and (b is None or (t in b and len(b[t])))}
+
+
 def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None,
                        seed: int = 0, n_resamples: int = 2000,
                        confidence: float = 0.95) -> tuple[float, float, float, int]:
@@ -167,7 +175,7 @@ def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None
     mean(b_t), its stratified bootstrap CI (each task's runs of each side resampled on their
     own), and n the fewest runs of a side in a task. The bounds are nan when n is under
     RUNS_FOR_INTERVAL: two values resample to their own min..max, which is no interval."""
-    tasks = [t for t in a if len(a[t]) and (b is None or (t in b and len(b[t])))]
+    tasks = list(runs_per_task(a, b))
     if not tasks:
         return float("nan"), float("nan"), float("nan"), 0
     samples = [np.asarray(a[t], float) for t in tasks]
