@@ -76,11 +76,13 @@ Pong = { Random = -20.7, PAAC = 20.4, DU = 20.6 }
 """
 
 
-def fabricate(tmp_path, skip=(), games=None):
+def fabricate(tmp_path, skip=(), games=None, seeds=None):
     p = tmp_path / "fab.toml"
     study = textwrap.dedent(STUDY)
     if games:
         study = study.replace('game = ["Breakout", "Pong"]', f"game = {json.dumps(games)}")
+    if seeds:
+        study = study.replace("seed = [0, 1]", f"seed = {json.dumps(seeds)}")
     p.write_text(study)
     st = load_study(str(p))
     res = tmp_path / "results"
@@ -182,9 +184,33 @@ def test_an_average_over_fewer_games_than_the_thesis_says_how_many(tmp_path):
     summary = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0)
     pong = ((2 + 20.7) / (1 + 20.7) + (4 + 20.7) / (2 + 20.7)) / 2
     mr = 2.0  # DU's level over PAAC's, each seed
-    assert summary.loc["all games", "DU (ours)"] == f"{(pong + mr) / 2:.3g} (2 of 3 games)"
+    assert summary.loc["all games", "DU (ours)"] == (f"{(pong + mr) / 2:.3g} (2 of 3 games; "
+                                                     "2 runs a game: no interval)")
     assert summary.loc["without MontezumaRevenge", "DU (ours)"] == "n/a (1 game)"
-    assert "(2 of 3 games)" in out.read_text()
+    assert "(2 of 3 games; 2 runs a game: no interval)" in out.read_text()
+
+
+def test_an_average_row_has_an_interval_over_seeds_from_three_seeds_a_game(tmp_path):
+    # Pong's DU/PAAC ratio differs by seed, Montezuma's (random 0) is 2 on every seed: the
+    # interval of the mean over the two games is Pong's interval of its mean, halved and
+    # shifted by 1; it lies inside what resampling Pong's seeds can reach
+    (tmp_path / "s").mkdir()
+    st, res = fabricate(tmp_path / "s", games=["Pong", "MontezumaRevenge"], seeds=[0, 1, 2])
+    out = build_report(st, "cpu", res, tmp_path / "reports")
+    import pandas as pd
+    cell = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0).loc["all games", "DU (ours)"]
+    pong = np.array([(2 * k + 20.7) / (k + 20.7) for k in (1, 2, 3)])  # levels 1, 2, 3 a seed
+    point, interval = cell.split(" [")
+    lo, hi = (float(x) for x in interval.rstrip("]").split(", "))
+    assert point == f"{(pong.mean() + 2) / 2:.3g}"                      # 3 significant digits
+    assert (pong.min() + 2) / 2 - 5e-3 <= lo < float(point) < hi <= (pong.max() + 2) / 2 + 5e-3
+    # one game down to two seeds: the row names it and gives no interval
+    (tmp_path / "t").mkdir()
+    st, res = fabricate(tmp_path / "t", games=["Pong", "MontezumaRevenge"], seeds=[0, 1, 2],
+                        skip={"MontezumaRevenge-DU-s2"})
+    out = build_report(st, "cpu", res, tmp_path / "reports2")
+    cell = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0).loc["all games", "DU (ours)"]
+    assert cell.endswith(" (2 runs on MontezumaRevenge: no interval)")
 
 
 def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):

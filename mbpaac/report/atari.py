@@ -110,6 +110,23 @@ def _paac_seed_ratios(points, done, games, window) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["game", "seed", "vs_seed", "auc_ratio_random_shifted"])
 
 
+def _average_row(by_game: dict[str, np.ndarray], of: int) -> str:
+    """A Table 6.1 average row: the mean over games of each game's mean ratio (by_game: game
+    -> per-seed ratios, the defined games only), its 95% interval over seeds (stratified
+    bootstrap over games, as the claims'), and how many of the `of` games it averages: the
+    thesis's row averages them all. Under two games it is no average (n/a)."""
+    if len(by_game) < 2:
+        return f"n/a ({len(by_game)} game{'s' * (len(by_game) != 1)})"
+    d, lo, hi, n = M.difference_with_ci(by_game)
+    notes = [f"{len(by_game)} of {of} games"] if len(by_game) < of else []
+    if n >= M.RUNS_FOR_INTERVAL:
+        return f"{d:.3g} [{lo:.3g}, {hi:.3g}]" + (f" ({notes[0]})" if notes else "")
+    thin = [g for g, k in M.runs_per_task(by_game).items() if k == n]
+    where = "a game" if len(thin) == len(by_game) else f"on {', '.join(thin)}"
+    notes.append(f"{n} run{'s' * (n != 1)} {where}: no interval")
+    return f"{d:.3g} ({'; '.join(notes)})"
+
+
 def _auc_tables(points, done, games, variants, window, thesis) -> tuple[pd.DataFrame, ...] | None:
     """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed); a game
     whose PAAC runs are not clearly above random gets no ratio (UNDEFINED). Returns the shown
@@ -151,16 +168,15 @@ def _auc_tables(points, done, games, variants, window, thesis) -> tuple[pd.DataF
             shown.loc[g] = UNDEFINED
     summary = pd.DataFrame(index=["all games", "without MontezumaRevenge"], columns=[])
 
-    def across(col: pd.Series) -> object:  # an aggregate needs >= 2 games with a ratio
-        n, col = len(col), col.dropna()
-        if len(col) < 2:
-            return f"n/a ({len(col)} game{'s' * (len(col) != 1)})"
-        # the thesis's row averages every game: say when ours averages fewer
-        return col.mean() if len(col) == n else f"{col.mean():.3g} ({len(col)} of {n} games)"
+    def across(v: str, over: list[str]) -> str:
+        kept = [g for g in over if pd.notna(table.loc[g, v])]
+        return _average_row({g: per.loc[(per["game"] == g) & (per["variant"] == v),
+                                        "auc_ratio_random_shifted"].to_numpy(float)
+                             for g in kept}, len(over))
 
     for v in cols:
-        summary[f"{v} (ours)"] = [across(table[v]), across(table[v].drop("MontezumaRevenge",
-                                                                          errors="ignore"))]
+        summary[f"{v} (ours)"] = [across(v, games),
+                                  across(v, [g for g in games if g != "MontezumaRevenge"])]
         ref = thesis.get("auc_ratio", {})
         summary[f"{v} (thesis)"] = [ref.get("all_games", {}).get(v, np.nan),
                                     ref.get("without_montezuma", {}).get(v, np.nan)]
@@ -600,7 +616,10 @@ def _auc_section(r: _Report) -> list[str]:
                  "of the same game and seed, averaged over seeds. This table uses the "
                  "random-score-shifted curves (return - random score), which keep the ratio "
                  "meaningful for negative returns (Pong); both ratios per run are in "
-                 "auc_per_run.csv. The thesis's values sit beside ours. A game whose PAAC "
+                 "auc_per_run.csv. The thesis's values sit beside ours. An average row is "
+                 "the mean of the games' ratios with a 95% interval over seeds (stratified "
+                 "bootstrap: each game's seeds resampled on their own), from 3 seeds a "
+                 "game on. A game whose PAAC "
                  f"returns are not clearly (2 standard errors) above the random score gets "
                  f"\"{UNDEFINED}\": its ratio would divide by noise; an average over fewer "
                  "than two games is n/a.", "",
