@@ -600,6 +600,29 @@ def _curves_section(r: _Report) -> list[str]:
     return text
 
 
+def _auc_figure(table: pd.DataFrame, per_run: pd.DataFrame, path: Path) -> None:
+    """Fig. 6.7: per game, each bonus's mean AUC ratio over seeds, whiskers at the seeds'
+    min..max; a game whose ratio is undefined is labelled so, not left as an empty slot."""
+    means = table.apply(pd.to_numeric, errors="coerce")
+    runs = per_run["auc_ratio_random_shifted"].groupby(["game", "variant"])
+    lo = (means - runs.min().unstack().reindex_like(means)).clip(lower=0)
+    hi = (runs.max().unstack().reindex_like(means) - means).clip(lower=0)
+    yerr = np.stack([np.stack([lo[v], hi[v]]) for v in means.columns])  # (variants, 2, games)
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    means.plot.bar(ax=ax, yerr=yerr, capsize=2, rot=0, width=0.8)
+    ax.axhline(1.0, color="black", lw=0.8)
+    for i, g in enumerate(means.index):
+        if means.loc[g].isna().all():
+            ax.text(i, 0.05, "undefined\n(PAAC at\nrandom level)", ha="center", va="bottom",
+                    fontsize=7)
+    ax.set_ylabel("AUC / PAAC AUC")
+    ax.set_xlabel("")
+    ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
+    ax.legend(ncols=len(means.columns), fontsize=8, loc="upper center",
+              bbox_to_anchor=(0.5, -0.1), frameon=False)
+    _save(fig, path)
+
+
 def _auc_section(r: _Report) -> list[str]:
     """Table 6.1 and Fig. 6.7: AUC ratios to PAAC, with PAAC's own seed noise."""
     done, games, variants = r.done, r.games, r.variants
@@ -633,13 +656,9 @@ def _auc_section(r: _Report) -> list[str]:
                                  for r in seeds.itertuples())
                      + " (auc_paac_seeds.csv). A bonus's ratio closer to 1 than this says "
                      "nothing about the bonus.", ""]
-        fig, ax = plt.subplots(figsize=(6.5, 3.2))
-        table.apply(pd.to_numeric, errors="coerce").plot.bar(ax=ax)
-        ax.axhline(1.0, color="black", lw=0.8)
-        ax.set_ylabel("AUC / PAAC AUC")
-        ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
-        _save(fig, out / "fig_6_7_auc.png")
-        text += ["![AUC bars](fig_6_7_auc.png)", ""]
+        _auc_figure(table, per_run, out / "fig_6_7_auc.png")
+        text += ["Fig. 6.7: bars are the mean over seeds, whiskers the seeds' min..max.", "",
+                 "![AUC bars](fig_6_7_auc.png)", ""]
     return text
 
 
