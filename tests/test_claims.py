@@ -98,7 +98,9 @@ def test_auc_claims_on_one_or_two_runs_a_side_say_so_in_the_verdict():
     assert rows.loc[matches.format("DU"), "verdict"] == C.UNTESTABLE + " (two runs a side)"
     assert "seed noise 0.100" in rows.loc[matches.format("DL"), "evidence"]
     best = rows.loc["6.4: DU has the best AUC ratio of the bonuses"]
-    assert best["verdict"] == C.UNTESTABLE + ONE_SIDE and "DU - DL = -0.615" in best["evidence"]
+    # DU has two runs, AL and DL one each: the verdict says which side is that thin
+    assert best["verdict"] == C.UNTESTABLE + " (one run of AL, DL)"
+    assert "DU - DL = -0.615" in best["evidence"]
 
 
 def test_five_games_of_one_seed_are_still_one_run_a_side_and_three_seeds_give_an_interval():
@@ -160,7 +162,14 @@ def test_du_best_final_compares_the_methods_over_seeds():
     row = C.check(["du_best_final"], _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11]})).iloc[0]
     assert row["verdict"] == C.NOT_SUPPORTED and "PAAC clearly ahead" in row["evidence"]
     row = C.check(["du_best_final"], _finals({"DU": [10, 11], "AL": [3]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (one run of AL)"         # DU has two
+    row = C.check(["du_best_final"], _finals({"DU": [3], "AL": [4]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
+    # PAAC clearly ahead over three seeds a side refutes "best of all", though AL has one run
+    row = C.check(["du_best_final"], _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11],
+                                              "AL": [3]})).iloc[0]
+    assert row["verdict"] == C.NOT_SUPPORTED and "PAAC clearly ahead" in row["evidence"]
+    assert "DU - PAAC = -8.500 [95% CI" in row["evidence"]
     row = C.check(["du_best_final"], _finals({"DU": [10, 11]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE and "needs DU and another" in row["evidence"]
 

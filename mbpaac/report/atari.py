@@ -892,8 +892,10 @@ def _claims_section(names, done, pending, aucs, out) -> list[str]:
             "difference between methods is decided only by a 95% interval over seeds "
             f"(stratified bootstrap over games) that lies on one side of 0; under "
             f"{M.RUNS_FOR_INTERVAL} runs a side there is no interval, and the verdict says "
-            "how few runs it rests on. A claim that one method beats all the others is not "
-            "supported while a rival has no run yet (the verdict names it), and a claim over "
+            "how few runs it rests on (and which sides are that thin). A claim that one method "
+            "beats all the others is not supported while a rival has no run yet (the verdict "
+            "names it), and refuted by one rival clearly ahead however few runs the others "
+            "have; a claim over "
             "AUC ratios leaves out (and names) a game whose PAAC is at random level, as Table "
             "6.1's average rows do. An object counts as reconstructed once its contrast "
             f"exceeds {C.VISIBLE} (breakout_objects.csv).", "",

@@ -7,9 +7,10 @@ interval over seeds (a stratified bootstrap over games where there are several) 
 side of 0; otherwise it is not testable at this scale, with the interval in the evidence.
 Under RUNS_FOR_INTERVAL runs a side there is no interval, and the verdict itself says how
 few ("not testable at this scale (one run a side)", "... (one run a side on Qbert)" where
-only some games are that thin); a claim about single runs says so too
-("supported (one run)"). A claim that one method beats all the others is not supported
-while a rival has no COMPLETED run ("not testable at this scale (AL not run yet)"); a claim
+only some games are that thin, "... (one run of AL, DL)" where only some sides are); a claim
+about single runs says so too ("supported (one run)"). A claim that one method beats all
+the others is not supported while a rival has no COMPLETED run ("not testable at this scale
+(AL not run yet)"), and refuted by one rival clearly ahead, however thin the others; a claim
 over AUC ratios leaves out, and names, a game whose PAAC is at random level.
 
 A study lists the claims its report checks in `[report] claims = [...]`: names from
@@ -79,17 +80,26 @@ def _row(claim: str, verdict: str, evidence: str, runs: str | None = None) -> di
             "evidence": evidence}
 
 
-def _few(n: int, pairs) -> str:
+def _few(n: int, pairs, names=None) -> str:
     """'one run a side', and where only some games are that thin, on which: pairs are the
     (a, b) sides (game -> per-seed values; b None for a one-sided claim) of the claim's
-    comparisons; a game counts its fewer runs of the two sides."""
+    comparisons; a game counts its fewer runs of the two sides. With `names` (each pair's
+    two labels), a side with more runs is not called thin: 'one run of AL, DL'."""
     counts: dict[str, int] = {}
-    for a, b in pairs:
-        for g, k in M.runs_per_task(a, b).items():
+    thin_sides: set[str] = set()
+    for i, (a, b) in enumerate(pairs):
+        common = M.runs_per_task(a, b)
+        for g, k in common.items():
             counts[g] = min(counts.get(g, k), k)
+        for side, name in zip((a, b), names[i] if names else ()):
+            if min(len(side[g]) for g in common) == n:
+                thin_sides.add(name)
     thin = [g for g, k in counts.items() if k == n]
     where = f" on {', '.join(thin)}" if thin and len(thin) < len(counts) else ""
-    return f"{RUNS_TEXT.get(n, f'{n} runs')} a side{where}"
+    every = {name for pair in names for name in pair} if names else set()
+    who = (f" of {', '.join(sorted(thin_sides))}" if thin_sides and thin_sides != every
+           else " a side")
+    return f"{RUNS_TEXT.get(n, f'{n} runs')}{who}{where}"
 
 
 def _by_interval(claim: str, d: float, lo: float, hi: float, n: int, text: str,
@@ -175,22 +185,25 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
           so_far: str, unrun: list[str] = ()) -> dict:
     """`mine` beats every other variant: values variant -> game -> per-seed values. Supported
     when every gap's interval lies above 0 and no rival is `unrun` (none of its runs done
-    yet), not supported when one lies below (a rival clearly ahead), else not testable; the
-    fewest runs a side decide whether there is an interval."""
+    yet), not supported when one lies below (a rival clearly ahead: this needs only that
+    rival's interval, not every rival's), else not testable; the fewest runs a side decide
+    whether there is an interval, and the verdict names the sides that thin."""
     means = {v: float(np.mean([x.mean() for x in g.values()])) for v, g in values.items()}
     text = ", ".join(f"{v} {fmt.format(m)}" for v, m in sorted(means.items(), key=lambda x: -x[1]))
     gaps = {v: M.difference_with_ci(values[mine], values[v]) for v in values if v != mine}
     n = min(g[3] for g in gaps.values())
-    rival = min(gaps, key=lambda v: gaps[v][0])                  # the closest (or leading) rival
+    below = [v for v, g in gaps.items() if g[2] < 0]   # clearly ahead (an interval: enough runs)
+    rival = min(below or gaps, key=lambda v: gaps[v][0])  # the one most ahead, or the closest
     d, lo, hi, _ = gaps[rival]
     text += f"; {mine} - {rival} = {d:+.3f}"
+    if below:  # one rival clearly ahead refutes "best of all", however thin the others are
+        return _row(claim, NOT_SUPPORTED, text + f" [95% CI {lo:+.3f}, {hi:+.3f}]: "
+                    f"{', '.join(below)} clearly ahead" + so_far)
     if n < M.RUNS_FOR_INTERVAL:
         return _row(claim, UNTESTABLE, text + ": no interval from so few runs" + so_far,
-                    _few(n, [(values[mine], values[v]) for v in gaps]))
-    below = [v for v, g in gaps.items() if g[2] < 0]
+                    _few(n, [(values[mine], values[v]) for v in gaps],
+                         [(mine, v) for v in gaps]))
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
-    if below:
-        return _row(claim, NOT_SUPPORTED, text + f": {', '.join(below)} clearly ahead" + so_far)
     if all(g[1] > 0 for g in gaps.values()):
         if unrun:  # ahead of every rival run so far; "best of all" waits for the others
             return _row(claim, UNTESTABLE, text + f": ahead of {', '.join(sorted(gaps))}, "
