@@ -49,6 +49,14 @@ def test_runs_per_task_counts_the_fewer_side_on_the_tasks_both_have():
     assert M.runs_per_task(a, {"x": np.ones(2), "w": np.ones(4)}) == {"x": 2}
 
 
+def test_difference_interval_does_not_hang_on_the_order_of_the_games():
+    # Table 6.1's average row (games in the study's order) and the claim (games sorted) must
+    # print one interval for one quantity
+    a = {"Pong": np.array([0.7, 2.1, 1.2]), "Breakout": np.array([0.9, 1.0, 0.95]),
+         "Qbert": np.array([0.96, 1.0, 0.98])}
+    assert M.difference_with_ci(a) == M.difference_with_ci(dict(reversed(a.items())))
+
+
 ONE_SIDE = " (one run a side)"
 
 

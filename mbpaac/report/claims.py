@@ -174,9 +174,8 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
         spread = f" (runs {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
         text = (f"ratio {1 + d:.3f} over {_games(by_game)}{spread}{_left_out(dropped)}; "
                 f"ratio - 1 = {d:+.3f}")
-        row = _by_interval(claim.format(v=v), d, lo, hi, n, text + _noise_text(ev),
-                           [(by_game, None)])
-        row["evidence"] += _so_far(ev, [v, variant_with(ev.done, "none")])
+        row = _by_interval(claim.format(v=v), d, lo, hi, n, text, [(by_game, None)])
+        row["evidence"] += _noise_text(ev) + _so_far(ev, [v, variant_with(ev.done, "none")])
         rows.append(row)
     return rows
 

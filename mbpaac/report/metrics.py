@@ -175,7 +175,7 @@ def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None
     mean(b_t), its stratified bootstrap CI (each task's runs of each side resampled on their
     own), and n the fewest runs of a side in a task. The bounds are nan when n is under
     RUNS_FOR_INTERVAL: two values resample to their own min..max, which is no interval."""
-    tasks = list(runs_per_task(a, b))
+    tasks = sorted(runs_per_task(a, b))  # one order: the interval does not hang on dict order
     if not tasks:
         return float("nan"), float("nan"), float("nan"), 0
     samples = [np.asarray(a[t], float) for t in tasks]
