@@ -171,6 +171,11 @@ def test_du_best_final_compares_the_methods_over_seeds():
     assert row["verdict"] == C.NOT_SUPPORTED and "PAAC clearly ahead" in row["evidence"]
     row = C.check(["du_best_final"], _finals({"DU": [10, 11], "AL": [3]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + " (one run of AL)"         # DU has two
+    # a rival with no game in common with DU (possible midway through a grid): no verdict,
+    # no crash
+    row = C._lead("c", "DU", {"DU": {"Pong": np.ones(3)}, "AL": {"Qbert": np.ones(1)}},
+                  "{:.2f}", "")
+    assert row["verdict"].startswith(C.UNTESTABLE)
     row = C.check(["du_best_final"], _finals({"DU": [3], "AL": [4]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
     # PAAC clearly ahead over three seeds a side refutes "best of all", though AL has one run

@@ -92,7 +92,7 @@ def _few(n: int, pairs, names=None) -> str:
         for g, k in common.items():
             counts[g] = min(counts.get(g, k), k)
         for side, name in zip((a, b), names[i] if names else ()):
-            if min(len(side[g]) for g in common) == n:
+            if common and min(len(side[g]) for g in common) == n:
                 thin_sides.add(name)
     thin = [g for g, k in counts.items() if k == n]
     where = f" on {', '.join(thin)}" if thin and len(thin) < len(counts) else ""
