@@ -185,6 +185,15 @@ def test_du_best_final_compares_the_methods_over_seeds():
     assert "DU - PAAC = -8.500 [95% CI" in row["evidence"]
     row = C.check(["du_best_final"], _finals({"DU": [10, 11]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE and "needs DU and another" in row["evidence"]
+    # every run of every method scores 0 (Montezuma at 1M): the zero-width interval at 0 is
+    # not an interval that "spans 0"; the evidence says what it is
+    row = C.check(["du_best_final"], _finals({"DU": [0, 0, 0], "PAAC": [0, 0, 0]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE
+    assert "every run of every method scores 0.00, nothing tells them apart" in row["evidence"]
+    assert "spans 0" not in row["evidence"]
+    row = C.check(["du_best_final"], _finals({"DU": [0, 0, 0], "AL": [0]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (one run of AL)"
+    assert "nothing tells them apart" in row["evidence"]
 
 
 def _objects(series):

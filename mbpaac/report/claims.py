@@ -198,10 +198,14 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
     if below:  # one rival clearly ahead refutes "best of all", however thin the others are
         return _row(claim, NOT_SUPPORTED, text + f" [95% CI {lo:+.3f}, {hi:+.3f}]: "
                     f"{', '.join(below)} clearly ahead" + so_far)
-    if n < M.RUNS_FOR_INTERVAL:
-        return _row(claim, UNTESTABLE, text + ": no interval from so few runs" + so_far,
-                    _few(n, [(values[mine], values[v]) for v in gaps],
-                         [(mine, v) for v in gaps]))
+    thin = (_few(n, [(values[mine], values[v]) for v in gaps], [(mine, v) for v in gaps])
+            if n < M.RUNS_FOR_INTERVAL else None)
+    runs = np.concatenate([x for g in values.values() for x in g.values()])
+    if np.ptp(runs) == 0:  # all tie (Montezuma at 1M): a zero-width interval at 0 says no more
+        return _row(claim, UNTESTABLE, text + f": every run of every method scores "
+                    f"{fmt.format(runs[0])}, nothing tells them apart" + so_far, thin)
+    if thin:
+        return _row(claim, UNTESTABLE, text + ": no interval from so few runs" + so_far, thin)
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
     if all(g[1] > 0 for g in gaps.values()):
         if unrun:  # ahead of every rival run so far; "best of all" waits for the others
