@@ -312,6 +312,8 @@ def test_guards_near_zero_denominator_one_game_one_run(tmp_path):
         out.read_text())
     poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
     assert poi.loc["DU", "P(bonus > PAAC)"] == "n/a (1 vs 1 runs)"
+    scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col=0)
+    assert scores.loc["Breakout", "DU mean [95% CI]"] == "5.0 (1 run)"  # no CI, and why
     (out.parent / "fig_timing.png").write_bytes(b"from an older build")
     build_report(st, "cpu", res, tmp_path / "reports")  # rebuilt whole: no stale figure
     assert not (out.parent / "fig_timing.png").exists()

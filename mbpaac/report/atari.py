@@ -196,8 +196,9 @@ def _scores(done, runs, games, variants, thesis) -> pd.DataFrame:
             x = done[(done["game"] == g) & (done["variant"] == v)]["res.eval_mean"].dropna()
             expected = ((runs["game"] == g) & (runs["variant"] == v)).sum()
             best.append(x.max() if len(x) else np.nan)
-            ci.append(_fmt_ci(*M.mean_with_ci(x.to_numpy())) + (
-                f" ({len(x)}/{expected} runs)" if len(x) < expected else ""))
+            ci.append(_fmt_ci(*M.mean_with_ci(x.to_numpy())) + (  # say why a cell has no CI
+                f" ({len(x)}/{expected} runs)" if len(x) < expected else
+                " (1 run)" if len(x) == 1 else ""))
         out[f"{v} best"] = best
         out[f"{v} mean [95% CI]"] = ci
         if ref:
