@@ -421,7 +421,8 @@ def test_probability_of_improvement_of_two_runs_a_side_has_no_interval(tmp_path)
         (finals[label] + seed) * (i + 1) / 10 for i in range(10)])
     out = build_report(st, "cpu", res, tmp_path / "reports")
     poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
-    assert poi.loc["DU", "P(bonus > PAAC)"] == "1.00 (no interval: 2 runs of a side on a game)"
+    assert poi.loc["DU", "P(bonus > PAAC)"] == (
+        "1.00 (no interval: 2 runs of DU and PAAC on every game)")
     assert poi.loc["DU", "runs"] == "2 vs 2"
 
 

@@ -279,8 +279,17 @@ def _improvement_row(v: str, raw: dict, paac_raw: dict, seed: int) -> dict:
     m, lo, hi = M.probability_of_improvement({g: raw[g] for g in both},
                                              {g: paac_raw[g] for g in both}, seed=seed)
     fewest = min(len(d[g]) for g in both for d in (raw, paac_raw))
-    interval = (f" [{lo:.2f}, {hi:.2f}]" if fewest >= 3 else  # as the curves' bands
-                f" (no interval: {fewest} run{'s' * (fewest != 1)} of a side on a game)")
+    interval = f" [{lo:.2f}, {hi:.2f}]"  # from three runs a side per game, as the curves' bands
+    if fewest < 3:  # say which side is that thin, and where
+        sides = {name: [g for g in both if len(d[g]) == fewest]
+                 for name, d in ((v, raw), ("PAAC", paac_raw))}
+        where = {}  # the games' text -> the sides thin there
+        for name, gs in sides.items():
+            if gs:
+                where.setdefault("every game" if len(gs) == len(both) else ", ".join(gs),
+                                 []).append(name)
+        thin = [f"{' and '.join(names)} on {games}" for games, names in where.items()]
+        interval = f" (no interval: {fewest} run{'s' * (fewest != 1)} of {'; '.join(thin)})"
     return {"variant": v, "P(bonus > PAAC)": f"{m:.2f}{interval}", "games": len(both),
             "runs": f"{nx} vs {ny}"}
 
