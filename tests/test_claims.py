@@ -176,6 +176,12 @@ def test_du_best_final_compares_the_methods_over_seeds():
     row = C._lead("c", "DU", {"DU": {"Pong": np.ones(3)}, "AL": {"Qbert": np.ones(1)}},
                   "{:.2f}", "")
     assert row["verdict"].startswith(C.UNTESTABLE)
+    # midway through a grid: DU has two games, DL one; the means listed are over the game
+    # both have (Pong: DU 1.5, DL 3.0), as the gap is, not DU's over its own two (2.5)
+    row = C._lead("c", "DU", {"DU": {"Pong": np.array([1.0, 2.0]), "Qbert": np.array([3.5])},
+                              "DL": {"Pong": np.array([3.0])}}, "{:.2f}", "")
+    assert row["evidence"].startswith("DL 3.00, DU 1.50 (means on Pong, the games every "
+                                      "method has run); DU - DL = -1.500")
     row = C.check(["du_best_final"], _finals({"DU": [3], "AL": [4]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
     # PAAC clearly ahead over three seeds a side refutes "best of all", though AL has one run

@@ -187,8 +187,16 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
     yet), not supported when one lies below (a rival clearly ahead: this needs only that
     rival's interval, not every rival's), else not testable; the fewest runs a side decide
     whether there is an interval, and the verdict names the sides that thin."""
-    means = {v: float(np.mean([x.mean() for x in g.values()])) for v, g in values.items()}
+    # the methods' means over the games every one has run, as each gap is over the games its
+    # pair has in common: a mean over four games beside one over Pong alone would mislead
+    games = {v: {t for t, x in g.items() if len(x)} for v, g in values.items()}
+    common = sorted(set.intersection(*games.values()))
+    means = {v: float(np.mean([values[v][t].mean() for t in common])) if common else np.nan
+             for v in values}
     text = ", ".join(f"{v} {fmt.format(m)}" for v, m in sorted(means.items(), key=lambda x: -x[1]))
+    if set.union(*games.values()) != set(common):
+        text += (f" (means on {', '.join(common)}, the games every method has run)" if common
+                 else " (no game that every method has run)")
     gaps = {v: M.difference_with_ci(values[mine], values[v]) for v in values if v != mine}
     n = min(g[3] for g in gaps.values())
     below = [v for v, g in gaps.items() if g[2] < 0]   # clearly ahead (an interval: enough runs)
