@@ -189,6 +189,14 @@ def test_du_best_final_compares_the_methods_over_seeds():
                                               "AL": [3]})).iloc[0]
     assert row["verdict"] == C.NOT_SUPPORTED and "PAAC clearly ahead" in row["evidence"]
     assert "DU - PAAC = -8.500 [95% CI" in row["evidence"]
+    # the closest rival has three seeds, DL one: the gap to PAAC keeps its interval (the DL run
+    # hides nothing about PAAC), and the verdict still names the thin side
+    row = C.check(["du_best_final"], _finals({"DU": [4, 8, 6], "PAAC": [5, 8, 7],
+                                              "DL": [1]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (one run of DL)"
+    assert "DU - PAAC = -0.667 [95% CI" in row["evidence"]
+    assert row["evidence"].endswith("the interval spans 0; no interval against DL from so few "
+                                    "runs")
     row = C.check(["du_best_final"], _finals({"DU": [10, 11]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE and "needs DU and another" in row["evidence"]
     # every run of every method scores 0 (Montezuma at 1M): the zero-width interval at 0 is

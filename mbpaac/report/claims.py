@@ -213,7 +213,13 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
         return _row(claim, UNTESTABLE, text + f": every run of every method scores "
                     f"{fmt.format(runs[0])}, nothing tells them apart" + so_far, thin)
     if thin:
-        return _row(claim, UNTESTABLE, text + ": no interval from so few runs" + so_far, thin)
+        if gaps[rival][3] >= M.RUNS_FOR_INTERVAL:  # the gap that decides has its interval: show it
+            few = sorted(v for v, g in gaps.items() if g[3] < M.RUNS_FOR_INTERVAL)
+            text += (f" [95% CI {lo:+.3f}, {hi:+.3f}]" + (": the interval spans 0" if lo <= 0
+                     else "") + f"; no interval against {', '.join(few)} from so few runs")
+        else:
+            text += ": no interval from so few runs"
+        return _row(claim, UNTESTABLE, text + so_far, thin)
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
     if all(g[1] > 0 for g in gaps.values()):
         if unrun:  # ahead of every rival run so far; "best of all" waits for the others
