@@ -338,6 +338,8 @@ def cmd_run(args) -> int:
             return 2
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: give 1 or more local processes")
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads {args.threads}: give 1 or more threads a run")
     if args.gpus:
         try:
             slots = gpu_slots(args.gpus.split(","), args.runs_per_gpu)
@@ -400,14 +402,16 @@ def _run_study(st, args, results: Path) -> int:
                               gpus_per_run=args.gpus_per_run)
     else:
         gpus = args.gpus.split(",") if args.gpus else None
-        workers = args.workers
-        if st.timed and not gpus and (workers or os.cpu_count() or 1) > 1:
+        workers, threads = args.workers, args.threads
+        if st.timed and not gpus and ((workers or os.cpu_count() or 1) > 1 or threads):
             print(f"{st.name}: its runs are timed, so they run one at a time with every core "
-                  f"(not {workers or os.cpu_count()} side by side)", file=sys.stderr)
-            workers = 1
+                  f"(not {workers or os.cpu_count()} side by side"
+                  + (f", not {threads} thread(s) a run" if threads else "") + ")",
+                  file=sys.stderr)
+            workers, threads = 1, None
         statuses = launch_local(st.experiment, runs, results, workers=workers,
                                 gpus=gpus, runs_per_gpu=args.runs_per_gpu,
-                                share=not args.no_reuse)
+                                share=not args.no_reuse, threads=threads)
     skipped = {n: s for n, s in statuses.items() if s.startswith(SKIPPED)}
     skipped.update({n: f"{SKIPPED} (training in {w[0]}, PID {w[1]})" for n, w in busy.items()})
     failed = {n: s for n, s in statuses.items() if s != "COMPLETED" and n not in skipped}
@@ -496,6 +500,9 @@ def add_study_parser(sub) -> None:
             local = q.add_argument_group("--launcher local (processes on this machine)")
             local.add_argument("--workers", type=int, default=None,
                                help="processes (default: cores)")
+            local.add_argument("--threads", type=int, default=None,
+                               help="torch and env threads a run (default: cores / workers); "
+                               "1 beside other work that holds a core")
             local.add_argument("--gpus", default=None, help="GPU indices, e.g. 0,1; one worker "
                                "per GPU slot, each seeing its GPU alone")
             local.add_argument("--runs-per-gpu", type=int, default=1, help="runs sharing a GPU")

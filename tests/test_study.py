@@ -523,6 +523,35 @@ def test_a_timed_studys_runs_go_one_at_a_time_whatever_the_workers(
     assert ("its runs are timed" in capsys.readouterr().err) is timed
 
 
+def test_threads_a_run_default_to_the_cores_shared_among_workers_or_what_is_asked(
+        tmp_path, monkeypatch, capsys, tiny_regression_study):
+    """Two study processes on two cores, each at cores / workers = 2 threads a run,
+    oversubscribe (a DDM run beside another fell from ~180 to ~30 steps/s): --threads 1."""
+    from mbpaac import cli
+    from mbpaac.study import launch
+
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    seen = []
+    monkeypatch.setattr(launch, "execute", lambda exp, spec, d, threads, *a, **k:
+                        seen.append(threads) or (spec.name, "COMPLETED", 0.0))
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    launch.launch_local("regression", runs, tmp_path / "a", workers=1)
+    launch.launch_local("regression", runs, tmp_path / "b", workers=1, threads=1)
+    assert seen == [2] * len(runs) + [1] * len(runs)
+    # the CLI passes it on; a timed study keeps every core and says so; 0 is refused
+    asked = []
+    monkeypatch.setattr(launch, "launch_local", lambda exp, runs, res, threads=None, **k:
+                        asked.append(threads) or {r.name: "COMPLETED" for r in runs})
+    argv = ["study", "run", str(tiny_regression_study), "--scale", "smoke", "--no-report",
+            "--results", str(tmp_path / "r"), "--threads", "1"]
+    assert cli.main(argv) == 0 and asked == [1]
+    timed = tmp_path / "t.toml"
+    timed.write_text("timed = true\n" + tiny_regression_study.read_text())
+    assert cli.main(argv[:2] + [str(timed)] + argv[3:]) == 0 and asked == [1, None]
+    assert "not 1 thread(s) a run" in capsys.readouterr().err
+    assert cli.main(argv[:-1] + ["0"]) == 2 and "--threads 0" in capsys.readouterr().err
+
+
 def test_timed_takes_only_true_or_false(tmp_path, tiny_regression_study):
     path = tmp_path / "t.toml"
     path.write_text('timed = "yes"\n' + tiny_regression_study.read_text())

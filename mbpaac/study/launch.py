@@ -169,9 +169,12 @@ def not_todo_status(spec: RunSpec, results: Path) -> str:
 
 def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
                  workers: int | None = None, gpus: list[str] | None = None,
-                 runs_per_gpu: int = 1, share: bool = True) -> dict[str, str]:
+                 runs_per_gpu: int = 1, share: bool = True,
+                 threads: int | None = None) -> dict[str, str]:
     """Run every pending spec in a process pool sized to the cores (or, with `gpus`, one
-    worker per GPU slot: each sees its GPU alone through CUDA_VISIBLE_DEVICES); one bar."""
+    worker per GPU slot: each sees its GPU alone through CUDA_VISIBLE_DEVICES); one bar.
+    threads: torch and env threads a run (default: the cores shared among the workers; give
+    fewer where other work holds cores, or runs oversubscribe them)."""
     todo, problems = pending(runs, results)
     for p in problems:
         print(f"warning: {p}" + ("" if "skipped" in p else "; treated as not done (left in place)"),
@@ -182,7 +185,7 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
         workers = len(slots)
     else:
         workers = max(1, min(workers or cores, len(todo) or 1, cores))
-    threads = max(1, cores // workers)
+    threads = threads or max(1, cores // workers)
     out = {r.name: not_todo_status(r, results) for r in runs if r not in todo}
     if not todo:
         return out
