@@ -403,11 +403,12 @@ def _run_study(st, args, results: Path) -> int:
     else:
         gpus = args.gpus.split(",") if args.gpus else None
         workers, threads = args.workers, args.threads
-        if st.timed and not gpus and ((workers or os.cpu_count() or 1) > 1 or threads):
+        asked = ([f"{workers or os.cpu_count()} side by side"]
+                 if (workers or os.cpu_count() or 1) > 1 else []) + (
+                 [f"{threads} thread(s) a run"] if threads else [])
+        if st.timed and not gpus and asked:
             print(f"{st.name}: its runs are timed, so they run one at a time with every core "
-                  f"(not {workers or os.cpu_count()} side by side"
-                  + (f", not {threads} thread(s) a run" if threads else "") + ")",
-                  file=sys.stderr)
+                  f"(not {', not '.join(asked)})", file=sys.stderr)
             workers, threads = 1, None
         statuses = launch_local(st.experiment, runs, results, workers=workers,
                                 gpus=gpus, runs_per_gpu=args.runs_per_gpu,

@@ -548,7 +548,9 @@ def test_threads_a_run_default_to_the_cores_shared_among_workers_or_what_is_aske
     timed = tmp_path / "t.toml"
     timed.write_text("timed = true\n" + tiny_regression_study.read_text())
     assert cli.main(argv[:2] + [str(timed)] + argv[3:]) == 0 and asked == [1, None]
-    assert "not 1 thread(s) a run" in capsys.readouterr().err
+    assert "(not 2 side by side, not 1 thread(s) a run)" in capsys.readouterr().err
+    assert cli.main(argv[:2] + [str(timed)] + argv[3:] + ["--workers", "1"]) == 0
+    assert "with every core (not 1 thread(s) a run)" in capsys.readouterr().err
     assert cli.main(argv[:-1] + ["0"]) == 2 and "--threads 0" in capsys.readouterr().err
 
 
