@@ -526,7 +526,8 @@ def test_a_timed_studys_runs_go_one_at_a_time_whatever_the_workers(
 def test_threads_a_run_default_to_the_cores_shared_among_workers_or_what_is_asked(
         tmp_path, monkeypatch, capsys, tiny_regression_study):
     """Two study processes on two cores, each at cores / workers = 2 threads a run,
-    oversubscribe (a DDM run beside another made ~26 steps/s, ~166 at one thread each): --threads 1."""
+    oversubscribe (a DDM run beside another made ~26 steps/s, ~166 at one thread each):
+    --threads 1."""
     from mbpaac import cli
     from mbpaac.study import launch
 
