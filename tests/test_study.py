@@ -5,6 +5,7 @@ import re
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -553,6 +554,29 @@ def test_threads_a_run_default_to_the_cores_shared_among_workers_or_what_is_aske
     assert cli.main(argv[:2] + [str(timed)] + argv[3:] + ["--workers", "1"]) == 0
     assert "with every core (not 1 thread(s) a run)" in capsys.readouterr().err
     assert cli.main(argv[:-1] + ["0"]) == 2 and "--threads 0" in capsys.readouterr().err
+
+
+def test_one_worker_shows_the_agent_steps_of_its_runs(tmp_path, tiny_regression_study,
+                                                      monkeypatch, capsys):
+    """A study run in this process (one worker, or one run left) shows the same agent-steps
+    bar as a pool, read from the runs' metrics records and brought to where they end: a
+    run's own bar is off under a study, so a log once showed only 'study 0/1' for an hour."""
+    from mbpaac.study import launch
+
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+
+    def train(exp, spec, d, threads, *a, **k):  # a run that logs its steps/s at its end
+        records.write(Path(d), {"perf/sps": {"steps": [spec.config["steps"]], "values": [9.0]}})
+        return spec.name, "COMPLETED", 0.0
+
+    monkeypatch.setattr(launch, "execute", train)
+    launch.launch_local("regression", runs, tmp_path / "r", workers=1)
+    err = capsys.readouterr().err
+    total = sum(r.config["steps"] for r in runs)
+    assert "agent steps: 100%" in err and f"{total:.1f}/{total:.1f}" in err, err
+    with launch.steps_bar(runs, tmp_path / "none", every=0.01) as bar:  # nothing logged yet
+        pass
+    assert bar.n == 0 and bar.total == total
 
 
 def test_timed_takes_only_true_or_false(tmp_path, tiny_regression_study):

@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from pathlib import Path
 
 from tqdm import tqdm
@@ -172,7 +173,8 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
                  runs_per_gpu: int = 1, share: bool = True,
                  threads: int | None = None) -> dict[str, str]:
     """Run every pending spec in a process pool sized to the cores (or, with `gpus`, one
-    worker per GPU slot: each sees its GPU alone through CUDA_VISIBLE_DEVICES); one bar.
+    worker per GPU slot: each sees its GPU alone through CUDA_VISIBLE_DEVICES); a runs bar
+    over an agent-steps bar (`steps_bar`).
     threads: torch and env threads a run (default: the cores shared among the workers; give
     fewer where other work holds cores, or runs oversubscribe them)."""
     todo, problems = pending(runs, results)
@@ -192,15 +194,46 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study",
                dynamic_ncols=True)
     try:
-        if workers == 1 and not slots:
-            _run_inline(experiment, todo, results, threads, out, bar,
-                        results if share else None)
-        else:
-            _run_pool(experiment, todo, results, workers, threads, out, bar, slots,
-                      results if share else None)
+        with steps_bar(todo, results):
+            if workers == 1 and not slots:
+                _run_inline(experiment, todo, results, threads, out, bar,
+                            results if share else None)
+            else:
+                _run_pool(experiment, todo, results, workers, threads, out, bar, slots,
+                          results if share else None)
     finally:
         bar.close()
     return out
+
+
+@contextmanager
+def steps_bar(todo: list[RunSpec], results: Path, every: float = 5.0):
+    """The agent steps of every run to do, as one bar under the runs bar, read from the runs'
+    metrics records every `every` s and once more at the end (inline runs and pool workers
+    alike: a run's own bar is off under a study)."""
+    dirs = [run_dir_of(s, results) for s in todo]
+    total = sum(s.config.get("total_steps", s.config.get("steps", 0)) for s in todo)
+    bar = tqdm(total=total, unit="step", unit_scale=True, desc="agent steps",
+               dynamic_ncols=True, position=1, leave=False)
+    done = threading.Event()
+
+    def update():
+        bar.n = sum(run_progress(d)[0] for d in dirs)
+        bar.refresh()
+
+    def watch():
+        while not done.wait(every):
+            update()
+
+    watcher = threading.Thread(target=watch, daemon=True, name="steps-bar")
+    watcher.start()
+    try:
+        yield bar
+    finally:
+        done.set()
+        watcher.join()
+        update()
+        bar.close()
 
 
 def _run_inline(experiment, todo, results, threads, out, bar, shared=None) -> None:
@@ -247,19 +280,6 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None,
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     futures = []
-    # one aggregate agent-steps bar fed by the workers' metrics records (runs bar: `bar`)
-    dirs = [run_dir_of(s, results) for s in todo]
-    total = sum(s.config.get("total_steps", s.config.get("steps", 0)) for s in todo)
-    steps_bar = tqdm(total=total, unit="step", unit_scale=True, desc="agent steps",
-                     dynamic_ncols=True, position=1, leave=False)
-    watching = threading.Event()
-
-    def watch_steps():
-        while not watching.wait(5.0):
-            steps_bar.n = sum(run_progress(d)[0] for d in dirs)
-            steps_bar.refresh()
-
-    threading.Thread(target=watch_steps, daemon=True, name="steps-bar").start()
     try:
         futures = [pool.submit(execute, experiment, s, str(run_dir_of(s, results)), threads,
                                shared) for s in todo]
@@ -270,8 +290,6 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None,
             out[name] = status
             bar.update(1)
     finally:
-        watching.set()
-        steps_bar.close()
         for s, h in old.items():
             signal.signal(s, h)
         pool.shutdown(wait=True, cancel_futures=True)
