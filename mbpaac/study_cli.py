@@ -403,8 +403,8 @@ def _run_study(st, args, results: Path) -> int:
     else:
         gpus = args.gpus.split(",") if args.gpus else None
         workers, threads = args.workers, args.threads
-        asked = ([f"{workers or os.cpu_count()} side by side"]
-                 if (workers or os.cpu_count() or 1) > 1 else []) + (
+        side_by_side = workers or os.cpu_count() or 1
+        asked = ([f"{side_by_side} side by side"] if side_by_side > 1 else []) + (
                  [f"{threads} thread(s) a run"] if threads else [])
         if st.timed and not gpus and asked:
             print(f"{st.name}: its runs are timed, so they run one at a time with every core "
