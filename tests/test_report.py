@@ -512,6 +512,31 @@ def test_timing_table_by_hand_without_a_results_tree():
     assert t.loc["D", "ddm_dtype"] == "bfloat16" and t.loc["P", "ddm_dtype"] == "-"
 
 
+def test_timing_table_gives_no_slowdown_across_machines(tmp_path):
+    """A ratio of steps/s from two CPUs is no slowdown: only runs on PAAC's machine get one."""
+    import json
+
+    import pandas as pd
+
+    from mbpaac.report.atari import timing_table
+
+    for d, cpu in (("p", "AMD EPYC"), ("d", "Intel Xeon"), ("e", "AMD EPYC")):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "run.json").write_text(json.dumps({"host": {"cpu": cpu}}))
+        (tmp_path / d / "info.json").write_text(json.dumps({"provenance": {"cpu_count": 2}}))
+    dirs = [str(tmp_path / d) for d in "pde"]
+    done = pd.DataFrame({"variant": ["P", "D", "E"], "dir": dirs,
+                         "info": [f"{d}/info.json" for d in dirs],
+                         "cfg.bonus": ["none", "du", "dl"], "cfg.log_every": [100] * 3,
+                         "cfg.ddm_warmup": [0] * 3, "res.ddm_dtype": [None] * 3})
+    s = {(d, "perf/sps"): ([100, 200], [1.0, x]) for d, x in zip(dirs, (900.0, 300.0, 450.0))}
+    t = timing_table(_Points(s), done, ["P", "D", "E"])
+    assert t.loc["D", "machine"] == "Intel Xeon, 2 CPUs"
+    assert t.loc["D", "steps_per_s"] == pytest.approx(300.0)   # its rate stays in the table
+    assert pd.isna(t.loc["D", "slowdown_vs_PAAC"])
+    assert t.loc["E", "slowdown_vs_PAAC"] == pytest.approx(2.0)
+
+
 def test_table_numbers_by_hand():
     from mbpaac.report.common import number
 

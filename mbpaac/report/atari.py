@@ -466,6 +466,14 @@ def _quiet(w: pd.DataFrame, cores: int) -> str:
             f"{others.max() / cores:.0f}% of all cores" + part)
 
 
+def _provenance(r: pd.Series) -> dict:
+    """The provenance a run's info.json records (CPU count, GPU, ...); {} where it has none."""
+    try:
+        return json.loads(Path(r["info"]).read_text())["provenance"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
 def _compute(points, done) -> pd.DataFrame | None:
     """Per run: where it ran, how long its training took, and whether the machine was quiet."""
     rows = []
@@ -473,10 +481,7 @@ def _compute(points, done) -> pd.DataFrame | None:
         w = _windows(points, r["dir"])
         if w.empty:
             continue
-        try:
-            prov = json.loads(Path(r["info"]).read_text())["provenance"]
-        except (OSError, ValueError, KeyError, TypeError):
-            prov = {}
+        prov = _provenance(r)
         cores = int(prov.get("cpu_count") or 1)
         seconds = w["seconds"].sum()
         rows.append({"run": r["name"],
@@ -516,17 +521,21 @@ def _run_timing(points, r: pd.Series) -> dict | None:
 def timing_table(points, done: pd.DataFrame, variants: list[str]) -> pd.DataFrame | None:
     """Figs. 6.10-6.11 as a table, one row per variant: steady steps/s and CPU use (means over
     its runs), its DDM dtypes, each phase's share of wall time (`<phase>_%`) and the
-    slowdown against the PAAC variant (`variant_with(done, "none")`)."""
+    slowdown against the PAAC variant (`variant_with(done, "none")`), given only where both
+    ran on the same one machine: a ratio of rates from two CPUs says nothing of the bonus."""
     rows = []
     for v in variants:
-        runs = [t for _, r in done[done["variant"] == v].iterrows()
-                if (t := _run_timing(points, r)) is not None]
-        if not runs:
+        timed = [(r, t) for _, r in done[done["variant"] == v].iterrows()
+                 if (t := _run_timing(points, r)) is not None]
+        if not timed:
             continue
+        runs = [t for _, t in timed]
         cpu = [t["cpu"] for t in runs if t["cpu"] is not None]
         cpu_min = [t["cpu_min"] for t in runs if t["cpu_min"] is not None]
         phases = [t["phases"] for t in runs if t["phases"]]
-        row = {"variant": v, "steps_per_s": np.mean([t["sps"] for t in runs]),
+        row = {"variant": v, "machine": "; ".join(sorted(
+                   {machine(Path(r["dir"]), _provenance(r)) for r, _ in timed})),
+               "steps_per_s": np.mean([t["sps"] for t in runs]),
                "cpu_percent": np.mean(cpu) if cpu else np.nan,
                "cpu_percent_min": np.min(cpu_min) if cpu_min else np.nan,
                "ddm_dtype": ", ".join(sorted({str(x) for x in done.loc[
@@ -540,7 +549,8 @@ def timing_table(points, done: pd.DataFrame, variants: list[str]) -> pd.DataFram
     t = pd.DataFrame(rows).set_index("variant")
     paac = variant_with(done, "none")
     if paac in t.index:
-        t["slowdown_vs_PAAC"] = t.loc[paac, "steps_per_s"] / t["steps_per_s"]
+        same = (t["machine"] == t.loc[paac, "machine"]) & ~t["machine"].str.contains(";")
+        t["slowdown_vs_PAAC"] = (t.loc[paac, "steps_per_s"] / t["steps_per_s"]).where(same)
     return t
 
 
@@ -758,21 +768,30 @@ def _timing_section(r: _Report) -> list[str]:
         write_table(timing, out / "timing.csv")
         text += ["## Timing (Figs. 6.10, 6.11)", ""]
         if "slowdown_vs_PAAC" in timing:
+            paac, slow = variant_with(done, "none"), timing["slowdown_vs_PAAC"]
             ddm = sorted(set(done.loc[done["cfg.bonus"].map(is_ddm_bonus), "variant"]))
-            others = timing.loc[timing.index.isin(ddm), "slowdown_vs_PAAC"]
+            others = slow[slow.index.isin(ddm)].dropna()
             if len(others):
                 ref = (f" (thesis, GTX 980: {thesis['slowdown_mean']}x)"
                        if "slowdown_mean" in thesis else "")
                 text += [f"Mean slowdown of MB-PAAC ({', '.join(others.index)}) vs PAAC here: "
                          f"{others.mean():.2f}x{ref}.", ""]
-            rest = timing.drop([variant_with(done, "none"), *ddm], errors="ignore")[
-                "slowdown_vs_PAAC"]
+            rest = slow.drop([paac, *ddm], errors="ignore").dropna()
             if len(rest):
                 text += ["Other bonuses vs PAAC here: " + ", ".join(
                     f"{v} {x:.2f}x" for v, x in rest.items()) + ".", ""]
+            where = timing.loc[paac, "machine"]
+            if ";" in where:
+                text += [f"No slowdowns: PAAC's runs trained on several machines ({where}), "
+                         "and a ratio of two CPUs' rates says nothing of the bonus.", ""]
+            elif slow.isna().any():
+                text += [f"No slowdown for {', '.join(slow.index[slow.isna()])}: not run on "
+                         f"PAAC's machine ({where}) alone, and a ratio of two CPUs' rates says "
+                         "nothing of the bonus (see `machine`).", ""]
             du, dl = variant_with(done, "du"), variant_with(done, "dl")
-            if {du, dl} <= set(timing.index):
-                ratio = timing.loc[du, "slowdown_vs_PAAC"] / timing.loc[dl, "slowdown_vs_PAAC"]
+            if ({du, dl} <= set(timing.index) and timing.loc[du, "machine"]
+                    == timing.loc[dl, "machine"] and ";" not in timing.loc[du, "machine"]):
+                ratio = timing.loc[dl, "steps_per_s"] / timing.loc[du, "steps_per_s"]
                 ref = f" (thesis: {thesis['du_vs_dl']})" if "du_vs_dl" in thesis else ""
                 text += [f"DU / DL wall time here: {ratio:.3f}{ref}.", ""]
         cores = _cores(done) or 1
