@@ -138,6 +138,22 @@ def test_the_verdict_names_the_games_with_one_run_a_side_when_others_have_more()
     assert best == C.UNTESTABLE + ONE_SIDE
 
 
+def test_a_gap_over_other_games_than_the_means_names_its_games():
+    # DU and DL on Breakout and Qbert, AL on Breakout only: the means are over Breakout (the
+    # one game every method has), DU - DL over both games the pair has: (0.1 - 0.05) / 2
+    auc = _auc([("Breakout", "DU", 0, 1.2), ("Qbert", "DU", 0, 1.0),
+                ("Breakout", "DL", 0, 1.1), ("Qbert", "DL", 0, 1.05),
+                ("Breakout", "AL", 0, 0.5)])
+    row = C.check(["du_best"], C.Evidence(_done(auc), auc)).iloc[0]
+    assert "(means on Breakout, the games every method has run)" in row["evidence"]
+    assert "DU - DL = +0.025 (on Breakout, Qbert)" in row["evidence"]
+    # once every method has every game, the gap's games are the means' and go unsaid
+    auc = pd.concat([auc, _auc([("Qbert", "AL", 0, 0.6)])], ignore_index=True)
+    row = C.check(["du_best"], C.Evidence(_done(auc), auc)).iloc[0]
+    assert "DU - DL = +0.025: no interval" in row["evidence"]
+    assert "(on " not in row["evidence"] and "(means on" not in row["evidence"]
+
+
 def test_beats_random_needs_the_interval_above_the_random_score_and_says_one_run():
     done = pd.DataFrame({"name": ["a", "b", "c"], "variant": ["DU", "DL", "DU"],
                          "game": ["Breakout"] * 3})

@@ -202,7 +202,9 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
     below = [v for v, g in gaps.items() if g[2] < 0]   # clearly ahead (an interval: enough runs)
     rival = min(below or gaps, key=lambda v: gaps[v][0])  # the one most ahead, or the closest
     d, lo, hi, _ = gaps[rival]
-    text += f"; {mine} - {rival} = {d:+.3f}"
+    shared = sorted(games[mine] & games[rival])   # the games this gap is over
+    text += f"; {mine} - {rival} = {d:+.3f}" + (f" (on {', '.join(shared)})"
+                                                 if shared != common else "")
     if below:  # one rival clearly ahead refutes "best of all", however thin the others are
         return _row(claim, NOT_SUPPORTED, text + f" [95% CI {lo:+.3f}, {hi:+.3f}]: "
                     f"{', '.join(below)} clearly ahead" + so_far)
