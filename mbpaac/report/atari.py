@@ -518,6 +518,11 @@ def _run_timing(points, r: pd.Series) -> dict | None:
     return out
 
 
+def _same_machine(a: str, b: str) -> bool:
+    """Two variants' `machine` cells name one and the same machine (no "; " list of several)."""
+    return a == b and ";" not in a
+
+
 def timing_table(points, done: pd.DataFrame, variants: list[str]) -> pd.DataFrame | None:
     """Figs. 6.10-6.11 as a table, one row per variant: steady steps/s and CPU use (means over
     its runs), its DDM dtypes, each phase's share of wall time (`<phase>_%`) and the
@@ -549,7 +554,7 @@ def timing_table(points, done: pd.DataFrame, variants: list[str]) -> pd.DataFram
     t = pd.DataFrame(rows).set_index("variant")
     paac = variant_with(done, "none")
     if paac in t.index:
-        same = (t["machine"] == t.loc[paac, "machine"]) & ~t["machine"].str.contains(";")
+        same = t["machine"].map(lambda m: _same_machine(m, t.loc[paac, "machine"]))
         t["slowdown_vs_PAAC"] = (t.loc[paac, "steps_per_s"] / t["steps_per_s"]).where(same)
     return t
 
@@ -789,8 +794,8 @@ def _timing_section(r: _Report) -> list[str]:
                          f"PAAC's machine ({where}) alone, and a ratio of two CPUs' rates says "
                          "nothing of the bonus (see `machine`).", ""]
             du, dl = variant_with(done, "du"), variant_with(done, "dl")
-            if ({du, dl} <= set(timing.index) and timing.loc[du, "machine"]
-                    == timing.loc[dl, "machine"] and ";" not in timing.loc[du, "machine"]):
+            if {du, dl} <= set(timing.index) and _same_machine(timing.loc[du, "machine"],
+                                                                timing.loc[dl, "machine"]):
                 ratio = timing.loc[dl, "steps_per_s"] / timing.loc[du, "steps_per_s"]
                 ref = f" (thesis: {thesis['du_vs_dl']})" if "du_vs_dl" in thesis else ""
                 text += [f"DU / DL wall time here: {ratio:.3f}{ref}.", ""]
