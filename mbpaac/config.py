@@ -165,6 +165,9 @@ SCHEMA: dict[str, Key] = {
                     "on every AE layer (the code's Keras-1 layers); torch = torch's defaults. "
                     "The TPM always gets U(+-1/sqrt(fan_in)) weights and biases (the code's "
                     "`fc`, torch's default)", ("keras", "torch"), inert=lambda c: not uses_ddm(c)),
+    "vcd_norm": Key("bce_kl", "VCD's AL normalisers and stochastic adjustment: bce_kl = over "
+                    "the round's per-sample BCE + KL (the code's VCD loss), bce = over the BCE "
+                    "alone", ("bce_kl", "bce"), inert=lambda c: not _uses_ae_normaliser(c)),
     "attention_loss": Key(True, "difference-based attention loss (eq. 4.1); False = plain MSE"),
     "attention_mu": Key(4.0, "attention weight mu: unchanged pixels mu, changed 2*mu",
                         low=0.0, above=True),
@@ -328,6 +331,12 @@ def is_ddm_bonus(bonus: str) -> bool:
     """Whether `bonus` is computed by the thesis's deep dynamics model (AL, DL, DU, BDU or a
     mix of them): the one place that says so."""
     return bonus == "mix" or bonus in DDM_BONUSES
+
+
+def _uses_ae_normaliser(cfg: dict) -> bool:
+    """Whether a VCD run reads the AE-loss normalisers (AL, or the stochastic adjustment)."""
+    return (cfg["ae_arch"] == "vcd" and uses_ddm(cfg)
+            and ("al" in mix_parts(cfg) or cfg["stochastic_adjust"]))
 
 
 def uses_ddm(cfg: dict) -> bool:

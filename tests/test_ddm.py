@@ -66,6 +66,7 @@ def test_vcd_loss_has_no_attention_and_its_al_term_is_the_reconstruction():
     ae = AUTOENCODERS["vcd"](16)
     x = torch.rand(3, 1, 84, 84)
     x_next = torch.rand(3, 1, 84, 84)
+    ae.norm_with_kl = False      # the normaliser's quantity is then the BCE alone
     torch.manual_seed(1)
     with_next, bce, _ = ae.per_sample_loss(x, x_next)
     torch.manual_seed(1)
@@ -167,6 +168,46 @@ def test_vcd_normalisers_run_over_samples_and_cd_over_minibatch_means():
         else:
             assert model.norm["max_ae"] == pytest.approx(means.max().item())
         assert model.norm["mean_ae"] == pytest.approx(per_sample.mean().item(), rel=1e-5)
+
+
+def test_vcd_normalisers_are_bce_plus_kl_as_the_code_or_bce_alone():
+    """SPEC 'VCD in the code': AL = BCE / max(BCE + KL), the adjustment BCE / mean(BCE + KL)."""
+    torch.manual_seed(0)
+    ae = AUTOENCODERS["vcd"](16)
+    x = torch.rand(4, 1, 84, 84)
+    torch.manual_seed(3)
+    loss, norm_q, z_mean = ae.per_sample_loss(x, None)
+    # by hand, with the same draw of eps: BCE summed per frame, KL of N(mean, exp(logvar))
+    torch.manual_seed(3)
+    h = ae.fc(ae.conv(x))
+    mean, logvar = ae.mean(h), ae.logvar(h)
+    z = mean + torch.exp(0.5 * logvar) * torch.randn_like(mean)
+    p = torch.sigmoid(ae.deconv(ae.dec_fc(z).view(-1, 64, 10, 10)))
+    bce = -(x * p.log() + (1 - x) * (1 - p).log()).flatten(1).sum(1)
+    kl = 0.5 * (mean.pow(2) + logvar.exp() - 1 - logvar).sum(1)
+    assert (kl > 0).all()
+    assert torch.allclose(loss, bce + kl, rtol=1e-4)
+    assert torch.allclose(norm_q, bce + kl, rtol=1e-4)         # default: the code's
+    ae.norm_with_kl = False
+    torch.manual_seed(3)
+    _, norm_bce, _ = ae.per_sample_loss(x, None)
+    assert torch.allclose(norm_bce, bce, rtol=1e-4)
+    # the config key reaches the model
+    for choice, with_kl in (("bce_kl", True), ("bce", False)):
+        cfg = C.resolve(dict(bonus="al", ae_arch="vcd", latent_dim=8, device="cpu",
+                             vcd_norm=choice, tpm_width=16))
+        model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+        assert model.ae.norm_with_kl is with_kl
+
+
+def test_vcd_norm_is_in_the_key_only_where_a_vcd_run_reads_the_normalisers():
+    for updates, counts in ((dict(bonus="al", ae_arch="vcd"), True),
+                            (dict(bonus="du", ae_arch="vcd", stochastic_adjust=True), True),
+                            (dict(bonus="du", ae_arch="vcd"), False),   # DU reads no AL norm
+                            (dict(bonus="al", ae_arch="cd"), False),
+                            (dict(bonus="none"), False)):
+        cfg = C.resolve(updates)
+        assert (C.run_key(cfg) != C.run_key({**cfg, "vcd_norm": "bce"})) is counts, updates
 
 
 def _mc_std(dropout, seed=0):

@@ -53,8 +53,8 @@ class AutoEncoder(nn.Module):
 
     def per_sample_loss(self, x: torch.Tensor, x_next: torch.Tensor | None, mu: float = 4.0,
                         signed: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(training loss (B,) fp32, L_AE for the bonuses (B,) fp32, z (B, |z|)).
-        x_next None = plain MSE (no attention)."""
+        """(training loss (B,) fp32, the loss the AL normalisers run over (B,) fp32,
+        z (B, |z|)). x_next None = plain MSE (no attention)."""
         z = self.encode(x)
         loss = reconstruction_loss(self.decode(z), x, x_next, mu, signed)
         return loss, loss.detach(), z
@@ -107,11 +107,14 @@ class VCD(CD):
     """Variational CD: encoder -> fc 512 -> (z_mean, z_logvar); sigmoid decoder.
     Loss: plain BCE summed per frame + KL, no attention weighting (5.3.1: "except for the
     VCD"); the AL bonus is the reconstruction term alone, the BCE of the reconstruction from
-    a sampled z, and its normalisers run over per-sample values, as the code did. The TPM and
-    the DL/DU/BDU bonuses get z_mean."""
+    a sampled z. Its normalisers run over per-sample values of the whole loss, BCE + KL, as
+    the code's per-sample VCD loss did (AL = BCE / max(BCE + KL), the stochastic adjustment
+    BCE / mean(BCE + KL)); `norm_with_kl = False` (config `vcd_norm = "bce"`) normalises by
+    the BCE alone. The TPM and the DL/DU/BDU bonuses get z_mean."""
 
     sigmoid_output = True
     per_sample_norm = True
+    norm_with_kl = True
 
     def __init__(self, latent: int = 256):
         super().__init__(latent, sigmoid_output=True)
@@ -138,7 +141,8 @@ class VCD(CD):
         bce = F.binary_cross_entropy_with_logits(logits, x.float(), reduction="none")
         bce = bce.flatten(1).sum(1)          # x_next unused: no attention for the VCD (5.3.1)
         kl = -0.5 * (1 + z_logvar - z_mean.pow(2) - z_logvar.exp()).float().sum(1)
-        return bce + kl, bce.detach(), z_mean
+        loss = bce + kl
+        return loss, (loss if self.norm_with_kl else bce).detach(), z_mean
 
     def bonus_loss(self, x_hat, x, x_next, mu=4.0, signed=False):
         p = x_hat.float().clamp(1e-7, 1 - 1e-7)  # decode() already applied the sigmoid

@@ -85,6 +85,8 @@ class CuriosityModel(IntrinsicModel):
         self.ae = AUTOENCODERS[cfg["ae_arch"]](cfg["latent_dim"])
         if cfg["ddm_init"] == "keras":
             keras_init_(self.ae)
+        if hasattr(self.ae, "norm_with_kl"):  # VCD: normalise by BCE + KL (the code) or BCE
+            self.ae.norm_with_kl = cfg["vcd_norm"] == "bce_kl"
         self.ae = fast.to_device(self.ae, device)
         self.tpm = TPM(cfg["latent_dim"], n_actions, cfg["tpm_width"], cfg["tpm_dropout"],
                        cfg["heads"], cfg["tpm_head_tanh"]).to(device)
@@ -262,7 +264,7 @@ class CuriosityModel(IntrinsicModel):
             tpm_loss.backward()
             self.opt_tpm.step()
             ae_losses.append(ae_loss.detach())
-            # normalisers: L_AE as AL sees it, per minibatch mean or per sample (VCD)
+            # normalisers: per minibatch mean of L_AE, or per sample (VCD: BCE + KL)
             bonus_losses.append(bonus_loss.detach().float() if self.ae.per_sample_norm
                                 else bonus_loss.float().mean()[None])
             tpm_losses.append(tpm_loss.detach())
