@@ -7,7 +7,7 @@ LAUNCHER      ?= local
 PY            := $(VENV)/bin/python
 STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: setup test test-fast bench device-check tensorboard train-smoke clean-venv
+.PHONY: setup test test-fast bench device-check calibrate tensorboard train-smoke clean-venv
 
 setup: $(STAMP)
 
@@ -26,9 +26,15 @@ test-fast: setup
 	$(PY) -m pytest -q -m "not slow" tests
 
 # One prepared check of this machine (CUDA when present): every bonus trains, a killed DU run
-# resumes, steps/s and DDM GFLOP/s; the table goes to results/device_check/<device>.json.
+# resumes, steps/s and DDM GFLOP/s; the table goes to results/device_check/<device>-<machine>-<steps>steps.json.
 device-check: setup
 	$(PY) -m mbpaac.bench.device_check
+
+# This machine's agent steps/s per bonus (5,120 steps each, one DDM round; ~10 min on 2 cores):
+# `study show`, `study plan` and `study status` estimate only from rates of the same kind of
+# machine (model, cores, ISA features, DDM dtype), and this gives them on a new one.
+calibrate: setup
+	$(PY) -m mbpaac.bench.device_check --steps 5120
 
 bench: setup
 	mkdir -p .benchmarks && $(PY) -m pytest tests/benchmarks --benchmark-only --benchmark-columns=mean,stddev,rounds -p no:cacheprovider -s --benchmark-json=.benchmarks/latest.json  # -s: the steps/s lines; the JSON: every extra_info

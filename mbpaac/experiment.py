@@ -24,7 +24,7 @@ from sacred import Experiment, SETTINGS  # noqa: E402
 from sacred.utils import apply_backspaces_and_linefeeds  # noqa: E402
 
 from mbpaac import config as C  # noqa: E402
-from mbpaac.machine import cpu_model  # noqa: E402
+from mbpaac.machine import cpu_model, isa_features  # noqa: E402
 from mbpaac.rundir import RunLock, config_differences, stored_status  # noqa: E402
 from mbpaac.runtime import Runtime  # noqa: E402
 from mbpaac.tracking import RunDirObserver  # noqa: E402
@@ -58,7 +58,7 @@ def provenance() -> dict:
             pkgs[name] = None
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     return {"packages": pkgs, "machine": platform.node(), "cpu": cpu_model(),
-            "cpu_count": os.cpu_count(), "gpu": gpu,
+            "cpu_count": os.cpu_count(), "isa": isa_features(), "gpu": gpu,
             "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"),
             "python": platform.python_version(), "code_version": code_version()}
 

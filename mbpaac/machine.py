@@ -1,4 +1,6 @@
-"""What machine this is, in the words sacred records it (`run.json` host.cpu): the CPU model.
+"""What machine this is: the CPU model sacred records (`run.json` host.cpu) and the identity
+that rates are matched by (`identity`, `same_machine`): model, cores, the ISA features that
+pick the DDM's kernels, the GPU's name under CUDA, and the DDM dtype a run computed in.
 
 Provenance (info.json) and the study layer's time estimates read it; it imports nothing heavy.
 """
@@ -63,3 +65,73 @@ def fma_peak(dtype: str) -> dict | None:
     return {"gflops": gflops, "unit": unit, "cores": cores, "ghz": ghz,
             "derivation": f"{cores} cores x {ghz:.2f} GHz ({clock}) x {per_cycle} {dtype} "
                           f"FLOP/cycle ({unit}: {counted}) = {gflops:,.0f} GFLOP/s"}
+
+
+# The ISA features that decide which kernels the DDM's convolutions get (and so its dtype
+# under ddm_precision = auto): one CPU name hides chips that differ here (an AMD EPYC with
+# AVX2 only runs the DDM in fp32, ~5x slower than one with AVX512-BF16).
+ISA_FEATURES = ("amx_bf16", "avx512_bf16", "avx512f", "avx2")
+ISA_NAMES = {"amx_bf16": "AMX-BF16", "avx512_bf16": "AVX512-BF16", "avx512f": "AVX-512",
+             "avx2": "AVX2"}
+BF16_FEATURES = ("amx_bf16", "avx512_bf16")
+
+
+def isa_features(flags: str | None = None) -> list[str]:
+    """The ISA_FEATURES this CPU has (from /proc/cpuinfo's flags, or `flags`), in that order."""
+    if flags is None:
+        cpus = _cpuinfo()
+        flags = cpus[0].get("flags", "") if cpus else ""
+    have = set(flags.split())
+    return [f for f in ISA_FEATURES if f in have]
+
+
+def auto_ddm_dtype(isa: list[str]) -> str:
+    """The DDM's dtype under ddm_precision = auto on a CPU with these features."""
+    return "bfloat16" if set(BF16_FEATURES) & set(isa) else "float32"
+
+
+def identity(gpu: str | None = None) -> dict:
+    """This machine: {cpu, cores, isa, gpu}, as provenance records it (`identity_of`)."""
+    import os
+
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "isa": isa_features(), "gpu": gpu}
+
+
+def identity_of(provenance: dict, host_cpu: str | None = None) -> dict:
+    """A run record's machine from its info.json provenance (and sacred's host.cpu): `isa`
+    None where the record predates it (runs before 21 Dec 2026)."""
+    return {"cpu": provenance.get("cpu") or host_cpu, "cores": provenance.get("cpu_count"),
+            "isa": provenance.get("isa"), "gpu": provenance.get("gpu")}
+
+
+def same_machine(a: dict, b: dict, ddm_dtypes: tuple = (None, None),
+                 strict: bool = True) -> bool:
+    """Do two identities name one kind of machine? Model, cores and GPU must agree, and the DDM
+    dtypes where both are given. `strict`: both ISA lists must be recorded and equal (a rate
+    for this machine: a record without them may come from the other chip of the same name);
+    not strict, they must agree where both are recorded (two records of the past)."""
+    if (a.get("cpu"), a.get("cores"), a.get("gpu")) != (b.get("cpu"), b.get("cores"), b.get("gpu")):
+        return False
+    if None not in ddm_dtypes and ddm_dtypes[0] != ddm_dtypes[1]:
+        return False
+    if a.get("isa") is None or b.get("isa") is None:
+        return not strict
+    return list(a["isa"]) == list(b["isa"])
+
+
+def describe(ident: dict) -> str:
+    """'AMD EPYC, 2 cores, AVX512-BF16 + AVX-512 + AVX2' (', ISA unrecorded' for old records)."""
+    isa = ident.get("isa")
+    feats = (" + ".join(ISA_NAMES.get(f, f) for f in isa) or "no AVX2") if isa is not None \
+        else "ISA unrecorded"
+    gpu = f", {ident['gpu']}" if ident.get("gpu") else ""
+    return f"{ident.get('cpu')}, {ident.get('cores')} cores, {feats}{gpu}"
+
+
+def slug(ident: dict) -> str:
+    """A file-name form of an identity: 'amd-epyc-2c-avx512_bf16-avx512f-avx2'."""
+    import re
+
+    parts = [ident.get("gpu") or ident.get("cpu") or "unknown", f"{ident.get('cores')}c",
+             *(ident.get("isa") or [])]
+    return re.sub(r"[^a-z0-9_]+", "-", "-".join(map(str, parts)).lower()).strip("-")

@@ -25,14 +25,15 @@ def cmd_show(args) -> int:
     runs = expand(st, args.scale)
     rates, source = measured_rates(Path(args.results))
     print(f"{st.title}  [{st.data.get('thesis_section', '')}]  scale={args.scale}")
-    total = 0.0
+    ests = []
     for r in runs:
         est = estimate_seconds(st.experiment, r.config, rates)
-        total += est
+        ests.append(est)
         steps = r.config.get("total_steps", r.config.get("steps"))
         print(f"  {r.dirname:48s} steps={steps:>12,}  ~{_fmt(est)}")
     where = "this machine's CPU" if st.experiment == "regression" else f"rates from {source}"
-    print(f"{len(runs)} runs; estimated {_fmt(total)} in total, one run at a time ({where})")
+    print(f"{len(runs)} runs; estimated {_total(e for e in ests)} in total, one run at a time "
+          f"({where})")
     rehearsal = rehearsal_path(Path(args.results), st.name, args.scale)
     table = _rehearsal_table(rehearsal, runs)
     if table is not None:
@@ -42,6 +43,17 @@ def cmd_show(args) -> int:
         print(f"(no rehearsal yet: `mbpaac study rehearse {st.name} --scale {args.scale}` "
               "measures each run's memory, disk and hours)")
     return 0
+
+
+def _total(seconds) -> str:
+    """A sum of estimates, those unknown (nan: no rate from this kind of machine) counted."""
+    seconds = list(seconds)
+    unknown = sum(x != x for x in seconds)
+    known = _fmt(sum(x for x in seconds if x == x))
+    if not unknown:
+        return known
+    runs = f"{unknown} run{'s' if unknown > 1 else ''} with no rate measured on this kind of machine"
+    return f"? ({runs})" if unknown == len(seconds) else f"{known} + ? ({runs})"
 
 
 def rehearsal_path(results: Path, study: str, scale: str) -> Path:
@@ -149,9 +161,9 @@ def cmd_status(args) -> int:
             print(f"  {name:20s} {done:3d}/{len(rows):<3d} COMPLETED   "
                   f"{_fmt(study_left[name]) if done < len(rows) else '-':>7s} left")
         left = _key_etas(per_study)
-        todo = {k: v for k, v in left.items() if v > 0}
+        todo = {k: v for k, v in left.items() if not v <= 0}  # nan: unknown, still to do
         print(f"all studies at scale={args.scale}: {len(left)} distinct runs, {len(todo)} to do; "
-              f"about {_fmt(sum(todo.values()))} of work left one run at a time")
+              f"about {_total(todo.values())} of work left one run at a time")
         order = _campaign_order(per_study)
         if order:
             print(f"`mbpaac study run all --scale {args.scale}` runs them in this order: "
@@ -164,7 +176,8 @@ def _key_etas(per_study: dict[str, list[RunRow]]) -> dict[str, float]:
     eta: dict[str, float] = {}
     for rows in per_study.values():
         for w in rows:
-            eta[w.spec.key] = min(w.eta, eta.get(w.spec.key, w.eta))
+            known = [x for x in (w.eta, eta.get(w.spec.key, w.eta)) if x == x]
+            eta[w.spec.key] = min(known) if known else float("nan")
     return eta
 
 
@@ -179,7 +192,7 @@ def _campaign_order(per_study: dict[str, list[RunRow]]) -> list[str]:
     counts: it is copied in), least work left first."""
     left = _work_left(per_study)
     todo = [n for n, rows in per_study.items() if any(w.status != "COMPLETED" for w in rows)]
-    return sorted(todo, key=left.get)
+    return sorted(todo, key=lambda n: left[n] if left[n] == left[n] else float("inf"))
 
 
 @dataclass
@@ -242,7 +255,7 @@ def _status_one(st, scale: str, results: Path, rates, source) -> list[RunRow]:
               + (f"  (COMPLETED in {reuse.relative_to(results)}: `study run` reuses it)"
                  if reuse else ""))
     summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
-    print(f"{len(rows)} runs: {summary}; about {_fmt(sum(w.eta for w in rows))} of work "
+    print(f"{len(rows)} runs: {summary}; about {_total(w.eta for w in rows)} of work "
           f"left, one run at a time (running runs at their own rate, others at rates from "
           f"{source})")
     return rows

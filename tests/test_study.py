@@ -461,46 +461,69 @@ def test_a_niced_run_whose_autogroup_is_not_niced_is_told_how_to_yield():
     assert nice_hint(10, None, 4242) is None                         # no autogroup scheduling
 
 
-def test_time_estimates_prefer_timing_runs_from_this_machines_cpu(tmp_path):
-    """A bf16 CPU trains the DDM ~4x faster than an AVX2 one: a timing run on this CPU wins
-    over a newer one on another, and rates from another CPU say so."""
-    from mbpaac.machine import cpu_model
-    from mbpaac.study.cost import measured_rates
+def test_two_cpus_of_one_name_with_different_features_get_different_estimates(tmp_path):
+    """Fabricated provenance: an AMD EPYC with AVX2 only (fp32 DDM) and one with AVX512-BF16
+    (bf16) share a name; each gets its own rates, a record without ISA features gives none
+    (it may be either chip), and a bonus with no matching rate has no estimate."""
+    import math
 
-    def timing_run(name, cpu, sps, study="timing"):
+    from mbpaac.study.cost import estimate_seconds, measured_rates
+
+    avx2 = ["avx2"]
+    bf16 = ["avx512_bf16", "avx512f", "avx2"]
+
+    def run(name, bonus, sps, isa, dtype, study="timing"):
         d = tmp_path / study / "cpu" / name
         d.mkdir(parents=True)
-        (d / "config.json").write_text(json.dumps({"bonus": "du", "device": "auto",
+        (d / "config.json").write_text(json.dumps({"bonus": bonus, "device": "auto",
                                                    "log_every": 1, "ddm_warmup": 0}))
         records.write(d, {"perf/sps": {"values": [sps] * 4, "steps": [1, 2, 3, 4]}})
-        (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {},
-                                                "host": {"cpu": cpu}}))
+        (d / "run.json").write_text(json.dumps({
+            "status": "COMPLETED", "result": {"ddm_dtype": dtype}, "host": {"cpu": "AMD EPYC"}}))
+        prov = {"cpu": "AMD EPYC", "cpu_count": 2, "gpu": None}
+        if isa is not None:
+            prov["isa"] = isa
+        (d / "info.json").write_text(json.dumps({"provenance": prov}))
         return d
 
-    here = cpu_model()
-    timing_run("DU-other", "Some Other CPU", 50.0)
-    rates, source = measured_rates(tmp_path)
-    assert rates["du"] == pytest.approx(50.0)
-    assert "du measured on Some Other CPU" in source and f"not this machine's {here}" in source
-    timing_run("Breakout-DU-s9", "Some Other CPU", 30.0, study="some_study")
-    assert measured_rates(tmp_path)[0]["du"] == pytest.approx(50.0)  # another CPU's: no
-    timing_run("Breakout-DU-s0", here, 150.0, study="some_study")
-    rates, source = measured_rates(tmp_path)  # this CPU's study run beats another's timing
-    assert rates["du"] == pytest.approx(150.0) and "du from this CPU's study runs" in source
-
-    mine = timing_run("DU-here", here, 200.0)
-    os.utime(mine / "run.json", (1, 1))  # older than the other CPU's run, still preferred
-    rates, source = measured_rates(tmp_path)
-    assert rates["du"] == pytest.approx(200.0) and rates["none"] > 0  # others: built-in
-    assert "Some Other CPU" not in source and "may differ" not in source
-
-    check = tmp_path / "device_check" / "cpu.json"  # a device check wins only on its own CPU
+    run("DU-avx2", "du", 40.0, avx2, "float32")
+    run("DU-bf16", "du", 200.0, bf16, "bfloat16")
+    run("PAAC-old", "none", 900.0, None, None)           # recorded before ISA provenance
+    cfg = {"bonus": "du", "total_steps": 1_000_000, "heads": 1}
+    here = {"cpu": "AMD EPYC", "cores": 2, "gpu": None}
+    r_avx2, src = measured_rates(tmp_path, here={**here, "isa": avx2})
+    r_bf16, _ = measured_rates(tmp_path, here={**here, "isa": bf16})
+    assert r_avx2["du"] == pytest.approx(40.0) and r_bf16["du"] == pytest.approx(200.0)
+    assert estimate_seconds("atari", cfg, r_avx2) > 4 * estimate_seconds("atari", cfg, r_bf16)
+    assert "none" not in r_avx2 and "none" not in r_bf16      # the ISA-less record: neither
+    assert math.isnan(estimate_seconds("atari", {**cfg, "bonus": "none"}, r_bf16))
+    assert "no rate for none" in src and "make calibrate" in src
+    # another model, or other cores, never lends its rate
+    assert measured_rates(tmp_path, here={**here, "cpu": "Intel(R) Xeon(R)", "isa": bf16})[0] == {}
+    assert measured_rates(tmp_path, here={**here, "cores": 4, "isa": bf16})[0] == {}
+    # a device check counts only where its machine is this one, and then comes first
+    check = tmp_path / "device_check" / "cpu-x.json"
     check.parent.mkdir()
-    for name, du in (("Some Other CPU", 10.0), (here, 300.0)):
-        check.write_text(json.dumps({"device_name": name, "rows": [
-            {"bonus": "du", "steps_per_s": du}]}))
-        rates, source = measured_rates(tmp_path)
-        assert rates["du"] == pytest.approx(200.0 if du == 10.0 else 300.0)
+    check.write_text(json.dumps({"machine": {**here, "isa": avx2}, "rows": [
+        {"bonus": "du", "steps_per_s": 45.0, "ddm_dtype": "float32"},
+        {"bonus": "none", "steps_per_s": 800.0, "ddm_dtype": None}]}))
+    rates, src = measured_rates(tmp_path, here={**here, "isa": avx2})
+    assert rates == {"du": 45.0, "none": 800.0} and str(check) in src
+    assert measured_rates(tmp_path, here={**here, "isa": bf16})[0] == {"du": 200.0}
+
+
+def test_same_machine_reads_model_cores_isa_gpu_and_ddm_dtype():
+    from mbpaac.machine import auto_ddm_dtype, isa_features, same_machine
+
+    a = {"cpu": "AMD EPYC", "cores": 2, "isa": ["avx512_bf16", "avx512f", "avx2"], "gpu": None}
+    assert same_machine(a, dict(a))
+    assert not same_machine(a, {**a, "isa": ["avx2"]})
+    assert not same_machine(a, {**a, "gpu": "NVIDIA H100"})
+    assert not same_machine(a, dict(a), ("bfloat16", "float32"))   # fp32 DDM vs bf16
+    old = {**a, "isa": None}
+    assert not same_machine(a, old) and same_machine(a, old, strict=False)
+    assert isa_features("fpu avx2 avx512f sse") == ["avx512f", "avx2"]
+    assert auto_ddm_dtype(["avx2"]) == "float32" and auto_ddm_dtype(["amx_bf16"]) == "bfloat16"
 
 
 @pytest.mark.parametrize("timed,asked,workers", [(True, None, 1), (True, "2", 1),

@@ -8,7 +8,7 @@ PAAC, AL, DL, DU and BDU(10) each train on Breakout; one DU run is SIGKILLed rig
 first checkpoint and resumed (its metric steps must match an unbroken run's); then the DDM's
 achieved GFLOP/s against the best matmul measured in this process and the chip's nominal
 peak. Prints one table and writes it as JSON (`--out`, default
-results/device_check/<device>.json; `study show` reads it).
+results/device_check/<device>-<machine>-<steps>steps.json; `study show` reads it).
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from pathlib import Path
 
 from mbpaac import metricstore
 from mbpaac.rates import steady_sps
-from mbpaac.machine import cpu_model
+from mbpaac.machine import cpu_model, identity, slug
 
 SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus": "dl"}),
             ("DU", {"bonus": "du"}), ("BDU", {"bonus": "bdu", "heads": 10}),
@@ -231,11 +231,15 @@ def main(argv: list[str] | None = None) -> int:
               "device_name": (torch.cuda.get_device_name(0) if device.startswith("cuda")
                               else cpu_model()),
               "cpu_count": os.cpu_count(), "torch": torch.__version__, "rows": rows,
+              # what rates are matched by (mbpaac.machine.same_machine; `study show` reads it)
+              "machine": identity(torch.cuda.get_device_name(0) if device.startswith("cuda")
+                                  else None),
               "kill_resume": kill, "flops": ddm_flops(device, args.reduced),
               "seconds": time.perf_counter() - t0}
     print(table(report))
     out = args.out or Path("results") / "device_check" / (
-        f"{device.split(':')[0]}{'-reduced' if args.reduced else ''}.json")
+        f"{device.split(':')[0]}{'-reduced' if args.reduced else ''}-{slug(report['machine'])}"
+        f"-{steps}steps.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))
     print(f"written: {out} ({report['seconds']:.0f} s)")

@@ -15,13 +15,19 @@ SCALE_NOTE = {
 
 
 def machine(run_dir: Path, prov: dict) -> str:
-    """Where a run trained: "AMD EPYC, 2 CPUs[, GPU]" from sacred's host record and the
-    provenance in its info.json (the CPU model left out where sacred recorded none)."""
+    """Where a run trained: "AMD EPYC, 2 CPUs[, AVX512-BF16 + ...][, GPU]" from sacred's host
+    record and the provenance in its info.json (the CPU model left out where sacred recorded
+    none, the ISA features where the provenance predates them)."""
     try:
         model = json.loads((run_dir / "run.json").read_text())["host"]["cpu"] + ", "
     except (OSError, ValueError, KeyError, TypeError):
         model = ""
-    return f"{model}{prov.get('cpu_count')} CPUs" + (f", {prov['gpu']}" if prov.get("gpu") else "")
+    from mbpaac.machine import ISA_NAMES
+
+    isa = prov.get("isa")  # recorded from 21 Dec 2026 on: one CPU name hides two chips
+    feats = f", {' + '.join(ISA_NAMES.get(f, f) for f in isa) or 'no AVX2'}" if isa is not None else ""
+    return (f"{model}{prov.get('cpu_count')} CPUs{feats}"
+            + (f", {prov['gpu']}" if prov.get("gpu") else ""))
 
 
 def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str) -> str:

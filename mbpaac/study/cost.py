@@ -1,25 +1,37 @@
-"""What a run costs before it runs: agent steps/s per bonus, measured where possible (a device
-check of this machine, this CPU's COMPLETED timing or study runs) else built-in figures, and
-the seconds a run's config will take at those rates. JSON and Parquet reads only (no torch)."""
+"""What a run costs before it runs: agent steps/s per bonus measured on this kind of machine (a
+device check, COMPLETED timing or study runs whose recorded machine matches this one), and the
+seconds a run's config will take at those rates (nan where none matches: another machine's
+rate would mislead by up to ~5x). JSON and Parquet reads only (no torch)."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-# Fallback agent steps/s per bonus when no measured rate is found: a 2-core AVX512-BF16 CPU's
-# timing study (PAAC 1,020, AL 161, DL 215, DU 184, BDU 160) and, for the baselines (one pass
-# per rollout), the AVX2 EPYC's (PAAC 823 there).
-FALLBACK_SPS = {"none": 1020, "al": 161, "dl": 215, "du": 184, "bdu": 160,
-                "icm": 434, "rnd": 465, "disagreement": 474}
 BDU_HEADS, BDU_VS_DU = 10, 0.87  # BDU with 10 heads ran at 0.87x DU (timing study, 2 cores)
 RUN_START_S = 10                 # start-up and final evaluation of an Atari run [s]
 # an Appendix C regression run: seconds per step, the extra share per bootstrap head, start-up
 REGRESSION_S_PER_STEP, REGRESSION_PER_HEAD, REGRESSION_START_S = 2e-3, 0.2, 2
+BONUSES = ("none", "al", "dl", "du", "bdu", "icm", "rnd", "disagreement")
+CALIBRATE = "make calibrate"     # the short device check that measures this machine's rates
 
 
-def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
-    """(bonus, agent steps/s, CPU) of a COMPLETED run: its steady rate (mbpaac/rates.py);
-    None for a run that can't tell."""
+def _record_identity(d: Path) -> tuple[dict, str | None] | None:
+    """(machine identity, DDM dtype) of a run record (mbpaac.machine.identity_of)."""
+    from mbpaac.machine import identity_of
+
+    try:
+        info = json.loads((d / "info.json").read_text())
+        run = json.loads((d / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    host = (run.get("host") or {}).get("cpu")
+    return (identity_of(info.get("provenance") or {}, host),
+            (run.get("result") or {}).get("ddm_dtype"))
+
+
+def _steady_rate(d: Path, device: str) -> tuple[str, float] | None:
+    """(bonus, agent steps/s) of a COMPLETED run: its steady rate (mbpaac/rates.py); None for a
+    run that can't tell."""
     from mbpaac import metricstore
     from mbpaac.rates import steady_sps
     from mbpaac.study.status import run_status
@@ -28,94 +40,100 @@ def _steady_rate(d: Path, device: str) -> tuple[str, float, str] | None:
         return None
     try:
         cfg = json.loads((d / "config.json").read_text())
-        run = json.loads((d / "run.json").read_text())
         steps, sps = metricstore.series(d, "perf/sps")
         if str(cfg.get("device", "auto")) not in ("auto", device):
             return None
         rate = steady_sps(steps, sps, cfg)
     except (OSError, ValueError, KeyError):  # (MetricsDamaged is a ValueError)
         return None
-    if rate is None:
+    return None if rate is None else (cfg["bonus"], rate)
+
+
+def _here_dtype(bonus: str, here: dict) -> str | None:
+    """The DDM dtype a run of `bonus` computes in here under ddm_precision = auto."""
+    from mbpaac.config import is_ddm_bonus
+    from mbpaac.machine import auto_ddm_dtype
+
+    if not is_ddm_bonus(bonus):
         return None
-    return cfg["bonus"], rate, str((run.get("host") or {}).get("cpu") or "an unrecorded CPU")
+    return "bfloat16" if here.get("gpu") else auto_ddm_dtype(here.get("isa") or [])
 
 
-def _host_cpu(d: Path) -> str | None:
+def _check_rates(path: Path, here: dict) -> dict[str, float]:
+    """bonus -> steps/s of a device-check JSON taken on this kind of machine, else {}."""
+    from mbpaac.machine import same_machine
+
     try:
-        return (json.loads((d / "run.json").read_text()).get("host") or {}).get("cpu")
-    except (OSError, ValueError, AttributeError):
-        return None
+        data = json.loads(path.read_text())
+        ident = data.get("machine") or {}
+        out = {}
+        for r in data["rows"]:
+            dtypes = (r.get("ddm_dtype"), _here_dtype(r["bonus"], here))
+            if same_machine(ident, here, dtypes):
+                out[r["bonus"]] = float(r["steps_per_s"])
+        return out
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
 
 
-def measured_rates(results: Path, device: str = "cpu") -> tuple[dict[str, float], str]:
-    """bonus -> agent steps/s and where they came from: the device-check JSON for `device`
-    (for the CPU, only one taken on this CPU), else the COMPLETED timing runs (per bonus a
-    run on this machine's CPU before a newer one on another CPU: a bf16 CPU trains the DDM
-    ~4x faster), where those are from another CPU the cpu/paper runs of any study on this
-    one, else the fallback constants. Reads JSON only (no torch)."""
-    import json
+def measured_rates(results: Path, device: str = "cpu",
+                   here: dict | None = None) -> tuple[dict[str, float], str]:
+    """bonus -> agent steps/s measured on this kind of machine (mbpaac.machine.same_machine:
+    model, cores, ISA features, GPU and the DDM dtype), and where they came from. Sources, in
+    order: device checks (results/device_check/*.json), COMPLETED timing runs, then the cpu
+    and paper runs of any study. A bonus with no rate from a matching machine is left out:
+    its estimate is unknown (`estimate_seconds` gives nan), never another machine's rate.
+    Reads JSON and Parquet only (no torch)."""
+    from mbpaac.machine import describe, identity, same_machine
 
-    from mbpaac.machine import cpu_model
-
-    here = cpu_model()
-    check = Path(results) / "device_check" / f"{device}.json"
-    if check.exists():
-        try:
-            data = json.loads(check.read_text())
-            if device != "cpu" or data.get("device_name") == here:  # a CPU check: this CPU's
-                return {r["bonus"]: r["steps_per_s"] for r in data["rows"]}, f"{check}"
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
-    # bonus -> (rank, sps, cpu); rank: (this CPU, a timing run, newest)
-    best: dict[str, tuple[tuple, float, str]] = {}
-
-    def consider(d: Path, timing: bool) -> None:
-        got = _steady_rate(d, device)
-        if got is not None:
-            bonus, rate, cpu = got
-            rank = (cpu == here, timing, (d / "run.json").stat().st_mtime)
-            if bonus not in best or rank > best[bonus][0]:
-                best[bonus] = (rank, rate, cpu)
-
-    for scale in ("cpu", "paper", "smoke"):
-        for d in sorted((Path(results) / "timing" / scale).glob("*")):
-            consider(d, timing=True)
-        if not best:
+    here = here or identity()
+    found: dict[str, tuple[float, str]] = {}
+    for check in sorted((Path(results) / "device_check").glob("*.json")):
+        for bonus, rate in _check_rates(check, here).items():
+            found.setdefault(bonus, (rate, str(check)))
+    dirs = [(d, "timing runs") for sc in ("cpu", "paper")
+            for d in sorted((Path(results) / "timing" / sc).glob("*"))]
+    dirs += [(d, "study runs") for sc in ("cpu", "paper")
+             for d in sorted(Path(results).glob(f"*/{sc}/*"))
+             if d.parent.parent.name != "timing"]
+    for d, kind in dirs:
+        rec = _record_identity(d)
+        if rec is None:
             continue
-        if any(cpu != here for _, _, cpu in best.values()):  # this CPU's study runs
-            for d in sorted(p for sc in ("cpu", "paper") for p in Path(results).glob(f"*/{sc}/*")):
-                if d.parent.parent.name != "timing" and _host_cpu(d) == here:
-                    consider(d, timing=False)
-        rates = {**FALLBACK_SPS, **{k: v for k, (_, v, _) in best.items()}}
-        missing = sorted(set(FALLBACK_SPS) - set(best))
-        groups: dict[tuple[bool, str], list[str]] = {}  # (timing run, cpu) -> bonuses
-        for k, (rank, _, c) in sorted(best.items()):
-            groups.setdefault((rank[1], c), []).append(k)
-        parts = []  # timing runs first, then this CPU's study runs
-        for (timing, c), ks in sorted(groups.items(), key=lambda g: (not g[0][0], g[0][1])):
-            if not timing:
-                parts.append(f"{', '.join(ks)} from this CPU's study runs")
-            elif c == here:
-                parts.append(f"{', '.join(ks)} measured on {c}")
-            else:
-                parts.append(f"{', '.join(ks)} measured on {c} "
-                             f"(not this machine's {here}: its rates may differ)")
-        return rates, f"{Path(results) / 'timing' / scale}: {'; '.join(parts)}" + (
-            f"; built-in figures for {', '.join(missing)}" if missing else "")
-    return dict(FALLBACK_SPS), "built-in timing figures of a 2-core CPU (no timing results found)"
+        got = _steady_rate(d, device)
+        if got is None or got[0] in found:
+            continue
+        if same_machine(rec[0], here, (rec[1], _here_dtype(got[0], here))):
+            found[got[0]] = (got[1], kind)
+    rates = {k: r for k, (r, _) in found.items()}
+    groups: dict[str, list[str]] = {}
+    for k, (_, where) in sorted(found.items()):
+        groups.setdefault(where, []).append(k)
+    parts = [f"{', '.join(ks)} from {where}" for where, ks in groups.items()]
+    missing = [b for b in BONUSES if b not in rates]
+    text = f"this kind of machine ({describe(here)})"
+    text += (": " + "; ".join(parts)) if parts else ": none"
+    if missing:
+        text += (f"; no rate for {', '.join(missing)} (estimates unknown: `{CALIBRATE}` "
+                 "measures them, ~10 min on 2 cores)")
+    return rates, text
 
 
 def estimate_seconds(experiment: str, cfg: dict, rates: dict[str, float] | None = None) -> float:
     if experiment == "regression":
         return (REGRESSION_S_PER_STEP * cfg["steps"] * (1 + REGRESSION_PER_HEAD * cfg["heads"])
                 + REGRESSION_START_S)
-    rates = rates or FALLBACK_SPS
-    sps = rates.get(cfg["bonus"], rates.get("du", 184))
-    if cfg["bonus"] == "bdu" and "bdu" not in rates:  # from DU's rate, scaled by its heads
-        sps *= BDU_HEADS / max(cfg["heads"], 1) * BDU_VS_DU
+    rates = rates or {}
+    sps = rates.get(cfg["bonus"])
+    if cfg["bonus"] == "bdu" and sps is None and "du" in rates:  # DU's rate, by its heads
+        sps = rates["du"] * BDU_HEADS / max(cfg["heads"], 1) * BDU_VS_DU
+    if sps is None:   # no rate from this kind of machine: unknown, not another machine's
+        return float("nan")
     return RUN_START_S + cfg["total_steps"] / sps
 
 
 def fmt_duration(seconds: float) -> str:
+    if seconds != seconds:  # nan: no rate measured on this kind of machine
+        return "?"
     h, rem = divmod(int(seconds), 3600)
     return f"{h}h{rem // 60:02d}m" if h else f"{rem // 60}m{rem % 60:02d}s"
