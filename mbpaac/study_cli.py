@@ -261,6 +261,57 @@ def _status_one(st, scale: str, results: Path, rates, source) -> list[RunRow]:
     return rows
 
 
+def cmd_plan(args) -> int:
+    """`mbpaac study plan`: for every claim over seeds, the runs a side that give --power at
+    --alpha for the effect (the thesis's by default), its range, the runs to add and their
+    hours at this machine's measured rates (mbpaac.report.power)."""
+    import numpy as np
+
+    from mbpaac.report import atari
+    from mbpaac.report import claims as C
+    from mbpaac.report import power as P
+    from mbpaac.report.load import load_runs
+
+    if not 0 < args.power < 1 or not 0 < args.alpha < 1:
+        raise UsageError(f"--power {args.power}, --alpha {args.alpha}: each in (0, 1)")
+    st = load_study(args.study)
+    if st.experiment != "atari":
+        raise UsageError(f"study {st.name}: no claims over seeds (a {st.experiment} study)")
+    results = Path(args.results)
+    runs, _, points = load_runs(st, args.scale, results)
+    ev, names = atari.claims_evidence(st, runs, points)
+    verdicts = C.check(names, ev).set_index("claim")["verdict"]
+    plan = P.plan(names, ev, args.effect, args.power, args.alpha)
+    rates, source = measured_rates(results)
+    done = ev.done
+    effect = "the thesis's effect" if args.effect is None else f"effect {args.effect}"
+    print(f"{st.title}  scale={args.scale}: runs a side for {args.power:.0%} power at alpha "
+          f"{args.alpha} ({effect}); n (its range from the spread's own uncertainty), runs "
+          "now, runs to add, their hours here")
+    for _, r in plan.iterrows():
+        seconds = 0.0
+        for (variant, game), k in r["add"].items():
+            like = done[(done["variant"] == variant) & (done["game"] == game)]
+            cfg = ({"bonus": like["cfg.bonus"].iloc[0], "heads": int(like["cfg.heads"].iloc[0]),
+                    "total_steps": int(like["cfg.total_steps"].iloc[0])} if len(like) else None)
+            seconds += k * estimate_seconds(st.experiment, cfg, rates) if cfg else float("nan")
+        n = r["seeds_a_side"]
+        size = (f"{r['effect']:+.3f} ({r['effect_from']})" if np.isfinite(r["effect"])
+                else r["effect_from"])
+        line = f"n = {'-' if np.isnan(n) else P._n(n)}"
+        if r["seeds_range"] != "-":
+            line += f" ({r['seeds_range']})"
+        line += f", {r['runs_now']} now"
+        if r["add"]:
+            hours = f"{seconds / 3600:.1f} h" if seconds == seconds else "? h"
+            line += f"; add {P.add_text(r['add'])} ({hours} here)"
+        print(f"\n{r['claim']}\n  {verdicts.get(r['claim'], '-')}; effect {size}; {line}")
+        if r["note"]:
+            print(f"  {r['note']}")
+    print(f"\nhours: one run at a time, at rates from {source}")
+    return 0
+
+
 def cmd_agent(args) -> int:
     """Film each game's best run (highest final evaluation) that has a policy: agent.png in its
     run dir, which the report shows (make report-<name> calls this)."""
@@ -499,7 +550,10 @@ def add_study_parser(sub) -> None:
                             ("rehearse", cmd_rehearse, "run every run at its config for a few "
                              "thousand steps in a scratch folder: steps/s, memory, disk, hours"),
                             ("agent", cmd_agent, "film each game's best run (agent.png, shown "
-                             "in the report) from its policy.pt")):
+                             "in the report) from its policy.pt"),
+                            ("plan", cmd_plan, "the seeds a side that would decide each claim "
+                             "(80%% power for the thesis's effect), the runs to add and their "
+                             "hours on this machine")):
         q = ssub.add_parser(name, help=hlp)
         if name == "run":
             q.add_argument("study", nargs="+", help="study names or paths, run in this order; "
@@ -531,6 +585,12 @@ def add_study_parser(sub) -> None:
         if name in ("run", "rehearse"):
             q.add_argument("--only", action="append", metavar="PATTERN", help="run only the "
                            "runs whose name matches this glob (e.g. 'PAAC-*'); repeatable")
+        if name == "plan":
+            q.add_argument("--effect", type=float, default=None, help="the effect to detect, "
+                           "as a share (0.11 = an 11%% AUC gain; of PAAC's gain over random for "
+                           "final scores); default: the thesis's own")
+            q.add_argument("--power", type=float, default=0.8)
+            q.add_argument("--alpha", type=float, default=0.05)
         if name == "rehearse":
             q.add_argument("--steps", type=int, default=3200, help="agent steps per run")
             q.add_argument("--scratch", default=None, help="folder for the runs (default: a "

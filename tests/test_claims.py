@@ -29,18 +29,34 @@ def _done(auc, bonus=None):
 
 
 def test_difference_with_ci_by_hand():
-    # one task, three runs a side: the gap of the means, inside the resamples' range
+    from scipy import stats
+
+    # one task, three runs: mean 2, s = 1, SE 1/sqrt(3); t(0.975, 2) = 4.302653
     d, lo, hi, n = M.difference_with_ci({"g": np.array([1.0, 2.0, 3.0])})
-    assert (d, n) == (2.0, 3) and 1.0 <= lo < 2.0 < hi <= 3.0
+    assert (d, n) == (2.0, 3)
+    assert (lo, hi) == pytest.approx((2 - 4.302653 / 3 ** 0.5, 2 + 4.302653 / 3 ** 0.5))
+    # Welch with one side constant: the other side's variance alone, df = 2
     d, lo, hi, n = M.difference_with_ci({"g": np.array([5.0, 6.0, 7.0])},
                                         {"g": np.array([1.0, 1.0, 1.0])})
-    assert (d, n) == (5.0, 3) and 4.0 <= lo < 5.0 < hi <= 6.0
-    # two tasks: the mean over tasks of the per-task gaps (3 and 1)
-    d, *_ = M.difference_with_ci({"a": np.array([4.0, 4, 4]), "b": np.array([2.0, 2, 2])},
-                                 {"a": np.array([1.0, 1, 1]), "b": np.array([1.0, 1, 1])})
-    assert d == 2.0
-    d, lo, hi, n = M.difference_with_ci({"g": np.array([1.0, 3.0])})   # two runs: no interval
-    assert (d, n) == (2.0, 2) and np.isnan(lo) and np.isnan(hi)
+    assert (d, n) == (5.0, 3) and (lo, hi) == pytest.approx((2.515862, 7.484138))
+    # two tasks of unequal spread (s^2 = 1 and 4, three runs each): d = (2 + 4) / 2,
+    # V = (1/3 + 4/3) / 4 = 0.416667, df = V^2 / (((1/3)/4)^2/2 + ((4/3)/4)^2/2) = 2.941176
+    a = {"x": np.array([1.0, 2, 3]), "y": np.array([2.0, 4, 6])}
+    v, df = M.satterthwaite([1.0, 4.0], [3, 3], [0.5, 0.5])
+    assert (v, df) == pytest.approx((0.416667, 2.941176), rel=1e-5)
+    d, lo, hi, n = M.difference_with_ci(a)
+    half = stats.t.ppf(0.975, 2.941176) * 0.416667 ** 0.5
+    assert d == 3.0 and (lo, hi) == pytest.approx((3 - half, 3 + half), rel=1e-5)
+    assert M.standard_error(a) == pytest.approx(0.416667 ** 0.5, rel=1e-5)
+    # two tasks: the mean over tasks of the per-task gaps (3 and 1); no spread: zero width
+    d, lo, hi, _ = M.difference_with_ci({"a": np.array([4.0, 4, 4]), "b": np.array([2.0, 2, 2])},
+                                        {"a": np.array([1.0, 1, 1]), "b": np.array([1.0, 1, 1])})
+    assert d == lo == hi == 2.0
+    # two runs: t on one degree of freedom, 12.7062 standard errors each way
+    d, lo, hi, n = M.difference_with_ci({"g": np.array([1.0, 3.0])})
+    assert (d, n) == (2.0, 2) and (lo, hi) == pytest.approx((-10.7062, 14.7062), rel=1e-4)
+    d, lo, hi, n = M.difference_with_ci({"g": np.array([1.0])})        # one run: no interval
+    assert (d, n) == (1.0, 1) and np.isnan(lo) and np.isnan(hi)
 
 
 def test_runs_per_task_counts_the_fewer_side_on_the_tasks_both_have():
@@ -98,13 +114,15 @@ def test_auc_claims_on_one_or_two_runs_a_side_say_so_in_the_verdict():
     auc = _auc([("Breakout", "DU", 0, 0.87), ("Breakout", "DU", 1, 0.9),
                 ("Breakout", "AL", 0, 0.5), ("Breakout", "DL", 0, 1.5)])
     rows = C.check(["bonus_matches_paac", "du_best"],
-                   C.Evidence(_done(auc), auc, auc_noise=0.10)).set_index("claim")
+                   C.Evidence(_done(auc), auc)).set_index("claim")
     matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
     # far from 1 either way, and still no verdict from one run: never plain "supported"
     assert rows.loc[matches.format("AL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
     assert rows.loc[matches.format("DL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
-    assert rows.loc[matches.format("DU"), "verdict"] == C.UNTESTABLE + " (two runs a side)"
-    assert "seed noise 0.100" in rows.loc[matches.format("DL"), "evidence"]
+    # two runs give a t interval on one degree of freedom: -0.115 +- 12.71 * 0.015
+    du = rows.loc[matches.format("DU")]
+    assert du["verdict"] == C.UNTESTABLE and "(SE 0.015)" in du["evidence"]
+    assert "[95% CI -0.306, +0.076]: the interval spans 0" in du["evidence"]
     best = rows.loc["6.4: DU has the best AUC ratio of the bonuses"]
     # DU has two runs, AL and DL one each: the verdict says which side is that thin
     assert best["verdict"] == C.UNTESTABLE + " (one run of AL, DL)"

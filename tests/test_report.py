@@ -348,12 +348,6 @@ def test_a_game_whose_paac_final_evaluation_is_at_random_level_leaves_the_aggreg
     assert poi.loc["DU", "games"] == 3
 
 
-def test_seed_spread_is_the_largest_stray_from_one_either_way():
-    assert M.seed_spread(np.array([0.8, 1.1])) == pytest.approx(0.25)   # 1/0.8 - 1
-    assert M.seed_spread(np.array([1.2])) == pytest.approx(0.2)
-    assert np.isnan(M.seed_spread(np.array([]))) and np.isnan(M.seed_spread(np.array([-1.0])))
-
-
 def test_mean_with_ci_is_students_interval_and_quiet_without_spread():
     import warnings
 

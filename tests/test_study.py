@@ -608,3 +608,21 @@ def test_timed_takes_only_true_or_false(tmp_path, tiny_regression_study):
     with pytest.raises(StudyError, match="key 'timed': expected true or false"):
         load_study(str(path))
     assert load_study("timing").timed and not load_study("bonus_comparison").timed
+
+
+def test_an_exclude_value_list_matches_any_of_its_values(tmp_path):
+    from mbpaac.study.spec import expand, load_study
+
+    path = tmp_path / "s.toml"
+    path.write_text('''title = "t"
+experiment = "atari"
+[grid]
+game = ["Pong", "Breakout", "Qbert"]
+seed = [0, 1]
+[[exclude]]
+match = { seed = 1, game = ["Pong", "Qbert"] }
+[scales.smoke]
+overrides = { total_steps = 320, log_every = 160 }
+''')
+    names = [r.name for r in expand(load_study(str(path)), "smoke")]
+    assert names == ["Pong-s0", "Breakout-s0", "Breakout-s1", "Qbert-s0"]

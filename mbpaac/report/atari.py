@@ -112,15 +112,16 @@ def _paac_seed_ratios(points, done, games, window) -> pd.DataFrame:
 
 def _average_row(by_game: dict[str, np.ndarray], of: int) -> str:
     """A Table 6.1 average row: the mean over games of each game's mean ratio (by_game: game
-    -> per-seed ratios, the defined games only), its 95% interval over seeds (stratified
-    bootstrap over games, as the claims'), and how many of the `of` games it averages: the
-    thesis's row averages them all. Under two games it is no average (n/a)."""
+    -> per-seed ratios, the defined games only), its 95% t interval over seeds (Satterthwaite's
+    degrees of freedom over games, as the claims') and standard error, and how many of the `of`
+    games it averages: the thesis's row averages them all. Under two games it is no average."""
     if len(by_game) < 2:
         return f"n/a ({len(by_game)} game{'s' * (len(by_game) != 1)})"
     d, lo, hi, n = M.difference_with_ci(by_game)
     notes = [f"{len(by_game)} of {of} games"] if len(by_game) < of else []
     if n >= M.RUNS_FOR_INTERVAL:
-        return f"{d:.3g} [{lo:.3g}, {hi:.3g}]" + (f" ({notes[0]})" if notes else "")
+        notes.insert(0, f"SE {M.standard_error(by_game):.2g}")
+        return f"{d:.3g} [{lo:.3g}, {hi:.3g}] ({'; '.join(notes)})"
     thin = [g for g, k in M.runs_per_task(by_game).items() if k == n]
     where = "a game" if len(thin) == len(by_game) else f"on {', '.join(thin)}"
     notes.append(f"{n} run{'s' * (n != 1)} {where}: no interval")
@@ -265,8 +266,11 @@ def _aggregate_row(v: str, scores: dict[str, np.ndarray], seed: int) -> dict:
                          f"{n_runs} run{'s' * (n_runs != 1)})")
             continue
         m, lo, hi = M.aggregate_with_ci(scores, name, seed=seed)
+        fewest = min(len(x) for x in scores.values())
         row[name] = (f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}" + (
-            " (no interval: one run a game)" if n_runs == len(scores) else ""))
+            " (no interval: one run a game)" if n_runs == len(scores) else
+            f" (no interval: {fewest} runs a game, the bootstrap covers from "
+            f"{M.BOOTSTRAP_MIN_RUNS})"))
     return row
 
 
@@ -279,8 +283,8 @@ def _improvement_row(v: str, raw: dict, paac_raw: dict, seed: int) -> dict:
     m, lo, hi = M.probability_of_improvement({g: raw[g] for g in both},
                                              {g: paac_raw[g] for g in both}, seed=seed)
     fewest = min(len(d[g]) for g in both for d in (raw, paac_raw))
-    interval = f" [{lo:.2f}, {hi:.2f}]"  # from three runs a side per game, as the curves' bands
-    if fewest < 3:  # say which side is that thin, and where
+    interval = f" [{lo:.2f}, {hi:.2f}]"  # from BOOTSTRAP_MIN_RUNS a side per game
+    if fewest < M.BOOTSTRAP_MIN_RUNS:  # say which side is that thin, and where
         sides = {name: [g for g in both if len(d[g]) == fewest]
                  for name, d in ((v, raw), ("PAAC", paac_raw))}
         where = {}  # the games' text -> the sides thin there
@@ -289,7 +293,8 @@ def _improvement_row(v: str, raw: dict, paac_raw: dict, seed: int) -> dict:
                 where.setdefault("every game" if len(gs) == len(both) else ", ".join(gs),
                                  []).append(name)
         thin = [f"{' and '.join(names)} on {games}" for games, names in where.items()]
-        interval = f" (no interval: {fewest} run{'s' * (fewest != 1)} of {'; '.join(thin)})"
+        interval = (f" (no interval: {fewest} run{'s' * (fewest != 1)} of {'; '.join(thin)}; "
+                    f"the bootstrap covers from {M.BOOTSTRAP_MIN_RUNS})")
     return {"variant": v, "P(bonus > PAAC)": f"{m:.2f}{interval}", "games": len(both),
             "runs": f"{nx} vs {ny}"}
 
@@ -618,9 +623,10 @@ def _curves_section(r: _Report) -> list[str]:
     if fig:
         text += ["## Learning curves (Figs. 6.6, 6.9)", "",
                  f"Moving average of the raw episode return over {window} episodes; mean over "
-                 "seeds; band = a 95% bootstrap interval of that mean from 3 seeds on, min..max "
-                 "with 2 seeds (a bootstrap of two values is no interval; the legend says "
-                 "which); dotted = the thesis's random score.", "",
+                 "seeds; band = a 95% Student t interval of that mean from 3 seeds on, the "
+                 "min..max with 2 seeds (a range: a t interval on one degree of freedom spans "
+                 "12.7 standard errors; the legend says which); dotted = the thesis's random "
+                 "score.", "",
                  f"![learning curves]({fig})", ""]
     return text
 
@@ -665,8 +671,9 @@ def _auc_section(r: _Report) -> list[str]:
                  "random-score-shifted curves (return - random score), which keep the ratio "
                  "meaningful for negative returns (Pong); both ratios per run are in "
                  "auc_per_run.csv. The thesis's values sit beside ours. An average row is "
-                 "the mean of the games' ratios with a 95% interval over seeds (stratified "
-                 "bootstrap: each game's seeds resampled on their own), from 3 seeds a "
+                 "the mean of the games' ratios with a 95% t interval over seeds (each game's "
+                 "mean over its seeds, their variances summed, Satterthwaite's degrees of "
+                 f"freedom) and its standard error (SE), from {M.RUNS_FOR_INTERVAL} seeds a "
                  "game on. A game whose PAAC "
                  f"returns are not clearly (2 standard errors) above the random score gets "
                  f"\"{UNDEFINED}\": its ratio would divide by noise; an average over fewer "
@@ -674,13 +681,14 @@ def _auc_section(r: _Report) -> list[str]:
                  md_table(summary), "", "Per game:", "", md_table(table), ""]
         if not seeds.empty:
             write_table(seeds.set_index(["game", "seed"]), out / "auc_paac_seeds.csv")
-            text += ["Seed noise, the yardstick for the ratios above: the same ratio between "
-                     "two seeds of PAAC itself (no bonus), "
+            text += ["PAAC against itself: the same ratio between two seeds of PAAC (no "
+                     "bonus), "
                      + ", ".join(f"{r.game} seed {r.seed} / seed {r.vs_seed} "
                                  f"{r.auc_ratio_random_shifted:.3f}"
                                  for r in seeds.itertuples())
-                     + " (auc_paac_seeds.csv). A bonus's ratio closer to 1 than this says "
-                     "nothing about the bonus.", ""]
+                     + " (auc_paac_seeds.csv): how far one run's ratio strays. The yardstick "
+                     "of an average row is its own standard error (SE above), which shrinks "
+                     "with the seeds and games it averages.", ""]
         _auc_figure(table, per_run, out / "fig_6_7_auc.png")
         text += ["Fig. 6.7: bars are the mean over seeds, whiskers the seeds' min..max.", "",
                  "![AUC bars](fig_6_7_auc.png)", ""]
@@ -709,7 +717,10 @@ def _aggregate_section(r: _Report) -> list[str]:
                  "middle 50% of runs), median and mean of PAAC-normalised final scores, "
                  "(score - random) / (PAAC - random), pooled over games and runs, each with a "
                  "95% stratified bootstrap interval (each game's runs resampled on their own; "
-                 "scipy, seed 0). An aggregate over fewer than two games or runs is n/a. "
+                 f"scipy, seed 0) where every game has {M.BOOTSTRAP_MIN_RUNS} runs: under that "
+                 "the percentile bootstrap covers far less than 95% (75-85% at 3 runs a "
+                 "game, tests/test_stats.py), so no interval is given. An aggregate over fewer "
+                 "than two games or runs is n/a. "
                  "A game enters only where every PAAC run's final evaluation lies clearly "
                  "(2 standard errors over its episodes) above the random score, as Table "
                  "6.1's guard: elsewhere PAAC - random is noise and the score divides by it.",
@@ -723,13 +734,14 @@ def _aggregate_section(r: _Report) -> list[str]:
             text += ["Probability of improvement over PAAC: the chance that a run of the bonus "
                      "scores higher than a run of PAAC on the same game (ties count half), "
                      "averaged over games, with a 95% stratified bootstrap interval; 0.5 = no "
-                     "difference. Needs two runs of each side, and for the interval (as the "
-                     "curves' bands) three of each side per game: a bootstrap of two runs is "
-                     "no interval.", "", md_table(poi), ""]
+                     "difference. Needs two runs of each side, and for the interval "
+                     f"{M.BOOTSTRAP_MIN_RUNS} of each side per game (as the aggregates).", "",
+                     md_table(poi), ""]
         fig = _performance_profiles(norm, out)
         if fig:
             text += ["Performance profiles: the fraction of runs whose normalised score "
-                     "exceeds tau, band = 95% stratified bootstrap interval.", "",
+                     "exceeds tau, band = 95% stratified bootstrap interval (drawn only where "
+                     f"every game has {M.BOOTSTRAP_MIN_RUNS} runs).", "",
                      f"![performance profiles]({fig})", ""]
     return text
 
@@ -847,6 +859,32 @@ class _Report:
     aucs: tuple | None = None    # the AUC section's tables, for the claims
 
 
+def _labelled(runs: pd.DataFrame) -> pd.DataFrame:
+    """The run table with game, seed, name and variant columns (and res.eval_mean)."""
+    axes = [c[len("axis."):] for c in runs.columns if c.startswith("axis.")]
+    runs = runs.assign(game=runs["cfg.game"], seed=runs["cfg.seed"], name=runs["run"],
+                       variant=[_variant(r, axes) for _, r in runs.iterrows()])
+    if "res.eval_mean" not in runs:
+        runs["res.eval_mean"] = np.nan
+    return runs
+
+
+def claims_evidence(study, runs: pd.DataFrame, points: Metrics):
+    """(the claims' Evidence, the study's claim names) from its run table: what the report's
+    claims section and `mbpaac study plan` read."""
+    from mbpaac.report import claims as C
+
+    runs = _labelled(runs)
+    done = runs[runs["status"] == "COMPLETED"]
+    games, variants = list(dict.fromkeys(runs["game"])), list(dict.fromkeys(runs["variant"]))
+    cfg, thesis = study.data.get("report", {}), study.data.get("thesis", {})
+    aucs = _auc_tables(points, done, games, variants, int(cfg.get("smoothing_episodes", 50)),
+                       thesis)
+    ev = C.Evidence(done, aucs[2].reset_index() if aucs else None, _breakout_objects(done),
+                    _eval_returns(done), runs[runs["status"] != "COMPLETED"], thesis)
+    return ev, cfg.get("claims", [])
+
+
 def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
           points: Metrics) -> Path:
     """The report: the header, then each section the study's [report] asks for, in order;
@@ -855,11 +893,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
 
     cfg = study.data.get("report", {})
     sections = set(cfg.get("sections", REPORT_SECTIONS["atari"]))  # what the study asks for
-    axes = [c[len("axis."):] for c in runs.columns if c.startswith("axis.")]
-    runs = runs.assign(game=runs["cfg.game"], seed=runs["cfg.seed"], name=runs["run"],
-                       variant=[_variant(r, axes) for _, r in runs.iterrows()])
-    if "res.eval_mean" not in runs:
-        runs["res.eval_mean"] = np.nan
+    runs = _labelled(runs)
     done = runs[runs["status"] == "COMPLETED"]
     games = list(dict.fromkeys(runs["game"]))
     variants = list(dict.fromkeys(runs["variant"]))
@@ -881,7 +915,7 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
         text += _agent_section(study, scale, runs, out)
     if "claims" in sections:
         text += _claims_section(cfg.get("claims", []), done, runs[runs["status"] != "COMPLETED"],
-                                r.aucs, out)
+                                r.aucs, out, thesis)
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"
 
@@ -908,23 +942,24 @@ def _agent_section(study, scale, runs, out) -> list[str]:
     return text if len(text) > 2 else text + ["No COMPLETED run with a final evaluation.", ""]
 
 
-def _claims_section(names, done, pending, aucs, out) -> list[str]:
+def _claims_section(names, done, pending, aucs, out, thesis) -> list[str]:
     from mbpaac.report import claims as C
+    from mbpaac.report import power as P
 
     eval_returns = _eval_returns(done)
     per_run = aucs[2].reset_index() if aucs else None
-    seeds = aucs[3] if aucs else None
-    noise = (None if seeds is None or seeds.empty else
-             M.seed_spread(seeds["auc_ratio_random_shifted"].to_numpy(float)))
     objects = _breakout_objects(done)
-    table = C.check(names, C.Evidence(done, per_run, objects, eval_returns, pending,
-                                      auc_noise=noise))
+    ev = C.Evidence(done, per_run, objects, eval_returns, pending, thesis)
+    table = C.check(names, ev)
     write_table(table.set_index("claim"), out / "claims.csv")
+    plan = P.table(P.plan(names, ev))
+    write_table(plan, out / "power.csv")
+    table = table.assign(power=[_power_line(plan, c) for c in table["claim"]])
     return ["## The thesis's claims, checked", "",
             "Each claim of the thesis's section for this experiment, checked against these runs: "
             f"{C.SUPPORTED}, {C.NOT_SUPPORTED}, or {C.UNTESTABLE} (and why). A claim about a "
             "difference between methods is decided only by a 95% interval over seeds "
-            f"(stratified bootstrap over games) that lies on one side of 0; under "
+            f"(a {M.INTERVAL_METHOD}) that lies on one side of 0; under "
             f"{M.RUNS_FOR_INTERVAL} runs a side there is no interval, and the verdict says "
             "how few runs it rests on (and which sides are that thin). A claim that one method "
             "beats all the others is not supported while a rival has no run yet (the verdict "
@@ -933,6 +968,27 @@ def _claims_section(names, done, pending, aucs, out) -> list[str]:
             "AUC ratios leaves out (and names) a game whose PAAC is at random level, as Table "
             "6.1's average rows do. An object counts as reconstructed once its contrast "
             f"exceeds {C.VISIBLE} (breakout_objects.csv).", "",
+            "The power column: the runs a side that would give 80% power at alpha 0.05 for the "
+            "thesis's own effect, from the spread of these runs (noncentral t on Welch's, over "
+            "games Satterthwaite's, degrees of freedom), the range that the spread's own "
+            "uncertainty gives (80% chi-square interval of a standard deviation), and the runs "
+            "to add (power.csv; `mbpaac study plan` adds their hours on the machine it runs "
+            "on). A claim over one run's episodes or samples has none.", "",
             md_table(table.set_index("claim")), "",
             "Verdicts: " + (C.verdict_counts(table) or "none (no COMPLETED run to check)") + ".",
             ""]
+
+
+def _power_line(plan: pd.DataFrame, claim: str) -> str:
+    """'n = 4 a side (2..31) for +0.111; add Seaquest: DU +1, PAAC +1' for a planned claim."""
+    if claim not in plan.index:
+        return "-"
+    r = plan.loc[claim]
+    if r["seeds_a_side"] == "-":
+        return r["note"] or "-"
+    if r["seeds_a_side"] == "inf":
+        return "no budget decides it: " + r["note"] if r["note"] else "no budget decides it"
+    effect = f" for {r['effect']}" if r["effect"] != "-" else ""
+    have = f"; {r['runs_now']} now"
+    add = f"; add {r['runs_to_add']}" if r["runs_to_add"] != "-" else "; enough runs already"
+    return f"n = {r['seeds_a_side']} a side ({r['seeds_range']}){effect}{have}{add}"

@@ -3,8 +3,9 @@ returns rows (claim, verdict, evidence), verdict one of VERDICTS. No plotting, n
 
 A claim about a difference (a bonus against PAAC, DU against the rest, attention against
 MSE, CD against the other architectures) is supported or not supported only when a 95%
-interval over seeds (a stratified bootstrap over games where there are several) lies on one
-side of 0; otherwise it is not testable at this scale, with the interval in the evidence.
+interval over seeds (Welch's t; over several games t with Satterthwaite's degrees of freedom,
+metrics.difference_with_ci) lies on one side of 0; otherwise it is not testable at this scale,
+with the interval and its standard error in the evidence.
 Under RUNS_FOR_INTERVAL runs a side there is no interval, and the verdict itself says how
 few ("not testable at this scale (one run a side)", "... (one run a side on Qbert)" where
 only some games are that thin, "... (one run of AL, DL)" where only some sides are); a claim
@@ -22,7 +23,7 @@ res.*, dir); `pending` the same for the study's other runs (not COMPLETED yet: a
 over part of the grid says so); `auc` one row per (game, variant, seed) with
 `auc_ratio_random_shifted` and `paac_above_random` (NaN ratio = undefined); `objects` the
 Breakout object contrast per (run, step) with columns paddle, ball; `eval_returns` run name ->
-final evaluation returns; `auc_noise` the AUC ratio's seed noise (PAAC seed vs seed).
+final evaluation returns.
 """
 from __future__ import annotations
 
@@ -49,9 +50,7 @@ class Evidence:
     objects: pd.DataFrame | None = None
     eval_returns: dict = field(default_factory=dict)
     pending: pd.DataFrame | None = None
-    # seed noise of an AUC ratio: how far PAAC's own seeds' ratio strays from 1
-    # (metrics.seed_spread of the report's auc_paac_seeds.csv); None with one PAAC seed
-    auc_noise: float | None = None
+    thesis: dict = field(default_factory=dict)   # the study's [thesis] table (its effects)
 
 
 def _pending(ev: Evidence, variants=None, game: str | None = None) -> pd.DataFrame | None:
@@ -103,11 +102,13 @@ def _few(n: int, pairs, names=None) -> str:
 
 
 def _by_interval(claim: str, d: float, lo: float, hi: float, n: int, text: str,
-                 pairs=()) -> dict:
-    """A claim that a difference d is > 0 (95% interval over seeds, stratified over games):
-    supported when the interval lies above 0, not supported when below, else not testable;
-    under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict says how many
-    (and on which games, of the `pairs` compared, where only some are that thin)."""
+                 pairs=(), effect: float | None = None) -> dict:
+    """A claim that a difference d is > 0 (95% interval over seeds, over games with
+    Satterthwaite's degrees of freedom): supported when the interval lies above 0, not
+    supported when below, or when it spans 0 but lies below the thesis's own `effect` (the
+    effect the thesis reports is refuted: "not supported (the thesis's +0.111 excluded)"), else
+    not testable; under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict
+    says how many (and on which games, of the `pairs` compared, where only some are thin)."""
     if n < M.RUNS_FOR_INTERVAL:
         return _row(claim, UNTESTABLE, text + ": no interval from so few runs", _few(n, pairs))
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
@@ -115,7 +116,16 @@ def _by_interval(claim: str, d: float, lo: float, hi: float, n: int, text: str,
         return _row(claim, SUPPORTED, text)
     if hi < 0:
         return _row(claim, NOT_SUPPORTED, text)
+    if effect is not None and effect > 0 and hi < effect:
+        return _row(claim, NOT_SUPPORTED, text + f": the interval spans 0 and lies below the "
+                    f"thesis's {effect:+.3f}", f"the thesis's {effect:+.3f} excluded")
     return _row(claim, UNTESTABLE, text + ": the interval spans 0")
+
+
+def thesis_gain(ev: Evidence, variant: str, over: str = "all_games") -> float | None:
+    """The thesis's Table 6.1 AUC gain of `variant` (ratio - 1), or None where it has none."""
+    ratio = ev.thesis.get("auc_ratio", {}).get(over, {}).get(variant)
+    return None if ratio is None else float(ratio) - 1
 
 
 def _ratios(ev: Evidence) -> dict[str, dict[str, np.ndarray]]:
@@ -125,12 +135,6 @@ def _ratios(ev: Evidence) -> dict[str, dict[str, np.ndarray]]:
     a = ev.auc.reset_index() if "variant" not in ev.auc else ev.auc
     return {v: {game: gg["auc_ratio_random_shifted"].to_numpy(float)
                 for game, gg in g.groupby("game")} for v, g in a.groupby("variant")}
-
-
-def _noise_text(ev: Evidence) -> str:
-    n = ev.auc_noise
-    return "" if n is None or np.isnan(n) else (f"; seed noise {n:.3f} (PAAC seed vs seed, "
-                                                "auc_paac_seeds.csv)")
 
 
 def _defined(by_game: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], list[str]]:
@@ -162,6 +166,7 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
     """6.4: every bonus at least matches PAAC's AUC (Table 6.1: all ratios >= 1), read as
     ratio - 1 > 0 with a 95% interval over seeds (stratified over games)."""
     claim = "6.4: {v}'s AUC at least matches PAAC's (ratio >= 1)"
+    per_game = "6.4: {v}'s AUC at least matches PAAC's on {g} (ratio >= 1)"
     rows = []
     for v, by_game in _ratios(ev).items():
         by_game, dropped = _defined(by_game)
@@ -169,15 +174,29 @@ def bonus_matches_paac(ev: Evidence) -> list[dict]:
             rows.append(_row(claim.format(v=v), UNTESTABLE, "AUC ratio undefined: PAAC's "
                              "returns are not clearly above random over the span"))
             continue
-        r = np.concatenate(list(by_game.values()))
-        d, lo, hi, n = M.difference_with_ci({g: x - 1 for g, x in by_game.items()})
-        spread = f" (runs {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
-        text = (f"ratio {1 + d:.3f} over {_games(by_game)}{spread}{_left_out(dropped)}; "
-                f"ratio - 1 = {d:+.3f}")
-        row = _by_interval(claim.format(v=v), d, lo, hi, n, text, [(by_game, None)])
-        row["evidence"] += _noise_text(ev) + _so_far(ev, [v, variant_with(ev.done, "none")])
-        rows.append(row)
+        so_far = _so_far(ev, [v, variant_with(ev.done, "none")])
+        rows.append(_ratio_row(claim.format(v=v), by_game, dropped, thesis_gain(ev, v), so_far))
+        # each game on its own, where it has seeds enough for an interval: the thesis gives
+        # only the average, so its average gain is the effect a game is held to
+        if len(by_game) > 1:
+            rows += [_ratio_row(per_game.format(v=v, g=g), {g: x}, [], thesis_gain(ev, v),
+                                so_far) for g, x in by_game.items()
+                     if len(x) >= M.RUNS_FOR_INTERVAL]
     return rows
+
+
+def _ratio_row(claim: str, by_game: dict, dropped: list, effect: float | None,
+               so_far: str) -> dict:
+    r = np.concatenate(list(by_game.values()))
+    minus_one = {g: x - 1 for g, x in by_game.items()}
+    d, lo, hi, n = M.difference_with_ci(minus_one)
+    spread = f" (runs {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
+    se = M.standard_error(minus_one)
+    text = (f"ratio {1 + d:.3f} over {_games(by_game)}{spread}{_left_out(dropped)}; "
+            f"ratio - 1 = {d:+.3f}" + (f" (SE {se:.3f})" if np.isfinite(se) else ""))
+    row = _by_interval(claim, d, lo, hi, n, text, [(by_game, None)], effect)
+    row["evidence"] += so_far
+    return row
 
 
 def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: str,
@@ -241,7 +260,7 @@ def du_best(ev: Evidence) -> list[dict]:
         return [_row(claim, UNTESTABLE, "needs DU and another bonus with defined AUC ratios"
                      + dropped + _so_far(ev))]
     unrun = _unrun(ev, ratios, exclude=[variant_with(ev.done, "none")])
-    return [_lead(claim, du, ratios, "{:.3f}", dropped + _noise_text(ev) + _so_far(ev), unrun)]
+    return [_lead(claim, du, ratios, "{:.3f}", dropped + _so_far(ev), unrun)]
 
 
 def du_best_final(ev: Evidence) -> list[dict]:

@@ -98,11 +98,12 @@ def aggregate_with_ci(scores: dict[str, np.ndarray], name: str = "iqm", seed: in
                       n_resamples: int = 2000,
                       confidence: float = 0.95) -> tuple[float, float, float]:
     """scores: task -> (num_runs,). The aggregate `name` (iqm, median, mean) over all runs of
-    all tasks, with a stratified bootstrap CI (nan bounds when nothing can be resampled)."""
+    all tasks, with a stratified bootstrap CI (nan bounds unless every task has
+    BOOTSTRAP_MIN_RUNS runs: under that the percentile bootstrap covers too little)."""
     fn = AGGREGATES[name]
     samples = [np.asarray(v, float) for v in scores.values() if len(v)]
     point = float(fn(np.concatenate(samples)))
-    if sum(len(s) for s in samples) < 2:
+    if sum(len(s) for s in samples) < 2 or not bootstrap_covers(samples):
         return point, float("nan"), float("nan")
     lo, hi = _stratified_bootstrap(
         samples, lambda *xs, axis: fn(np.concatenate(xs, axis=axis), axis=axis), seed,
@@ -122,7 +123,7 @@ def probability_of_improvement(x: dict[str, np.ndarray], y: dict[str, np.ndarray
                                confidence: float = 0.95) -> tuple[float, float, float]:
     """x, y: task -> (num_runs,) scores of two algorithms. P(X > Y) averaged over the tasks
     both have, with a stratified bootstrap CI (each task's runs of each algorithm resampled
-    on their own)."""
+    on their own; nan bounds unless every cell has BOOTSTRAP_MIN_RUNS runs)."""
     tasks = [t for t in x if t in y and len(x[t]) and len(y[t])]
     if not tasks:
         return float("nan"), float("nan"), float("nan")
@@ -132,6 +133,8 @@ def probability_of_improvement(x: dict[str, np.ndarray], y: dict[str, np.ndarray
         return float(np.mean([prob_greater(s[2 * i], s[2 * i + 1]) for i in range(len(tasks))]))
 
     point = stat(*samples)
+    if not bootstrap_covers(samples):
+        return point, float("nan"), float("nan")
     lo, hi = _stratified_bootstrap(samples, stat, seed, n_resamples, confidence)
     return point, float(lo), float(hi)
 
@@ -139,7 +142,8 @@ def probability_of_improvement(x: dict[str, np.ndarray], y: dict[str, np.ndarray
 def performance_profile(scores: dict[str, np.ndarray], taus: np.ndarray, seed: int = 0,
                         n_resamples: int = 500, confidence: float = 0.95):
     """Fraction of runs (all tasks pooled) whose score exceeds each tau (K,), with a
-    stratified bootstrap band: -> (fraction (K,), low (K,), high (K,))."""
+    stratified bootstrap band (nan unless every task has BOOTSTRAP_MIN_RUNS runs):
+    -> (fraction (K,), low (K,), high (K,))."""
     taus = np.asarray(taus, float)
     samples = [np.asarray(v, float) for v in scores.values() if len(v)]
 
@@ -147,15 +151,23 @@ def performance_profile(scores: dict[str, np.ndarray], taus: np.ndarray, seed: i
         return (np.concatenate(xs)[:, None] > taus[None, :]).mean(0)
 
     point = stat(*samples)
-    free = [i for i, s in enumerate(samples) if len(s) > 1]
-    if not free:
+    if not bootstrap_covers(samples):
         nan = np.full_like(point, np.nan)
         return point, nan, nan
     lo, hi = _stratified_bootstrap(samples, stat, seed, n_resamples, confidence)
     return point, np.asarray(lo), np.asarray(hi)
 
 
-RUNS_FOR_INTERVAL = 3  # runs a side in every task below which a bootstrap gives no interval
+# Interval methods, one for each quantity (tests/test_stats.py shows each covers at 3 runs a
+# side, by simulation, and what the percentile bootstrap covered there):
+# - a difference of means over seeds on one game, or a mean: Welch / Student t;
+# - an average over games of such per-game terms: t with Satterthwaite's degrees of freedom;
+# - the aggregates over runs (IQM, median, mean of normalised scores, probability of
+#   improvement, performance profiles): the stratified percentile bootstrap, only where every
+#   cell has BOOTSTRAP_MIN_RUNS runs (at 3 runs a cell it covered ~75% for a nominal 95%).
+RUNS_FOR_INTERVAL = 2   # runs a side in every task below which there is no t interval
+BOOTSTRAP_MIN_RUNS = 30  # runs a cell from which the stratified percentile bootstrap covers
+INTERVAL_METHOD = "Welch t interval; over games, t with Satterthwaite's degrees of freedom"
 
 
 def runs_per_task(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None
@@ -166,15 +178,26 @@ def runs_per_task(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = No
             if len(a[t]) and (b is None or (t in b and len(b[t])))}
 
 
+def satterthwaite(variances: np.ndarray, ns: np.ndarray, weights: np.ndarray
+                  ) -> tuple[float, float]:
+    """(V, df) of sum_i w_i * mean_i, each mean of n_i runs with sample variance s_i^2:
+    V = sum w_i^2 s_i^2 / n_i, df = V^2 / sum (w_i^2 s_i^2 / n_i)^2 / (n_i - 1)
+    (Welch 1947, Satterthwaite 1946). df nan where V is 0."""
+    terms = np.asarray(weights, float) ** 2 * np.asarray(variances, float) / np.asarray(ns, float)
+    v = float(terms.sum())
+    denom = float(np.sum(terms ** 2 / (np.asarray(ns, float) - 1)))
+    return v, (v * v / denom if denom > 0 else float("nan"))
+
+
 def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None,
-                       seed: int = 0, n_resamples: int = 2000,
                        confidence: float = 0.95) -> tuple[float, float, float, int]:
     """a, b: task -> (num_runs,) values of two sides; b None compares a with 0.
 
     Returns (d, low, high, n): d the mean over the tasks both sides have of mean(a_t) -
-    mean(b_t), its stratified bootstrap CI (each task's runs of each side resampled on their
-    own), and n the fewest runs of a side in a task. The bounds are nan when n is under
-    RUNS_FOR_INTERVAL: two values resample to their own min..max, which is no interval."""
+    mean(b_t); its t interval, V the sum of the per-game terms' variances (s^2 / n of each
+    side, over k^2) with Satterthwaite's degrees of freedom (one game: Welch's interval; b
+    None and one game: Student's); n the fewest runs of a side in a task. The bounds are nan
+    when n is under RUNS_FOR_INTERVAL; a zero spread gives the zero-width interval [d, d]."""
     tasks = sorted(runs_per_task(a, b))  # one order: the interval does not hang on dict order
     if not tasks:
         return float("nan"), float("nan"), float("nan"), 0
@@ -182,33 +205,50 @@ def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None
     if b is not None:
         samples += [np.asarray(b[t], float) for t in tasks]
     k = len(tasks)
-
-    def stat(*s):
-        return float(np.mean([s[i].mean() - (s[k + i].mean() if b is not None else 0.0)
-                              for i in range(k)]))
-
-    d, n = stat(*samples), min(len(s) for s in samples)
+    d = float(np.mean([samples[i].mean() - (samples[k + i].mean() if b is not None else 0.0)
+                       for i in range(k)]))
+    n = min(len(x) for x in samples)
     if n < RUNS_FOR_INTERVAL:
         return d, float("nan"), float("nan"), n
-    lo, hi = _stratified_bootstrap(samples, stat, seed, n_resamples, confidence)
-    return d, float(lo), float(hi), n
+    v, df = satterthwaite([x.var(ddof=1) for x in samples], [len(x) for x in samples],
+                          np.full(len(samples), 1.0 / k))
+    if v == 0:
+        return d, d, d, n
+    half = float(stats.t.ppf(0.5 + confidence / 2, df)) * np.sqrt(v)
+    return d, d - half, d + half, n
 
 
-def curve_band(ys: np.ndarray, seed: int = 0, n_resamples: int = 1000,
-               confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, str]:
+def standard_error(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None) -> float:
+    """The standard error of difference_with_ci's d (nan under RUNS_FOR_INTERVAL runs)."""
+    tasks = sorted(runs_per_task(a, b))
+    samples = [np.asarray(a[t], float) for t in tasks]
+    if b is not None:
+        samples += [np.asarray(b[t], float) for t in tasks]
+    if not tasks or min(len(x) for x in samples) < RUNS_FOR_INTERVAL:
+        return float("nan")
+    v, _ = satterthwaite([x.var(ddof=1) for x in samples], [len(x) for x in samples],
+                         np.full(len(samples), 1.0 / len(tasks)))
+    return float(np.sqrt(v))
+
+
+def bootstrap_covers(samples) -> bool:
+    """Whether every cell (a task's runs, of each side) has BOOTSTRAP_MIN_RUNS runs."""
+    return all(len(x) >= BOOTSTRAP_MIN_RUNS for x in samples)
+
+
+def curve_band(ys: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, str]:
     """ys (num_seeds, K) curves on one grid -> (low (K,), high (K,), what the band is):
-    a bootstrap CI of the mean over seeds from 3 seeds on, the min..max of 2 (a bootstrap of
-    two values is no interval), nothing for one."""
+    a Student t interval of the mean over seeds at each point from 3 seeds on, the min..max of
+    2 (a range, drawn as such: a t interval on one degree of freedom spans 12.7 standard
+    errors), nothing for one."""
     ys = np.asarray(ys, float)
     if len(ys) < 2:
         return ys[0], ys[0], "none"
     if len(ys) == 2:
         return ys.min(0), ys.max(0), "min..max"
-    res = stats.bootstrap((ys,), np.mean, axis=0, n_resamples=n_resamples,
-                          confidence_level=confidence, method="percentile",
-                          random_state=np.random.default_rng(seed))
-    return (np.asarray(res.confidence_interval.low), np.asarray(res.confidence_interval.high),
-            f"{confidence:.0%} bootstrap CI")
+    m, se = ys.mean(0), ys.std(0, ddof=1) / np.sqrt(len(ys))
+    half = stats.t.ppf(0.5 + confidence / 2, len(ys) - 1) * se
+    return m - half, m + half, f"{confidence:.0%} t interval"
 
 
 def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
@@ -220,15 +260,6 @@ def mean_with_ci(x: np.ndarray, confidence: float = 0.95) -> tuple[float, float,
         return m, float("nan"), float("nan")
     lo, hi = stats.t.interval(confidence, len(x) - 1, loc=m, scale=stats.sem(x))
     return m, float(lo), float(hi)
-
-
-def seed_spread(ratios: np.ndarray) -> float:
-    """How far ratios between two runs of one method stray from 1, either way: the largest
-    max(r, 1/r) - 1 (nan for none, or a non-positive ratio)."""
-    r = np.asarray(ratios, float)
-    if not len(r) or (r <= 0).any():
-        return float("nan")
-    return float(np.max(np.maximum(r, 1 / r)) - 1)
 
 
 def normalised_score(score: float, random: float, reference: float) -> float:
@@ -254,3 +285,56 @@ def object_contrast(frames: np.ndarray, recon: np.ndarray, region: tuple[slice, 
     if not obj.any() or obj.all():
         return float("nan")
     return float((r[obj].mean() - r[~obj].mean()) / (x[obj].mean() - x[~obj].mean()))
+
+
+# --- power: the seeds a side that would decide a claim (Colas, Sigaud & Oudeyer 2018) --------
+SD_CONFIDENCE = 0.80  # the interval of a spread measured on few runs that the seed range uses
+
+
+def welch_power(n: int, delta: float, sd_a, sd_b=None, alpha: float = 0.05) -> float:
+    """Power of the two-sided t test of difference_with_ci at n runs a side in every game:
+    sd_a, sd_b the per-game spreads of each side (sd_b None: a one-sample test of a against
+    0). The statistic's noncentrality is delta / sqrt(V), V = sum_t (s_a^2 + s_b^2) / (n k^2),
+    on Satterthwaite's degrees of freedom; power = P(|T| > t_crit) under the noncentral t."""
+    sds = [np.asarray(sd_a, float)] + ([np.asarray(sd_b, float)] if sd_b is not None else [])
+    k = len(sds[0])
+    var = np.concatenate([s ** 2 for s in sds])
+    v, df = satterthwaite(var, np.full(len(var), n), np.full(len(var), 1.0 / k))
+    if not v > 0:
+        return 1.0 if delta != 0 else alpha
+    lam = abs(delta) / np.sqrt(v)
+    crit = stats.t.ppf(1 - alpha / 2, df)
+    if lam - crit > 12:  # beyond the noncentral t's numerical range: power is 1 to 1e-30
+        return 1.0
+    p = float(stats.nct.sf(crit, df, lam) + stats.nct.cdf(-crit, df, lam))
+    return p if np.isfinite(p) else 1.0
+
+
+def seeds_for_power(delta: float, sd_a, sd_b=None, power: float = 0.8, alpha: float = 0.05,
+                    n_max: int = 10_000) -> float:
+    """The fewest runs a side (>= 2) whose welch_power reaches `power`; inf for no effect or
+    none under n_max. Bisection: power grows with n."""
+    if not np.isfinite(delta) or delta == 0:
+        return float("inf")
+    if welch_power(n_max, delta, sd_a, sd_b, alpha) < power:
+        return float("inf")
+    lo, hi = 2, n_max
+    if welch_power(lo, delta, sd_a, sd_b, alpha) >= power:
+        return lo
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if welch_power(mid, delta, sd_a, sd_b, alpha) >= power:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def sd_factors(n: int, confidence: float = SD_CONFIDENCE) -> tuple[float, float]:
+    """How far the true spread may lie from one measured on n runs: the chi-square interval
+    of sigma / s, sqrt((n-1) / chi2_hi) .. sqrt((n-1) / chi2_lo) (n = 3, 80%: 0.66..3.08)."""
+    if n < 2:
+        return float("nan"), float("nan")
+    q = (1 - confidence) / 2
+    return (float(np.sqrt((n - 1) / stats.chi2.ppf(1 - q, n - 1))),
+            float(np.sqrt((n - 1) / stats.chi2.ppf(q, n - 1))))

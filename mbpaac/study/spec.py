@@ -316,7 +316,10 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
 
 
 def _matches(match: dict, updates: dict) -> bool:
-    return all(updates.get(k) == v for k, v in match.items())
+    """Every key of `match` has its value in `updates`; a list of values matches any of them
+    (no config value is a list)."""
+    return all(updates.get(k) in v if isinstance(v, list) else updates.get(k) == v
+               for k, v in match.items())
 
 
 def _scale_grid(study: Study, scale: str) -> dict:

@@ -1,0 +1,254 @@
+"""The budget that would decide each claim (Colas, Sigaud & Oudeyer 2018, "How Many Random
+Seeds?"): for every claim over seeds, the runs a side that give `power` (0.8) at `alpha`
+(0.05) for the thesis's own effect, from the spread these runs show, by the noncentral t on
+Welch's (over games, Satterthwaite's) degrees of freedom (metrics.welch_power); the range of
+that n that the spread's own uncertainty gives (metrics.sd_factors: a standard deviation from
+3 runs is uncertain by 0.66-3.08x at 80%); and the runs to add, per variant and game.
+
+Effects are the thesis's, in the claim's own units:
+- an AUC ratio claim: the thesis's Table 6.1 gain (ratio - 1; a game is held to the average,
+  the thesis gives no per-game ratio); "DU best": DU's thesis ratio minus the rival's;
+- a final-score claim: the thesis's Table 6.2 gap as a share of its PAAC's gain over random,
+  times this study's PAAC gain over random (a 2% lead at 80M is a 2% lead here).
+`effect` overrides it as that share (0.11 = an 11% gain). A side with one run on a game lends
+no spread: it borrows the spread of the best-measured side of the comparison on that game.
+Hours are not here (a report must not depend on the machine that builds it): `mbpaac study
+plan` adds them at this machine's rates. Pure functions of the claims' Evidence, no I/O.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from mbpaac.config import RANDOM_SCORES
+from mbpaac.report import claims as C
+from mbpaac.report import metrics as M
+from mbpaac.report.common import variant_with
+
+COLUMNS = ["claim", "effect", "effect_from", "runs_now", "seeds_a_side", "seeds_range", "add",
+           "note"]
+
+
+def _sd(x: np.ndarray) -> float:
+    return float(np.std(x, ddof=1)) if len(x) >= 2 else float("nan")
+
+
+def _spreads(sides: list[dict[str, np.ndarray]], games: list[str]) -> tuple[list, int, str]:
+    """Per side, per game: the spread, borrowed from the best-measured side where a side has
+    one run; the fewest runs any measured spread rests on; a note of what was borrowed."""
+    out, fewest, borrowed = [], math.inf, set()
+    for side in sides:
+        out.append([])
+    for g in games:
+        have = [len(s.get(g, [])) for s in sides]
+        best = int(np.argmax(have))
+        for i, s in enumerate(sides):
+            x = s.get(g, np.array([]))
+            if len(x) >= 2:
+                out[i].append(_sd(x))
+                fewest = min(fewest, len(x))
+            else:
+                out[i].append(_sd(sides[best].get(g, np.array([]))))
+                borrowed.add(g)
+    note = (f"spread borrowed from the best-measured side on {', '.join(sorted(borrowed))}"
+            if borrowed else "")
+    return out, (fewest if fewest < math.inf else 0), note
+
+
+def _need(delta: float, sds: list, fewest: int, power: float, alpha: float
+          ) -> tuple[float, str]:
+    """(n a side, 'lo..hi' from the spread's uncertainty)."""
+    if any(not np.isfinite(s) for side in sds for s in side):
+        return float("nan"), "-"
+    one = len(sds) == 1
+    n = M.seeds_for_power(delta, sds[0], None if one else sds[1], power, alpha)
+    lo_f, hi_f = M.sd_factors(fewest)
+    scaled = [M.seeds_for_power(delta, [s * f for s in sds[0]],
+                                None if one else [s * f for s in sds[1]], power, alpha)
+              for f in (lo_f, hi_f)]
+    return n, f"{_n(scaled[0])}..{_n(scaled[1])}"
+
+
+def _n(n: float) -> str:
+    return "inf" if not np.isfinite(n) else f"{int(n)}"
+
+
+def _add(n: float, counts: dict[tuple[str, str], int]) -> dict[tuple[str, str], int]:
+    """(variant, game) -> runs to add to reach n runs of each."""
+    if not np.isfinite(n):
+        return {}
+    return {k: int(n) - c for k, c in counts.items() if int(n) > c}
+
+
+def _row(claim, effect, source, runs_now, n, rng, add, note="") -> dict:
+    return {"claim": claim, "effect": effect, "effect_from": source, "runs_now": runs_now,
+            "seeds_a_side": n, "seeds_range": rng, "add": add, "note": note}
+
+
+def _ratio_runs(ev: C.Evidence, variant: str, games) -> dict[tuple[str, str], int]:
+    """A ratio run pairs a variant's seed with PAAC's: the runs each side has per game."""
+    paac = variant_with(ev.done, "none")
+    counts = {}
+    for v in (variant, paac):
+        for g in games:
+            counts[(v, g)] = int(((ev.done["variant"] == v) & (ev.done["game"] == g)).sum())
+    return counts
+
+
+def _matches_paac(ev, effect, power, alpha) -> list[dict]:
+    rows = []
+    for v, by_game in C._ratios(ev).items():
+        by_game, _ = C._defined(by_game)
+        if not by_game:
+            continue
+        gain = effect if effect is not None else C.thesis_gain(ev, v)
+        source = "--effect" if effect is not None else "thesis Table 6.1"
+        claims = [("6.4: {v}'s AUC at least matches PAAC's (ratio >= 1)".format(v=v), by_game)]
+        if len(by_game) > 1:
+            claims += [(f"6.4: {v}'s AUC at least matches PAAC's on {g} (ratio >= 1)", {g: x})
+                       for g, x in by_game.items() if len(x) >= M.RUNS_FOR_INTERVAL]
+        for claim, games in claims:
+            if gain is None:
+                rows.append(_row(claim, np.nan, "none", "-", np.nan, "-", {},
+                                 "the thesis gives no ratio for this variant"))
+                continue
+            names = sorted(games)
+            sds, fewest, note = _spreads([games], names)
+            if not fewest:
+                rows.append(_row(claim, gain, source, _runs_text([games]), np.nan, "-", {},
+                                 "one run a game: no spread to plan from (a second seed "
+                                 "measures it)"))
+                continue
+            n, rng = _need(gain, sds, fewest, power, alpha)
+            rows.append(_row(claim, gain, source, _runs_text([games]), n, rng,
+                             _add(n, _ratio_runs(ev, v, names)), note))
+    return rows
+
+
+def _runs_text(sides) -> str:
+    counts = sorted({len(x) for s in sides for x in s.values()})
+    return "..".join(str(c) for c in (counts[0], counts[-1])) if len(counts) > 1 else str(counts[0])
+
+
+def _lead_plan(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], gap_of,
+               counts_of, source: str, power: float, alpha: float) -> dict:
+    """A 'best of all' claim: every gap to a rival must be decided, so the largest n binds.
+    gap_of(rival) -> (the thesis's gap in the claim's units or nan, its words)."""
+    worst, worst_rng, add, notes = 0.0, "-", {}, []
+    for rival, by_game in values.items():
+        if rival == mine:
+            continue
+        gap, words = gap_of(rival)
+        games = sorted(set(values[mine]) & set(by_game))
+        sds, fewest, note = _spreads([values[mine], by_game], games)
+        if not fewest:
+            n, rng, why = math.inf, "-", "no spread to plan from"
+        elif not np.isfinite(gap):
+            n, rng, why = math.inf, "-", "no thesis effect"
+        elif gap <= 0:
+            n, rng, why = math.inf, "-", f"the thesis's own {mine} does not lead it ({words})"
+        else:
+            n, rng = _need(gap, sds, fewest, power, alpha)
+            why = f"{_n(n)} ({rng}) for {words}" + (f"; {note}" if note else "")
+        notes.append(f"vs {rival}: {why}")
+        if n > worst or worst == 0:
+            worst, worst_rng = n, rng
+        for k, c in _add(n, counts_of(rival, games)).items():
+            add[k] = max(add.get(k, 0), c)
+    return _row(claim, np.nan, source, _runs_text(list(values.values())), worst, worst_rng,
+                add if np.isfinite(worst) else {},
+                "every gap must be decided, the largest n binds: " + "; ".join(notes))
+
+
+def _du_best(ev, effect, power, alpha) -> list[dict]:
+    claim = "6.4: DU has the best AUC ratio of the bonuses"
+    ratios = {v: C._defined(g)[0] for v, g in C._ratios(ev).items()}
+    ratios = {v: g for v, g in ratios.items() if g}
+    du = variant_with(ev.done, "du")
+    if du not in ratios or len(ratios) < 2:
+        return []
+
+    def gap_of(rival):
+        if effect is not None:
+            return effect, f"{effect:+.3f}"
+        a, b = C.thesis_gain(ev, du), C.thesis_gain(ev, rival)
+        return (np.nan, "") if a is None or b is None else (a - b, f"{a - b:+.3f}")
+
+    def counts_of(rival, games):
+        return {**_ratio_runs(ev, du, games), **_ratio_runs(ev, rival, games)}
+
+    return [_lead_plan(claim, du, ratios, gap_of, counts_of,
+                       "--effect" if effect is not None else "thesis Table 6.1", power, alpha)]
+
+
+def _final_best(ev, effect, power, alpha) -> list[dict]:
+    rows = []
+    if ev.done.empty or "variant" not in ev.done:
+        return rows
+    du, paac = variant_with(ev.done, "du"), variant_with(ev.done, "none")
+    ref = ev.thesis.get("final_score", {})
+    for game, g in ev.done.groupby("game"):
+        claim = f"6.4: DU's final score is the best of all methods on {game} (Table 6.2)"
+        finals: dict[str, list[float]] = {}
+        for _, r in g.iterrows():
+            x = np.asarray(ev.eval_returns.get(r["name"], []), float)
+            if len(x):
+                finals.setdefault(r["variant"], []).append(float(x.mean()))
+        if du not in finals or paac not in finals or len(finals) < 2:
+            continue
+        values = {v: {game: np.asarray(x)} for v, x in finals.items()}
+        ours = float(np.mean(finals[paac])) - RANDOM_SCORES.get(game, 0.0)
+        t = ref.get(game, {})
+        t_gain = t.get("PAAC", np.nan) - t.get("Random", np.nan)
+
+        def gap_of(rival, t=t, t_gain=t_gain, ours=ours):
+            share = effect if effect is not None else (
+                (t.get("DU", np.nan) - t.get(rival, np.nan)) / t_gain if t_gain else np.nan)
+            if not np.isfinite(share):
+                return np.nan, ""
+            return share * ours, f"{share * ours:+.3g} ({share:+.1%} of PAAC's gain over random)"
+
+        def counts_of(rival, games, finals=finals, game=game):
+            return {(v, game): len(finals[v]) for v in (du, rival)}
+
+        rows.append(_lead_plan(claim, du, values, gap_of, counts_of,
+                               "--effect" if effect is not None else "thesis Table 6.2",
+                               power, alpha))
+    return rows
+
+
+PLANNERS = {"bonus_matches_paac": _matches_paac, "du_best": _du_best,
+            "du_best_final": _final_best}
+
+
+def plan(names: list[str], ev: C.Evidence, effect: float | None = None, power: float = 0.8,
+         alpha: float = 0.05) -> pd.DataFrame:
+    """One row per claim of `names` that is decided over seeds (the others have no plan: a
+    claim over one run's episodes or reconstructions is not a question of seeds)."""
+    rows = []
+    for name in names:
+        if name in PLANNERS:
+            rows += PLANNERS[name](ev, effect, power, alpha)
+        else:
+            rows.append(_row(f"({name})", np.nan, "none", "-", np.nan, "-", {},
+                             "not planned: a claim over single runs' episodes or samples"))
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def add_text(add: dict) -> str:
+    """'Seaquest: DU +1, PAAC +1; Qbert: ...' (or '-')."""
+    by_game: dict[str, list[str]] = {}
+    for (v, g), k in sorted(add.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        by_game.setdefault(g, []).append(f"{v} +{k}")
+    return "; ".join(f"{g}: {', '.join(x)}" for g, x in by_game.items()) or "-"
+
+
+def table(p: pd.DataFrame) -> pd.DataFrame:
+    """The plan as power.csv shows it."""
+    t = p.copy()
+    t["seeds_a_side"] = [_n(n) if not np.isnan(n) else "-" for n in t["seeds_a_side"]]
+    t["runs_to_add"] = [add_text(a) for a in t["add"]]
+    t["effect"] = [f"{e:+.3f}" if np.isfinite(e) else "-" for e in t["effect"]]
+    return t.drop(columns=["add"]).set_index("claim")
