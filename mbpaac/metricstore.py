@@ -204,6 +204,25 @@ def last_step(run_dir: str | os.PathLike) -> int:
     return int(pc.max(t["step"]).as_py() or 0) if t.num_rows else 0
 
 
+def _drop_once(table: pa.Table, points) -> pa.Table:
+    """`table` less one row per (key, step, value) of `points` (where there is one)."""
+    if not len(points):
+        return table
+    want: dict[tuple, int] = {}
+    for key, step, value in points:
+        k = (key, int(step), float(value))
+        want[k] = want.get(k, 0) + 1
+    keep = []
+    for key, step, value in zip(*(table[c].to_pylist() for c in SCHEMA.names)):
+        k = (key, step, value)
+        if want.get(k, 0) > 0:
+            want[k] -= 1
+            keep.append(False)
+        else:
+            keep.append(True)
+    return table.filter(pa.array(keep))
+
+
 def _sorted(table: pa.Table) -> pa.Table:
     return table.sort_by([("key", "ascending"), ("step", "ascending")])  # a stable sort
 
@@ -283,10 +302,13 @@ class MetricStore:
             return live[0].path
         return self._merge("r", live)
 
-    def truncate(self, step: int) -> None:
+    def truncate(self, step: int, pending: list[tuple[str, int, float]] = ()) -> None:
         """Keep exactly the points logged before the checkpoint taken at `step`: the files
         closed through `step`. A record (the merged run) closed later is cut to the points
-        at steps <= `step` (a resume from an earlier checkpoint than the run's last one)."""
+        at steps <= `step` (a resume from an earlier checkpoint than the run's last one),
+        less `pending`: (key, step, value) points at steps <= `step` that the checkpoint had
+        not logged yet (episodes finished before it, logged at a later window), which the
+        resumed run logs again. One occurrence is dropped per pending point."""
         self._rows = ([], [], [])
         live = self._sweep()
         cut = any(p.kind == "r" and p.through <= step for p in live)  # a cut done already
@@ -295,6 +317,7 @@ class MetricStore:
                 continue
             if p.kind == "r" and not cut:
                 t = _read(p)
-                write_record(self.run_dir, t.filter(pc.less_equal(t["step"], step)), p.seq)
+                t = _drop_once(t.filter(pc.less_equal(t["step"], step)), pending)
+                write_record(self.run_dir, t, p.seq)
                 cut = True
             p.path.unlink()

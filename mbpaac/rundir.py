@@ -11,9 +11,11 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import time
 from pathlib import Path
 
 LOCK = ".lock"
+LOCK_TRIES, LOCK_WAIT_S = 20, 0.05  # a second of retries before a run start is refused
 
 
 class RunDirError(RuntimeError):
@@ -27,14 +29,24 @@ class RunLock:
 
     def acquire(self) -> "RunLock":
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
-            raise RunDirError(f"{self.path.parent}: in use by another process (PID {owner}); "
-                              "wait for it or stop it") from None
+        try:  # O_NOFOLLOW: a symlink planted at the lock path is refused, never written through
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as e:
+            if os.path.islink(self.path):
+                raise RunDirError(f"{self.path}: a symlink, not a lock file; remove it") from None
+            raise
+        for attempt in range(LOCK_TRIES):  # a reader on a system without /proc/locks
+            try:                           # probes with a brief shared lock: wait it out
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if attempt + 1 < LOCK_TRIES:
+                    time.sleep(LOCK_WAIT_S)
+                    continue
+                owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
+                raise RunDirError(f"{self.path.parent}: in use by another process (PID "
+                                  f"{owner}); wait for it or stop it") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         self.fd = fd
@@ -52,12 +64,38 @@ class RunLock:
         self.release()
 
 
+def _flock_holder(path: Path) -> int | None | bool:
+    """The PID holding an exclusive flock on `path` per /proc/locks (None: nobody), or False
+    where /proc/locks cannot tell (not Linux). Takes no lock, so a starting writer never
+    finds a reader's probe in its way."""
+    try:
+        st = os.stat(path, follow_symlinks=False)
+        table = Path("/proc/locks").read_text()
+    except OSError:
+        return False
+    inode = f":{st.st_ino}"
+    for line in table.splitlines():
+        parts = line.split()
+        # "1: FLOCK  ADVISORY  WRITE 1234 00:2b:5678 0 EOF" (a "->" marks a waiter)
+        if "->" in parts or len(parts) < 6 or parts[1] != "FLOCK":
+            continue
+        dev_ino = parts[5]
+        if dev_ino.endswith(inode) and int(dev_ino.split(":")[0], 16) == os.major(st.st_dev) \
+                and int(dev_ino.split(":")[1], 16) == os.minor(st.st_dev):
+            return int(parts[4]) if parts[4].isdigit() else -1
+    return None
+
+
 def owner(run_dir: str | os.PathLike) -> int | None:
-    """PID of the live process that holds the run's lock, or None (free, or no lock file)."""
+    """PID of the live process that holds the run's lock, or None (free, no lock file, or a
+    symlink at the lock path, which no run of ours makes)."""
     path = Path(run_dir) / LOCK
-    if not path.exists():
+    if not path.exists() or path.is_symlink():
         return None
-    fd = os.open(path, os.O_RDONLY)
+    held = _flock_holder(path)
+    if held is not False:
+        return held
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)

@@ -109,6 +109,10 @@ def cmd_rehearse(args) -> int:
     runs = expand(st, args.scale)
     if args.only:
         runs = [r for r in runs if any(fnmatch.fnmatch(r.name, p) for p in args.only)]
+        if not runs:
+            raise UsageError(f"--only {' '.join(args.only)}: no run of {st.name} at scale "
+                             f"{args.scale} matches (see `mbpaac study show {st.name} --scale "
+                             f"{args.scale}`)")
     if args.steps < 800:
         raise UsageError(f"--steps {args.steps}: at least 800 (four log windows of a rollout)")
     scratch = Path(args.scratch) if args.scratch else Path(tempfile.mkdtemp(prefix="rehearse-"))

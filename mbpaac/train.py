@@ -225,8 +225,9 @@ def _load_fallback(run_dir: Path, device: torch.device) -> dict | None:
     return None
 
 
-def open_metrics(run_dir: Path, step: int) -> MetricStore:
-    """The run's metric store, cut to the points logged before the checkpoint at `step`."""
+def open_metrics(run_dir: Path, step: int, pending=()) -> MetricStore:
+    """The run's metric store, cut to the points logged before the checkpoint at `step`
+    (`pending`: points at steps <= `step` it had not logged yet, MetricStore.truncate)."""
     why = metricstore.problem(run_dir)
     if why:
         raise TrainingError(f"damaged metrics record ({why}); delete {run_dir / metricstore.FOLDER} "
@@ -234,7 +235,7 @@ def open_metrics(run_dir: Path, step: int) -> MetricStore:
                             "run directory to redo the run")
     store = MetricStore(run_dir)
     try:
-        store.truncate(step)
+        store.truncate(step, pending)
     except OSError as e:
         raise write_failed(run_dir / metricstore.FOLDER, e) from None
     return store
@@ -288,6 +289,7 @@ class EpisodeLog:
         self.pending: list[tuple[int, float, int]] = []  # (step, return, length)
         self.recent = deque(maxlen=100)
         self.count = 0
+        self.flushed_at: int | None = None  # the step of the last flush (each step once)
 
     def add(self, step: int, episodes: list[tuple[int, float, int]]) -> None:
         for _, ret, length in episodes:
@@ -296,6 +298,8 @@ class EpisodeLog:
             self.count += 1
 
     def flush(self, log: LogFn, step: int) -> None:
+        if step == self.flushed_at and not self.pending:
+            return  # the final flush right after the last window's: episode/count once a step
         chosen = self.pending
         if len(chosen) > self.cap:
             idx = np.sort(self.rng.choice(len(chosen), self.cap, replace=False))
@@ -304,15 +308,17 @@ class EpisodeLog:
             log("episode/return", ret, s)
             log("episode/length", length, s)
         log("episode/count", self.count, step)
-        self.pending = []
+        self.pending, self.flushed_at = [], step
 
     def state(self) -> dict:
-        return {"pending": self.pending, "recent": list(self.recent), "count": self.count}
+        return {"pending": self.pending, "recent": list(self.recent), "count": self.count,
+                "flushed_at": self.flushed_at}
 
     def load(self, state: dict) -> None:
         self.pending = [tuple(p) for p in state["pending"]]
         self.recent.extend(state["recent"])
         self.count = state["count"]
+        self.flushed_at = state.get("flushed_at")
 
 
 @torch.no_grad()
@@ -484,7 +490,11 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
         if run.bonus is not None:
             run.bonus.load_state_dict(state["bonus"])
         run.step, run.resumed = state["step"], True
-        run.store = open_metrics(run.run_dir, run.step)
+        # the episodes the checkpoint held pending are logged again: a record cut back to
+        # this step must not keep the copy a later window logged (each point once)
+        pending = [(k, s, v) for s, ret, length in run.episodes.pending
+                   for k, v in (("episode/return", ret), ("episode/length", length))]
+        run.store = open_metrics(run.run_dir, run.step, pending)
         print(f"resumed from {ckpt_path} at step {run.step:,}")
     else:
         logged = metricstore.last_step(run.run_dir)

@@ -182,3 +182,38 @@ def test_a_reader_racing_a_merge_reads_the_merged_file(tmp_path, monkeypatch):
     real = metricstore.parts
     monkeypatch.setattr(metricstore, "parts", lambda d: next(listings, None) or real(d))
     assert metricstore.read(tmp_path).num_rows == 3 * (24 + 64)
+
+
+def test_a_record_cut_back_to_a_checkpoint_drops_the_episodes_it_held_pending(tmp_path):
+    """Resuming a finished run from an earlier checkpoint (checkpoint.prev.pt, --redo-corrupt):
+    an episode that ended before that checkpoint but was logged at a later window is in the
+    record at its own step; the resumed run logs it again, so the cut drops it once."""
+    store = MetricStore(tmp_path)
+    store.log("episode/return", 3.0, 80)        # logged at the window of step 100: kept
+    store.log("episode/count", 1, 100)
+    store.flush(100)
+    store.log("episode/return", 5.0, 150)       # pending at the checkpoint of step 200
+    store.log("episode/return", 3.0, 80)        # an identical point logged before stays once
+    store.log("episode/count", 2, 300)
+    store.flush(300)
+    store.finish(300)
+    MetricStore(tmp_path).truncate(200, [("episode/return", 150, 5.0)])
+    got = sorted(zip(*(metricstore.read(tmp_path)[c].to_pylist() for c in ("key", "step"))))
+    assert got == [("episode/count", 100), ("episode/return", 80), ("episode/return", 80)]
+    # without the pending list the cut keeps it, and the resumed run would log it twice
+    other = tmp_path / "other"
+    s = MetricStore(other)
+    s.log("episode/return", 5.0, 150)
+    s.flush(300)
+    s.finish(300)
+    MetricStore(other).truncate(200)
+    assert metricstore.series(other, "episode/return")[0] == [150]
+
+
+def test_episode_count_is_logged_once_at_the_final_step(tmp_path, tiny):
+    from mbpaac import config as C
+    from mbpaac.train import train
+
+    train(C.resolve(tiny), tmp_path)        # 400 steps, windows of 40: the last at 400
+    steps = metricstore.series(tmp_path, "episode/count")[0]
+    assert len(steps) == len(set(steps)) and steps[-1] == tiny["total_steps"]

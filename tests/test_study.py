@@ -626,3 +626,71 @@ overrides = { total_steps = 320, log_every = 160 }
 ''')
     names = [r.name for r in expand(load_study(str(path)), "smoke")]
     assert names == ["Pong-s0", "Breakout-s0", "Breakout-s1", "Qbert-s0"]
+
+
+def test_a_reuse_copy_that_fails_leaves_no_hidden_directory(tmp_path, tiny_regression_study,
+                                                            monkeypatch):
+    import errno
+    import shutil
+
+    from mbpaac.study import reuse
+
+    res = tmp_path / "results"
+    first = expand(load_study(str(tiny_regression_study)), "smoke")
+    launch_local("regression", first, res, workers=1)
+    other = tmp_path / "other.toml"
+    other.write_text(tiny_regression_study.read_text().replace('title = "tiny regression"',
+                                                                'title = "other"'))
+    runs = expand(load_study(str(other)), "smoke")
+    real = shutil.copytree
+
+    def full_disk(src, dst, **kw):      # the copy half written, then the disk is full
+        real(src, dst, **kw)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(reuse, "_copytree", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        reuse.reuse_completed(runs, res)
+    parent = run_dir_of(runs[0], res).parent
+    assert list(parent.iterdir()) == []          # no `.<run>.xxxx` temporary left behind
+
+
+def test_a_symlink_at_a_lock_path_is_refused_and_never_written_through(tmp_path):
+    from mbpaac.rundir import RunDirError, RunLock, owner
+
+    outside = tmp_path / "outside.txt"
+    outside.write_text("keep")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".lock").symlink_to(outside)
+    with pytest.raises(RunDirError, match="a symlink, not a lock file"):
+        RunLock(run).acquire()
+    assert outside.read_text() == "keep" and owner(run) is None
+
+
+def test_a_status_probe_never_makes_a_run_start_fail(tmp_path):
+    """A reader's brief shared lock (how a probe without /proc/locks looks) delays a start,
+    it does not fail it; owner() itself reads /proc/locks and takes no lock."""
+    import fcntl
+    import threading
+
+    from mbpaac.rundir import LOCK, RunLock, owner
+
+    run = tmp_path / "run"
+    RunLock(run).acquire().release()
+    fd = os.open(run / LOCK, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)       # the probe, mid-read
+    threading.Timer(0.2, lambda: os.close(fd)).start()   # ... done 0.2 s later
+    lock = RunLock(run).acquire()                        # waits it out instead of failing
+    assert owner(run) == os.getpid()
+    lock.release()
+    assert owner(run) is None
+
+
+def test_rehearse_only_matching_nothing_is_refused_before_anything_is_written(tmp_path, capsys):
+    from mbpaac import cli
+
+    rc = cli.main(["study", "rehearse", "thesis_code", "--scale", "smoke", "--only", "nope-*",
+                   "--results", str(tmp_path)])
+    assert rc == 2 and "no run of thesis_code at scale smoke matches" in capsys.readouterr().err
+    assert not (tmp_path / "rehearsal").exists()

@@ -60,6 +60,9 @@ def trained_elsewhere(spec: RunSpec, results: Path) -> tuple[Path, int] | None:
     return None
 
 
+_copytree = shutil.copytree  # (a test makes it fail half-way)
+
+
 def reuse_completed(runs: list[RunSpec], results: Path) -> list[tuple[RunSpec, Path]]:
     """Fill each missing run directory of `runs` from a COMPLETED run of the same key;
     returns (spec, source) for each one filled."""
@@ -73,12 +76,17 @@ def reuse_completed(runs: list[RunSpec], results: Path) -> list[tuple[RunSpec, P
             continue
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{spec.dirname}.", dir=target.parent))
-        shutil.copytree(src, tmp, ignore=shutil.ignore_patterns(*LEFT_BEHIND), dirs_exist_ok=True)
-        info_path = tmp / "info.json"
-        info = json.loads(info_path.read_text()) if info_path.exists() else {}
-        info["reused_from"] = str(src.relative_to(results))
-        info_path.write_text(json.dumps(info, indent=2))
-        tmp.chmod(0o755)        # mkdtemp's 0700 is not a run directory's mode
+        try:
+            _copytree(src, tmp, ignore=shutil.ignore_patterns(*LEFT_BEHIND),
+                      dirs_exist_ok=True)
+            info_path = tmp / "info.json"
+            info = json.loads(info_path.read_text()) if info_path.exists() else {}
+            info["reused_from"] = str(src.relative_to(results))
+            info_path.write_text(json.dumps(info, indent=2))
+            tmp.chmod(0o755)        # mkdtemp's 0700 is not a run directory's mode
+        except BaseException:       # a full disk, a signal: no half copy is left behind
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
         try:
             os.rename(tmp, target)  # atomic: a reader sees no half-copied run
         except OSError:             # another process made the directory meanwhile
