@@ -8,7 +8,7 @@ activation arrives as new pages the kernel must fault in and zero: a ReLU over t
 are above any threshold. Serving every request from the heap (`M_MMAP_MAX` = 0) and never
 trimming it reuses those pages. The price: memory a run freed is kept for its next request,
 not handed back, so a run's resident size is its peak. Measured on the 2-core Intel Xeon
-(AMX), `python -m mbpaac.bench.ddm_step [--plain-malloc]`: see README "Measured".
+(AMX), `python -m mbpaac.bench.ddm_step [--plain-malloc]`: see docs/performance.md.
 What it computes is unchanged: only where memory comes from.
 """
 from __future__ import annotations

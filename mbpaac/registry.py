@@ -5,7 +5,7 @@ so `mbpaac.config` reads the allowed values of `network`, `ae_arch`, `optimizer`
 from here without importing torch. A name is registered once, here for the built-ins, or by
 another installed package through the entry-point group `mbpaac.<kind>` (pyproject.toml:
 `[project.entry-points."mbpaac.bonus"] mine = "mypkg.mine:MyBonus"`), which works in every
-worker process a study starts. README "Adding a bonus" shows both.
+worker process a study starts. docs/extending.md shows both.
 """
 from __future__ import annotations
 

@@ -378,7 +378,7 @@ def nice_hint(nice: int, autogroup: str | None, pid: int) -> str | None:
         return None
     return (f"note: this process runs at nice {nice} but its session's autogroup at nice "
             f"{m.group(1)}, so other sessions' work still shares the CPU with it equally; "
-            f"`echo {nice} > /proc/{pid}/autogroup` lets it yield (README, Running)")
+            f"`echo {nice} > /proc/{pid}/autogroup` lets it yield (docs/running.md)")
 
 
 def _autogroup() -> str | None:
@@ -516,7 +516,10 @@ def cmd_report(args) -> int:
                 out = build_report(st, scale, Path(args.results), Path(args.reports))
                 n += 1
                 print(f"report: {out}")
-    print(f"{n} reports rebuilt in {time.perf_counter() - t0:.1f} s")
+    from mbpaac.report import write_index
+
+    print(f"{n} reports rebuilt in {time.perf_counter() - t0:.1f} s; index: "
+          f"{write_index(Path(args.reports))}")
     return 0
 
 

@@ -546,7 +546,7 @@ def _moving_patch_frames(n=16, seed=0):
 @pytest.mark.parametrize("arch", ["cd", "vcd", "cmp", "fc"])
 def test_bf16_keeps_the_latents_fp32_so_a_small_latent_change_survives(arch):
     """DL's target z_{t+1} - z_t: in bf16 latents (8-bit mantissa) its error was ~70% of it on
-    a trained DDM (README "bf16 vs fp32"); the latent projection now runs in fp32."""
+    a trained DDM (docs/performance.md, "bf16 vs fp32 bonuses"); the latent projection now runs in fp32."""
     cfg = C.resolve(dict(bonus="dl", ae_arch=arch, n_envs=2, device="cpu", ddm_precision="bf16"))
     model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     x, x_next = _moving_patch_frames()

@@ -1,5 +1,5 @@
-"""The README's code examples are real files under examples/: imported, registered and trained
-here, and quoted by the README verbatim (so a recipe cannot go stale)."""
+"""The documentation's code examples are real files under examples/: imported, registered and
+trained here, and quoted by docs/extending.md verbatim (so a recipe cannot go stale)."""
 import tomllib
 from pathlib import Path
 
@@ -20,11 +20,11 @@ def _entry_point() -> tuple[str, str]:
     return name, target
 
 
-def test_the_readme_quotes_the_example_bonus_and_its_entry_point():
-    readme = (ROOT / "README.md").read_text()
+def test_the_docs_quote_the_example_bonus_and_its_entry_point():
+    readme = (ROOT / "docs" / "extending.md").read_text()
     source = (PLUGIN / "pixel_novelty.py").read_text()
     body = source[source.index("import torch"):]
-    assert body in readme, "README 'Adding a bonus' no longer quotes examples/novelty_plugin"
+    assert body in readme, "docs/extending.md no longer quotes examples/novelty_plugin"
     name, target = _entry_point()
     assert f'{name} = "{target}"' in readme
 

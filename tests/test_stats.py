@@ -72,7 +72,7 @@ def test_the_old_percentile_bootstrap_covered_far_less_at_three_runs(k):
         a, b = _draw(rng, k, 3, True, 1.0)
         lo, hi = _old_bootstrap(a, b, i)
         hits += lo <= DELTA <= hi
-    # README "Statistics": 0.80 (1 game) and 0.84 (4 games) for a nominal 0.95
+    # docs/statistics.md: 0.80 (1 game) and 0.84 (4 games) for a nominal 0.95
     assert hits / draws < 0.88
 
 

@@ -1,4 +1,4 @@
-"""A new bonus in two methods (README "Adding a bonus"): novelty as the error of a predictor
+"""A new bonus in two methods (docs/extending.md): novelty as the error of a predictor
 of a fixed random projection of the newest frame, RND's idea on raw pixels.
 
 Register it with one line in mbpaac/registry.py, or install this folder (`pip install -e

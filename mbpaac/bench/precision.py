@@ -1,4 +1,4 @@
-"""How much does bf16 DDM compute change the DL and DU bonuses? (README "bf16 vs fp32")
+"""How much does bf16 DDM compute change the DL and DU bonuses? (docs/performance.md, "bf16 vs fp32 bonuses")
 
     python -m mbpaac.bench.precision RUN_DIR [--samples 2048] [--out FILE]
 

@@ -90,7 +90,7 @@ class TransitionBonus(IntrinsicModel):
     """Bonus of (s_t, a_t, s_{t+1}) from torch modules in `self.nets`, trained by `self.opt`
     once per rollout on its valid transitions (s_{t+1} of the same episode).
 
-    A subclass defines two methods (README "Adding a bonus", `examples/novelty_plugin/`):
+    A subclass defines two methods (docs/extending.md, `examples/novelty_plugin/`):
         score(obs, actions, obs_next) -> (B,) raw bonus        (called under no_grad)
         loss(obs, actions, obs_next, step, log) -> scalar      (valid transitions, with grad)
     `intrinsic_reward` scores the rollout and `observe` trains on it, each from the rollout

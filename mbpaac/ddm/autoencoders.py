@@ -19,7 +19,7 @@ from mbpaac.ddm.fast import ConvTranspose2d
 def fp32(layer, h: torch.Tensor) -> torch.Tensor:
     """`layer(h)` in fp32 even under bf16 autocast: the latent projection. DL's target is
     z_{t+1} - z_t, a small difference of two latents of size ~1; bf16's 8-bit mantissa rounds
-    each latent by ~0.4%, which swamped that difference (README "bf16 vs fp32 bonuses")."""
+    each latent by ~0.4%, which swamped that difference (docs/performance.md, "bf16 vs fp32 bonuses")."""
     with torch.autocast(h.device.type, enabled=False):
         return layer(h.float())
 

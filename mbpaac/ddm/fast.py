@@ -2,7 +2,7 @@
 
 On a CPU the AE's convolutions run in oneDNN (AMX brgemm kernels in bf16 on an Intel Xeon
 with AMX, AVX-512 or AVX2 in fp32 elsewhere; `ONEDNN_VERBOSE=1` names them). A profile of
-one training minibatch (README "Measured": `python -m mbpaac.bench.ddm_step --profile`)
+one training minibatch (docs/performance.md: `python -m mbpaac.bench.ddm_step --profile`)
 found the time outside the kernels, and these remove it:
 
 - `ConvTranspose2d`: oneDNN's backward of a transposed convolution with a bias spends as
@@ -17,7 +17,7 @@ found the time outside the kernels, and these remove it:
 - the allocator: `mbpaac.cpu.tune_allocator` (every activation from reused heap pages).
 - the MC-dropout std: two passes over the samples (`ddm.bonuses.uncertainty_bonus`).
 
-Tried and left out, with the profile's reasons in README "Measured": the 1-channel first
+Tried and left out, with the profile's reasons in docs/performance.md: the 1-channel first
 conv and last deconv as a matmul over im2col patches (`unfold`/`fold` cost more than the
 kernels they replace), the first conv in sub-pixel form (`pixel_unshuffle`: its copy eats
 the gain), inference mode for the no-grad encodes (no gain over no_grad), and

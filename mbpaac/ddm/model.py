@@ -142,7 +142,7 @@ class CuriosityModel(IntrinsicModel):
     def score(self, batch: Transitions) -> dict[str, torch.Tensor]:
         """Each bonus part's (B,) raw score. No autocast: the TPM runs in fp32, as the AE's
         latent projection does (`autoencoders.fp32`), because DL's target z_{t+1} - z_t is a
-        small difference of latents that bf16 rounding swamps (README "bf16 vs fp32")."""
+        small difference of latents that bf16 rounding swamps (docs/performance.md, "bf16 vs fp32 bonuses")."""
         return {name: DDM_SCORES[name](self, batch).float() for name in self.parts}
 
     def _remember(self, frame_prev: torch.Tensor, frame: torch.Tensor) -> None:

@@ -492,7 +492,7 @@ def _compute(points, done) -> pd.DataFrame | None:
         rows.append({"run": r["name"],
                      "machine": machine(Path(r["dir"]), {**prov, "cpu_count": cores}),
                      "device": r.get("res.device", "-"),
-                     # auto resolves per machine: runs of one study may differ (README, Fidelity)
+                     # auto resolves per machine: runs of one study may differ (docs/fidelity.md)
                      "ddm_dtype": r.get("res.ddm_dtype") if pd.notna(r.get("res.ddm_dtype"))
                      else "-",
                      "train_wall_min": seconds / 60,
@@ -981,8 +981,8 @@ def _claims_section(names, done, pending, aucs, out, thesis) -> list[str]:
 
 def _power_line(plan: pd.DataFrame, claim: str) -> str:
     """'n = 4 a side (2..31) for +0.111; add Seaquest: DU +1, PAAC +1' for a planned claim."""
-    if claim not in plan.index:
-        return "-"
+    if claim not in plan.index:  # claims on single runs' samples or episodes
+        return "no plan: it rests on single runs (a second seed a side gives a spread)"
     r = plan.loc[claim]
     if r["seeds_a_side"] == "-":
         return r["note"] or "-"
