@@ -67,9 +67,14 @@ def _scan(run_dir: str | os.PathLike) -> tuple[list[Part], list[Part]]:
             if m:
                 found.append(Part(int(m[2]), int(m[3]), m[1], p))
     merged = max((p.seq for p in found if p.kind != "w"), default=-1)
-    whole = max((p.seq for p in found if p.kind == "r"), default=-1)
+    records = [p for p in found if p.kind == "r"]
+    # the live record: the newest seq (a final merge holds every file before it); of two
+    # of one seq, the shorter (a record cut back to a checkpoint, its uncut copy not yet
+    # deleted). Any other record is superseded, never read beside it.
+    record = min(records, key=lambda p: (-p.seq, p.through)) if records else None
+    whole = record.seq if record else -1
     stale = [p for p in found if (p.kind == "w" and p.seq <= merged)
-             or (p.kind == "s" and p.seq <= whole)]
+             or (p.kind == "s" and p.seq <= whole) or (p.kind == "r" and p != record)]
     return sorted(p for p in found if p not in stale), stale
 
 

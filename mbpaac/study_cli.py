@@ -481,6 +481,18 @@ def _run_study(st, args, results: Path) -> int:
         statuses = launch_local(st.experiment, runs, results, workers=workers,
                                 gpus=gpus, runs_per_gpu=args.runs_per_gpu,
                                 share=not args.no_reuse, threads=threads)
+    # one status for one run: a worker's COMPLETED is checked by the reader every command
+    # uses (a COMPLETED run.json beside a damaged record is CORRUPT, not done)
+    from mbpaac.study.spec import run_dir_of as _dir
+    from mbpaac.study.status import run_status
+
+    by_name = {r.name: r for r in runs}
+    for n, s in list(statuses.items()):
+        if s == "COMPLETED" and n in by_name:
+            state, why = run_status(_dir(by_name[n], results))
+            if state == "CORRUPT":
+                statuses[n] = f"CORRUPT ({why})"
+    corrupt = sum(s.startswith("CORRUPT") for s in statuses.values())
     skipped = {n: s for n, s in statuses.items() if s.startswith(SKIPPED)}
     skipped.update({n: f"{SKIPPED} (training in {w[0]}, PID {w[1]})" for n, w in busy.items()})
     failed = {n: s for n, s in statuses.items() if s != "COMPLETED" and n not in skipped}
@@ -488,6 +500,7 @@ def _run_study(st, args, results: Path) -> int:
         print(f"run {n}: {s}", file=sys.stderr)
     done = sum(s == "COMPLETED" for s in statuses.values())
     print(f"{done}/{n_runs} runs COMPLETED under {study_results(results, st.name, args.scale)}"
+          + (f"; {corrupt} corrupt (not done: see above)" if corrupt else "")
           + (f"; {len(skipped)} skipped (another process is training them: not done)"
              if skipped else ""))
     if not args.no_report:

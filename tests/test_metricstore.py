@@ -217,3 +217,23 @@ def test_episode_count_is_logged_once_at_the_final_step(tmp_path, tiny):
     train(C.resolve(tiny), tmp_path)        # 400 steps, windows of 40: the last at 400
     steps = metricstore.series(tmp_path, "episode/count")[0]
     assert len(steps) == len(set(steps)) and steps[-1] == tiny["total_steps"]
+
+
+def test_a_superseded_record_beside_the_final_merge_is_never_read(tmp_path):
+    """A kill after the final merge's rename and before its deletes: the older record stays
+    beside the one that holds it. Readers count the newest once; the writer sweeps the other."""
+    older = metricstore.write_record(tmp_path, pa.table(
+        {"key": ["a", "a"], "step": [10, 20], "value": [1.0, 2.0]}), seq=3)
+    newer = metricstore.write_record(tmp_path, pa.table(
+        {"key": ["a", "a", "a"], "step": [10, 20, 30], "value": [1.0, 2.0, 3.0]}), seq=7)
+    assert metricstore.series(tmp_path, "a")[0] == [10, 20, 30]
+    assert [p.path for p in metricstore.parts(tmp_path)] == [newer]
+    MetricStore(tmp_path).truncate(30)            # a resume's sweep removes the superseded one
+    assert not older.exists() and newer.exists()
+    # two records of one seq: the cut one (shorter) is live, its uncut original superseded
+    other = tmp_path / "cut"
+    metricstore.write_record(other, pa.table({"key": ["a"] * 3, "step": [10, 20, 30],
+                                              "value": [1.0, 2.0, 3.0]}), seq=4)
+    metricstore.write_record(other, pa.table({"key": ["a"] * 2, "step": [10, 20],
+                                              "value": [1.0, 2.0]}), seq=4)
+    assert metricstore.series(other, "a")[0] == [10, 20]

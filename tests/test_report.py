@@ -536,3 +536,26 @@ def test_table_numbers_by_hand():
 
     assert [number(x) for x in (1760.0, 1121.4, -20.56, 0.012345, 464.0, 15000.0)] == \
         ["1,760", "1,121", "-20.6", "0.0123", "464", "15,000"]
+
+
+def test_a_completed_run_without_its_metrics_record_is_corrupt_in_status_and_report(
+        tmp_path, tiny_regression_study):
+    """One status for one run: a COMPLETED run whose metrics folder is gone is CORRUPT for
+    `study status` (run_status) and for the report alike, in one line, not an IndexError."""
+    import shutil
+
+    from mbpaac.report import build_report
+    from mbpaac.study.launch import launch_local
+    from mbpaac.study.spec import expand, load_study, run_dir_of
+    from mbpaac.study.status import run_status
+
+    res = tmp_path / "results"
+    st = load_study(str(tiny_regression_study))
+    runs = expand(st, "smoke")
+    launch_local("regression", runs, res, workers=1)
+    d = run_dir_of(runs[0], res)
+    shutil.rmtree(d / "metrics")
+    status, why = run_status(d)
+    assert status == "CORRUPT" and "no metrics record" in why
+    out = build_report(st, "smoke", res, tmp_path / "reports")
+    assert "no metrics record" in out.read_text()

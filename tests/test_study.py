@@ -694,3 +694,25 @@ def test_rehearse_only_matching_nothing_is_refused_before_anything_is_written(tm
                    "--results", str(tmp_path)])
     assert rc == 2 and "no run of thesis_code at scale smoke matches" in capsys.readouterr().err
     assert not (tmp_path / "rehearsal").exists()
+
+
+def test_study_run_counts_a_corrupt_run_as_corrupt_not_completed(tmp_path, monkeypatch, capsys,
+                                                                 tiny_regression_study):
+    """A worker that finds run.json COMPLETED says COMPLETED; the summary reads the run's
+    status as every command does: a COMPLETED record without its metrics is corrupt."""
+    import shutil
+
+    from mbpaac import cli
+    from mbpaac.study import launch
+
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    launch_local("regression", runs, res, workers=1)
+    shutil.rmtree(run_dir_of(runs[0], res) / "metrics")
+    monkeypatch.setattr(launch, "launch_local",
+                        lambda experiment, specs, results, **kw: {r.name: "COMPLETED" for r in specs})
+    rc = cli.main(["study", "run", str(tiny_regression_study), "--results", str(res),
+                   "--no-report"])
+    out = capsys.readouterr()
+    assert rc == 1 and "1/2 runs COMPLETED" in out.out and "1 corrupt" in out.out
+    assert "no metrics record" in out.err

@@ -86,6 +86,9 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
             try:
                 table = metricstore.read(run_dir, dictionary=True)
                 problem = metricstore.table_problem(table, run_dir / metricstore.FOLDER)
+                if not problem and not table.num_rows:  # as run_status: no curve, not done
+                    problem = (f"{run_dir / metricstore.FOLDER}: no metrics record (a "
+                               "COMPLETED run holds its whole curve)")
             except metricstore.MetricsDamaged as e:
                 problem = str(e)
             if problem:
@@ -103,9 +106,6 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
                                 f"{', '.join(diff)}; not counted")
                 row["status"] = "MISMATCH"
             else:
-                if not table.num_rows:
-                    problems.append(f"{run_dir / metricstore.FOLDER}: empty or missing "
-                                    "(no curves from this run)")
                 tables[str(run_dir)] = table
                 result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
                 row.update({f"res.{k}": v for k, v in result.items()

@@ -34,6 +34,9 @@ def run_status(run_dir: Path, metrics: bool = True) -> tuple[str, str | None]:
         return "CORRUPT", (f"{run_json}: its result is {type(run['result']).__name__}, not a "
                            "table; delete the run directory to redo the run")
     why = metricstore.problem(run_dir) if status == "COMPLETED" and metrics else None
+    if status == "COMPLETED" and metrics and not why and not metricstore.parts(run_dir):
+        why = (f"{Path(run_dir) / metricstore.FOLDER}: no metrics record (a COMPLETED run "
+               "holds its whole curve)")
     if why:
         return "CORRUPT", corrupt_metrics(why)
     info = Path(run_dir, "info.json")
