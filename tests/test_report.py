@@ -35,12 +35,17 @@ def test_iqm_and_interval_against_scipy():
     x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 100.0])
     assert M.iqm(x) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
     assert M.iqm(x) == pytest.approx(stats.trim_mean(x, 0.25))
-    scores = {"a": np.array([1.0, 2.0, 3.0, 4.0]), "b": np.array([5.0, 6.0, 7.0, 8.0])}
+    few = {"a": np.array([1.0, 2.0, 3.0, 4.0]), "b": np.array([5.0, 6.0, 7.0, 8.0])}
+    m, lo, hi = M.aggregate_with_ci(few, "iqm", seed=0)
+    assert m == pytest.approx(4.5) and np.isnan(lo) and np.isnan(hi)  # 4 runs a task: no CI
+    n = M.BOOTSTRAP_MIN_RUNS
+    scores = {"a": np.resize([1.0, 2.0, 3.0, 4.0], n), "b": np.resize([5.0, 6.0, 7.0, 8.0], n)}
     m, lo, hi = M.aggregate_with_ci(scores, "iqm", seed=0)
     m2, lo2, hi2 = M.aggregate_with_ci(scores, "iqm", seed=0)
     assert (m, lo, hi) == (m2, lo2, hi2)  # seeded: reproducible
-    assert m == pytest.approx(4.5) and lo < m < hi
-    # stratified: every resample keeps 4 runs of each task, so the IQM never leaves [2.5, 6.5]
+    assert lo < m < hi
+    # stratified: every resample keeps n runs of each task (values 1-4 and 5-8), so the
+    # pooled IQM stays between the tasks' ranges' inner quartiles
     assert lo >= 2.5 and hi <= 6.5
 
 
@@ -184,33 +189,36 @@ def test_an_average_over_fewer_games_than_the_thesis_says_how_many(tmp_path):
     summary = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0)
     pong = ((2 + 20.7) / (1 + 20.7) + (4 + 20.7) / (2 + 20.7)) / 2
     mr = 2.0  # DU's level over PAAC's, each seed
-    assert summary.loc["all games", "DU (ours)"] == (f"{(pong + mr) / 2:.3g} (2 of 3 games; "
-                                                     "2 runs a game: no interval)")
+    # two seeds a game: a t interval on Pong's one degree of freedom (Montezuma's spread is
+    # 0), SE = s_pong / (2 sqrt 2), half-width t(0.975, 1) = 12.706 SEs
+    r = np.array([(2 + 20.7) / (1 + 20.7), (4 + 20.7) / (2 + 20.7)])
+    se = r.std(ddof=1) / np.sqrt(2) / 2
+    d = (pong + mr) / 2
+    assert summary.loc["all games", "DU (ours)"] == (
+        f"{d:.3g} [{d - 12.7062 * se:.3g}, {d + 12.7062 * se:.3g}] (SE {se:.2g}; 2 of 3 games)")
     assert summary.loc["without MontezumaRevenge", "DU (ours)"] == "n/a (1 game)"
-    assert "(2 of 3 games; 2 runs a game: no interval)" in out.read_text()
+    assert "(SE 0.011; 2 of 3 games)" in out.read_text()
 
 
-def test_an_average_row_has_an_interval_over_seeds_from_three_seeds_a_game(tmp_path):
+def test_an_average_row_has_a_t_interval_over_seeds(tmp_path):
     # Pong's DU/PAAC ratio differs by seed, Montezuma's (random 0) is 2 on every seed: the
-    # interval of the mean over the two games is Pong's interval of its mean, halved and
-    # shifted by 1; it lies inside what resampling Pong's seeds can reach
+    # interval of the mean over the two games is Pong's t interval of its mean (df 2),
+    # halved and shifted by 1
     (tmp_path / "s").mkdir()
     st, res = fabricate(tmp_path / "s", games=["Pong", "MontezumaRevenge"], seeds=[0, 1, 2])
     out = build_report(st, "cpu", res, tmp_path / "reports")
     import pandas as pd
     cell = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0).loc["all games", "DU (ours)"]
     pong = np.array([(2 * k + 20.7) / (k + 20.7) for k in (1, 2, 3)])  # levels 1, 2, 3 a seed
-    point, interval = cell.split(" [")
-    lo, hi = (float(x) for x in interval.rstrip("]").split(", "))
-    assert point == f"{(pong.mean() + 2) / 2:.3g}"                      # 3 significant digits
-    assert (pong.min() + 2) / 2 - 5e-3 <= lo < float(point) < hi <= (pong.max() + 2) / 2 + 5e-3
-    # one game down to two seeds: the row names it and gives no interval
+    d, se = (pong.mean() + 2) / 2, pong.std(ddof=1) / np.sqrt(3) / 2
+    assert cell == f"{d:.3g} [{d - 4.302653 * se:.3g}, {d + 4.302653 * se:.3g}] (SE {se:.2g})"
+    # one game down to one seed: the row names it and gives no interval
     (tmp_path / "t").mkdir()
     st, res = fabricate(tmp_path / "t", games=["Pong", "MontezumaRevenge"], seeds=[0, 1, 2],
-                        skip={"MontezumaRevenge-DU-s2"})
+                        skip={"MontezumaRevenge-DU-s1", "MontezumaRevenge-DU-s2"})
     out = build_report(st, "cpu", res, tmp_path / "reports2")
     cell = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0).loc["all games", "DU (ours)"]
-    assert cell.endswith(" (2 runs on MontezumaRevenge: no interval)")
+    assert cell.endswith(" (1 run on MontezumaRevenge: no interval)")
 
 
 def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
@@ -370,6 +378,7 @@ def test_clearly_above_by_hand():
 
 
 def test_a_one_run_task_enters_each_bootstrap_resample_once(monkeypatch):
+    monkeypatch.setattr(M, "BOOTSTRAP_MIN_RUNS", 1)   # the resampling itself, below its gate
     seen = {}
     real = stats.bootstrap
 
@@ -416,11 +425,11 @@ def test_probability_of_improvement_of_two_runs_a_side_has_no_interval(tmp_path)
     out = build_report(st, "cpu", res, tmp_path / "reports")
     poi = pd.read_csv(out.parent / "probability_of_improvement.csv", index_col=0)
     assert poi.loc["DU", "P(bonus > PAAC)"] == (
-        "1.00 (no interval: 2 runs of DU and PAAC on every game)")
+        "1.00 (no interval: 2 runs of DU and PAAC on every game; the bootstrap covers from 30)")
     assert poi.loc["DU", "runs"] == "2 vs 2"
 
 
-def test_probability_of_improvement_by_hand():
+def test_probability_of_improvement_by_hand(monkeypatch):
     assert M.prob_greater([1.0, 3.0], [2.0, 2.0]) == 0.5      # 2 of 4 pairs
     assert M.prob_greater([2.0], [2.0]) == 0.5                # a tie counts half
     assert M.prob_greater([5.0, 6.0], [1.0, 7.0]) == 0.5
@@ -428,13 +437,19 @@ def test_probability_of_improvement_by_hand():
     y = {"a": np.array([2.0, 2.0]), "b": np.array([1.0, 7.0])}
     p, lo, hi = M.probability_of_improvement(x, y, seed=0)
     assert p == pytest.approx((4 / 6 + 0.5) / 2)              # task a: 4 of 6 pairs, b: 2 of 4
+    assert np.isnan(lo) and np.isnan(hi)                      # 2-3 runs a cell: under the gate
+    monkeypatch.setattr(M, "BOOTSTRAP_MIN_RUNS", 2)
+    p, lo, hi = M.probability_of_improvement(x, y, seed=0)
     assert 0.0 <= lo <= p <= hi <= 1.0
     y_only_a = {"a": y["a"]}                                  # tasks both have: a only
     assert M.probability_of_improvement(x, y_only_a)[0] == pytest.approx(4 / 6)
 
 
-def test_performance_profile_and_aggregates_by_hand():
+def test_performance_profile_and_aggregates_by_hand(monkeypatch):
     scores = {"a": np.array([0.1, 0.5]), "b": np.array([0.9, 1.2])}
+    frac, lo, hi = M.performance_profile(scores, np.array([0.0, 0.5, 1.0]))
+    assert frac.tolist() == [1.0, 0.5, 0.25] and np.isnan(lo).all()  # no band under the gate
+    monkeypatch.setattr(M, "BOOTSTRAP_MIN_RUNS", 2)
     frac, lo, hi = M.performance_profile(scores, np.array([0.0, 0.5, 1.0]))
     assert frac.tolist() == [1.0, 0.5, 0.25]                  # strictly above tau
     assert lo[1] == hi[1] == 0.5                              # a's runs never > .5, b's always
@@ -444,14 +459,16 @@ def test_performance_profile_and_aggregates_by_hand():
     assert M.aggregate_with_ci(scores, "iqm")[0] == pytest.approx(0.7)  # middle two: .5, .9
 
 
-def test_curve_band_is_min_max_for_two_seeds_and_a_bootstrap_for_more():
+def test_curve_band_is_min_max_for_two_seeds_and_a_t_interval_for_more():
     lo, hi, what = M.curve_band(np.array([[0.0, 1.0], [2.0, 3.0]]))
     assert lo.tolist() == [0.0, 1.0] and hi.tolist() == [2.0, 3.0] and "min..max" in what
     ys = np.array([[0.0, 0.0], [1.0, 10.0], [2.0, 20.0], [3.0, 30.0]])
-    lo, hi, what = M.curve_band(ys, seed=0)
-    assert "bootstrap" in what and (lo <= ys.mean(0)).all() and (ys.mean(0) <= hi).all()
-    assert (lo >= ys.min(0)).all() and (hi <= ys.max(0)).all()
-    assert hi[1] - lo[1] > hi[0] - lo[0]                      # wider where the seeds spread
+    lo, hi, what = M.curve_band(ys)
+    # 4 seeds: mean 1.5 and 15, s = 1.291 and 12.91, t(0.975, 3) = 3.182446
+    half = 3.182446 * np.array([1.290994, 12.90994]) / 2
+    assert what == "95% t interval"
+    assert lo == pytest.approx([1.5, 15] - half, rel=1e-5)
+    assert hi == pytest.approx([1.5, 15] + half, rel=1e-5)
 
 
 def test_study_metrics_is_one_tidy_table_of_every_completed_runs_points(tmp_path):

@@ -273,6 +273,7 @@ def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_reg
         (d / "config.json").write_text("{}")
         (d / "run.json").write_text(json.dumps({"status": status, "result": {"x": 1}}))
     records.write(killed, {"perf/sps": {"steps": [10, 20], "values": [5.0, 5.0]}})
+    records.write(done, {"perf/sps": {"steps": [10, 20, 30], "values": [5.0] * 3}})
     code, out, err = cli(capsys, "study", "status", tiny_regression_study, "--results", res)
     assert code == 0, err
     lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
