@@ -717,3 +717,25 @@ def test_study_run_counts_a_corrupt_run_as_corrupt_not_completed(tmp_path, monke
     out = capsys.readouterr()
     assert rc == 1 and "1/2 runs COMPLETED" in out.out and "1 corrupt" in out.out
     assert "no metrics record" in out.err
+
+
+def test_a_rate_for_estimates_skips_windows_a_test_suite_shared(tmp_path):
+    """A one-thread run on 2 cores beside another run (others ~100%) is the campaign's normal;
+    windows where something else took more (others 180%) do not price a run."""
+    from mbpaac.study.cost import measured_rates
+
+    d = tmp_path / "some_study" / "cpu" / "Breakout-PAAC-s0"
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"bonus": "none", "device": "auto",
+                                               "log_every": 1, "torch_threads": 1}))
+    steps = list(range(1, 11))
+    records.write(d, {"perf/sps": {"steps": steps, "values": [50.0] * 5 + [1000.0] * 5},
+                      "perf/others_cpu_percent": {"steps": steps,
+                                                  "values": [180.0] * 5 + [101.0] * 5}})
+    (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {},
+                                            "host": {"cpu": "AMD EPYC"}}))
+    ident = {"cpu": "AMD EPYC", "cores": 2, "isa": ["avx2"], "gpu": None}
+    (d / "info.json").write_text(json.dumps({"provenance": {
+        "cpu": "AMD EPYC", "cpu_count": 2, "isa": ["avx2"], "gpu": None}}))
+    rates, _ = measured_rates(tmp_path, here=ident)
+    assert rates["none"] == pytest.approx(1000.0)

@@ -12,6 +12,10 @@ RUN_START_S = 10                 # start-up and final evaluation of an Atari run
 # an Appendix C regression run: seconds per step, the extra share per bootstrap head, start-up
 REGRESSION_S_PER_STEP, REGRESSION_PER_HEAD, REGRESSION_START_S = 2e-3, 0.2, 2
 BONUSES = ("none", "al", "dl", "du", "bdu", "icm", "rnd", "disagreement")
+# a window counts as quiet where everything else used the cores the run left free and a fifth
+# of a core more (perf/others_cpu_percent): a run beside one other, each on its own core, is
+# the campaign's normal; a test suite beside it is not
+QUIET_OTHERS_PERCENT, QUIET_WINDOWS = 20.0, 3
 CALIBRATE = "make calibrate"     # the short device check that measures this machine's rates
 
 
@@ -43,6 +47,17 @@ def _steady_rate(d: Path, device: str) -> tuple[str, float] | None:
         steps, sps = metricstore.series(d, "perf/sps")
         if str(cfg.get("device", "auto")) not in ("auto", device):
             return None
+        # the windows where the rest of the machine was quiet, where there are a few: a rate
+        # measured beside a test suite is no estimate of the run alone
+        o_steps, others = metricstore.series(d, "perf/others_cpu_percent")
+        cores = int((json.loads((d / "info.json").read_text()).get("provenance") or {})
+                    .get("cpu_count") or 1)
+        threads = int(cfg.get("torch_threads") or cores)
+        allowed = max(0, cores - threads) * 100 + QUIET_OTHERS_PERCENT  # the other cores' work
+        busy = {s for s, o in zip(o_steps, others) if o > allowed}
+        quiet = [(s, r) for s, r in zip(steps, sps) if s not in busy]
+        if busy and len(quiet) >= QUIET_WINDOWS:
+            steps, sps = [s for s, _ in quiet], [r for _, r in quiet]
         rate = steady_sps(steps, sps, cfg)
     except (OSError, ValueError, KeyError):  # (MetricsDamaged is a ValueError)
         return None
