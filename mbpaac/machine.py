@@ -99,7 +99,7 @@ def identity(gpu: str | None = None) -> dict:
 
 def identity_of(provenance: dict, host_cpu: str | None = None) -> dict:
     """A run record's machine from its info.json provenance (and sacred's host.cpu): `isa`
-    None where the record predates it (runs before 21 Dec 2026)."""
+    None where the record has no `isa` (it cannot tell the chips of one name apart)."""
     return {"cpu": provenance.get("cpu") or host_cpu, "cores": provenance.get("cpu_count"),
             "isa": provenance.get("isa"), "gpu": provenance.get("gpu")}
 

@@ -872,17 +872,21 @@ def _labelled(runs: pd.DataFrame) -> pd.DataFrame:
 def claims_evidence(study, runs: pd.DataFrame, points: Metrics):
     """(the claims' Evidence, the study's claim names) from its run table: what the report's
     claims section and `mbpaac study plan` read."""
-    from mbpaac.report import claims as C
-
     runs = _labelled(runs)
     done = runs[runs["status"] == "COMPLETED"]
     games, variants = list(dict.fromkeys(runs["game"])), list(dict.fromkeys(runs["variant"]))
     cfg, thesis = study.data.get("report", {}), study.data.get("thesis", {})
     aucs = _auc_tables(points, done, games, variants, int(cfg.get("smoothing_episodes", 50)),
                        thesis)
-    ev = C.Evidence(done, aucs[2].reset_index() if aucs else None, _breakout_objects(done),
-                    _eval_returns(done), runs[runs["status"] != "COMPLETED"], thesis)
-    return ev, cfg.get("claims", [])
+    return _evidence(done, runs[runs["status"] != "COMPLETED"], aucs, thesis), cfg.get("claims", [])
+
+
+def _evidence(done, pending, aucs, thesis):
+    """The claims' inputs from the report's tables (claims.Evidence)."""
+    from mbpaac.report import claims as C
+
+    return C.Evidence(done, aucs[2].reset_index() if aucs else None, _breakout_objects(done),
+                      _eval_returns(done), pending, thesis)
 
 
 def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
@@ -946,10 +950,7 @@ def _claims_section(names, done, pending, aucs, out, thesis) -> list[str]:
     from mbpaac.report import claims as C
     from mbpaac.report import power as P
 
-    eval_returns = _eval_returns(done)
-    per_run = aucs[2].reset_index() if aucs else None
-    objects = _breakout_objects(done)
-    ev = C.Evidence(done, per_run, objects, eval_returns, pending, thesis)
+    ev = _evidence(done, pending, aucs, thesis)
     table = C.check(names, ev)
     write_table(table.set_index("claim"), out / "claims.csv")
     plan = P.table(P.plan(names, ev))

@@ -24,7 +24,7 @@ def machine(run_dir: Path, prov: dict) -> str:
         model = ""
     from mbpaac.machine import ISA_NAMES
 
-    isa = prov.get("isa")  # recorded from 21 Dec 2026 on: one CPU name hides two chips
+    isa = prov.get("isa")  # one CPU name hides chips of different ISA; None: not recorded
     feats = f", {' + '.join(ISA_NAMES.get(f, f) for f in isa) or 'no AVX2'}" if isa is not None else ""
     return (f"{model}{prov.get('cpu_count')} CPUs{feats}"
             + (f", {prov['gpu']}" if prov.get("gpu") else ""))

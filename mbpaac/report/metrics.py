@@ -189,6 +189,21 @@ def satterthwaite(variances: np.ndarray, ns: np.ndarray, weights: np.ndarray
     return v, (v * v / denom if denom > 0 else float("nan"))
 
 
+def _sides(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None):
+    """(tasks sorted, a's samples then b's, one per task each): what a difference is over."""
+    tasks = sorted(runs_per_task(a, b))  # one order: the interval does not hang on dict order
+    samples = [np.asarray(a[t], float) for t in tasks]
+    if b is not None:
+        samples += [np.asarray(b[t], float) for t in tasks]
+    return tasks, samples
+
+
+def _variance(samples: list[np.ndarray], k: int) -> tuple[float, float]:
+    """Satterthwaite's (V, df) of the mean over k tasks of per-task mean differences."""
+    return satterthwaite([x.var(ddof=1) for x in samples], [len(x) for x in samples],
+                         np.full(len(samples), 1.0 / k))
+
+
 def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None,
                        confidence: float = 0.95) -> tuple[float, float, float, int]:
     """a, b: task -> (num_runs,) values of two sides; b None compares a with 0.
@@ -198,20 +213,16 @@ def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None
     side, over k^2) with Satterthwaite's degrees of freedom (one game: Welch's interval; b
     None and one game: Student's); n the fewest runs of a side in a task. The bounds are nan
     when n is under RUNS_FOR_INTERVAL; a zero spread gives the zero-width interval [d, d]."""
-    tasks = sorted(runs_per_task(a, b))  # one order: the interval does not hang on dict order
+    tasks, samples = _sides(a, b)
     if not tasks:
         return float("nan"), float("nan"), float("nan"), 0
-    samples = [np.asarray(a[t], float) for t in tasks]
-    if b is not None:
-        samples += [np.asarray(b[t], float) for t in tasks]
     k = len(tasks)
     d = float(np.mean([samples[i].mean() - (samples[k + i].mean() if b is not None else 0.0)
                        for i in range(k)]))
     n = min(len(x) for x in samples)
     if n < RUNS_FOR_INTERVAL:
         return d, float("nan"), float("nan"), n
-    v, df = satterthwaite([x.var(ddof=1) for x in samples], [len(x) for x in samples],
-                          np.full(len(samples), 1.0 / k))
+    v, df = _variance(samples, k)
     if v == 0:
         return d, d, d, n
     half = float(stats.t.ppf(0.5 + confidence / 2, df)) * np.sqrt(v)
@@ -220,15 +231,10 @@ def difference_with_ci(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None
 
 def standard_error(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None) -> float:
     """The standard error of difference_with_ci's d (nan under RUNS_FOR_INTERVAL runs)."""
-    tasks = sorted(runs_per_task(a, b))
-    samples = [np.asarray(a[t], float) for t in tasks]
-    if b is not None:
-        samples += [np.asarray(b[t], float) for t in tasks]
+    tasks, samples = _sides(a, b)
     if not tasks or min(len(x) for x in samples) < RUNS_FOR_INTERVAL:
         return float("nan")
-    v, _ = satterthwaite([x.var(ddof=1) for x in samples], [len(x) for x in samples],
-                         np.full(len(samples), 1.0 / len(tasks)))
-    return float(np.sqrt(v))
+    return float(np.sqrt(_variance(samples, len(tasks))[0]))
 
 
 def bootstrap_covers(samples) -> bool:

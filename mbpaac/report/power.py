@@ -38,9 +38,7 @@ def _sd(x: np.ndarray) -> float:
 def _spreads(sides: list[dict[str, np.ndarray]], games: list[str]) -> tuple[list, int, str]:
     """Per side, per game: the spread, borrowed from the best-measured side where a side has
     one run; the fewest runs any measured spread rests on; a note of what was borrowed."""
-    out, fewest, borrowed = [], math.inf, set()
-    for side in sides:
-        out.append([])
+    out, fewest, borrowed = [[] for _ in sides], math.inf, set()
     for g in games:
         have = [len(s.get(g, [])) for s in sides]
         best = int(np.argmax(have))
