@@ -10,7 +10,6 @@ same config in the same directory again resumes from the checkpoint.
 """
 from __future__ import annotations
 
-import contextvars
 import json
 import os
 import platform
@@ -39,11 +38,21 @@ SETTINGS.CONFIG.READ_ONLY_CONFIG = False
 # beside the loop's own flushes can tear a record (two writers of one file).
 SETTINGS.DEFAULT_BEAT_INTERVAL = 0.0
 
-ex = Experiment("mbpaac", save_git_info=False)
-# run_training's Runtime for the sacred main below (sacred hands a main its config and _run only)
-RUNTIME: contextvars.ContextVar[Runtime] = contextvars.ContextVar("runtime")
-ex.captured_out_filter = apply_backspaces_and_linefeeds
-ex.add_config(dict(C.DEFAULTS))
+
+
+def experiment(runtime: Runtime) -> Experiment:
+    """The sacred experiment of one run: its main trains with `runtime` (sacred hands a main
+    its config and _run only, so the runtime is bound here, per run)."""
+    ex = Experiment("mbpaac", save_git_info=False)
+    ex.captured_out_filter = apply_backspaces_and_linefeeds
+    ex.add_config(dict(C.DEFAULTS))
+
+    def train(_config, _run):
+        """Train PAAC / MB-PAAC with the run's config; returns the result stored in run.json."""
+        return _train(_config, _run, runtime)
+
+    ex.main(train)
+    return ex
 
 
 def provenance() -> dict:
@@ -75,9 +84,7 @@ def code_version() -> str | None:
         return None
 
 
-@ex.main
-def train(_config, _run):
-    """Train PAAC / MB-PAAC with the run's config; returns the result stored in run.json."""
+def _train(_config, _run, runtime: Runtime):
     from mbpaac.envs import env_settings
     from mbpaac.train import train as train_loop
 
@@ -98,7 +105,7 @@ def train(_config, _run):
             observer.check()  # a record that did not reach disk stops the run
 
     try:
-        return train_loop(cfg, run_dir, RUNTIME.get(), flush=flush)
+        return train_loop(cfg, run_dir, runtime, flush=flush)
     finally:
         _run._emit_heartbeat()
 
@@ -133,21 +140,16 @@ def run_training(updates: dict | None, run_dir: str | os.PathLike,
         if not torch.cuda.is_available():
             raise C.ConfigError("device", f"{cfg['device']!r} asked for, but torch sees no CUDA "
                                 "device; allowed here: auto, cpu")
-    from mbpaac.train import STOP
-
+    runtime = runtime or Runtime()
     # from here on a SIGTERM or Ctrl-C is held until the loop can stop (INTERRUPTED)
-    token = RUNTIME.set(runtime or Runtime())
-    try:
-        with STOP.installed(), RunLock(run_dir):
-            if stored_status(run_dir) == "COMPLETED":
-                print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
-                return AlreadyCompleted(run_dir)
-            observer = RunDirObserver(run_dir)
-            ex.observers = [observer]
-            try:
-                return ex.run(config_updates=cfg)
-            finally:
-                ex.observers = []
-                observer.release_reserve()
-    finally:
-        RUNTIME.reset(token)
+    with runtime.stop.installed(), RunLock(run_dir):
+        if stored_status(run_dir) == "COMPLETED":
+            print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
+            return AlreadyCompleted(run_dir)
+        observer = RunDirObserver(run_dir)
+        ex = experiment(runtime)
+        ex.observers = [observer]
+        try:
+            return ex.run(config_updates=cfg)
+        finally:
+            observer.release_reserve()

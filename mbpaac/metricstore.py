@@ -13,6 +13,13 @@ leaves whole files only. A resume from the checkpoint taken at step S keeps the 
 through S and deletes the rest: exactly the points logged before that checkpoint was written
 (`truncate`). Readers list the folder, skipping the windows a segment already holds (a kill
 between a merge's rename and its deletes), and read it in one call.
+
+What a folder may hold (`check`, run by every reader and by a resume): live files of distinct
+seqs, each readable, and every point once. A series logs one point a step, except those that
+log several (MANY_A_STEP: episodes, evaluation episodes), which hold a step in one file only.
+A copied file, two files of one seq or a step held twice is damage, named with its files, never
+read twice. A checkpoint stores the folder's `manifest` (its files and points); a resume that
+finds other files than those (one deleted, one copied in) refuses, naming them.
 """
 from __future__ import annotations
 
@@ -21,6 +28,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
@@ -34,6 +42,13 @@ WINDOW = dict(compression="none", use_dictionary=False)
 # values byte-stream-split (each byte of the float64s together: zstd finds more in them)
 MERGED = dict(compression="zstd", use_dictionary=["key"],
               column_encoding={"step": "DELTA_BINARY_PACKED", "value": "BYTE_STREAM_SPLIT"})
+
+
+# series that log several points at one step (episodes that end together, evaluation episodes)
+MANY_A_STEP = ("episode/return", "episode/length", "eval/return")
+# before 2026-12-21 a run logged episode/count twice at its final step (same value): such a
+# record is read with that one point once
+LEGACY_REPEAT = "episode/count"
 
 
 class MetricsDamaged(ValueError):
@@ -146,16 +161,79 @@ def _load(run_dir: str | os.PathLike, dictionary: bool = False
     raise MetricsDamaged(f"{Path(run_dir) / FOLDER}: files keep vanishing while read")
 
 
-def read(run_dir: str | os.PathLike, keys: list[str] | None = None,
-         dictionary: bool = False) -> pa.Table:
-    """All points of a run (or of `keys` only) as one table, files in the order written;
-    an empty table when there are none. `dictionary`: keys dictionary-coded, one chunk (for
-    a reader of many long records). Raises MetricsDamaged."""
+def _overlap(live: list[Part]) -> str | None:
+    """Two live files of one seq (a copy renamed, or two writers): which, or None."""
+    by_seq: dict[int, Part] = {}
+    for p in live:
+        if p.seq in by_seq:
+            return (f"{by_seq[p.seq].path} and {p.path.name}: two files of seq {p.seq} (a file "
+                    "copied in, or a second writer)")
+        by_seq[p.seq] = p
+    return None
+
+
+def _repeats(loaded: list[tuple[Part, pa.Table]]) -> tuple[str | None, int | None]:
+    """(what holds a point twice, or None; the row of a legacy final episode/count repeat to
+    drop, or None). A series outside MANY_A_STEP holds each step once; one in it holds a step
+    in one file only (the files of a copy hold the same steps)."""
+    tables = [t.append_column("file", pa.array(np.full(t.num_rows, i, np.int32)))
+              for i, (_, t) in enumerate(loaded)]
+    t = pa.concat_tables(tables, promote_options="permissive") if len(tables) > 1 else tables[0]
+    if not t.num_rows:
+        return None, None
+    if pa.types.is_dictionary(t.schema.field("key").type):
+        t = t.set_column(0, "key", t["key"].cast(pa.string()))
+    g = t.group_by(["key", "step"]).aggregate(
+        [("file", "count"), ("file", "count_distinct"), ("file", "min"), ("file", "max")])
+    many = pc.is_in(g["key"], pa.array(MANY_A_STEP, pa.string()))
+    bad = pc.or_(pc.and_(pc.invert(many), pc.greater(g["file_count"], 1)),
+                 pc.and_(many, pc.greater(g["file_count_distinct"], 1)))
+    bad = g.filter(bad)
+    if not bad.num_rows:
+        return None, None
+    last = pc.max(t["step"]).as_py()
+    legacy = None
+    if bad.num_rows == 1 and len(loaded) == 1:  # a record of the final-step count repeat
+        key, step, n = (bad[c][0].as_py() for c in ("key", "step", "file_count"))
+        rows = np.flatnonzero(pc.and_(pc.equal(t["key"], key),
+                                      pc.equal(t["step"], step)).to_numpy(zero_copy_only=False))
+        values = t["value"].take(pa.array(rows)).to_pylist()
+        if key == LEGACY_REPEAT and step == last and n == 2 and values[0] == values[1]:
+            return None, int(rows[-1])
+    key, step, n, a, b = (bad[c][0].as_py() for c in
+                          ("key", "step", "file_count", "file_min", "file_max"))
+    where = (f"{loaded[a][0].path} and {loaded[b][0].path.name} (a copied file?)" if a != b
+             else f"{loaded[a][0].path}")
+    return (f"{where}: series {key!r} holds step {step:,} {n} times "
+            f"({bad.num_rows:,} repeated points in all; each point is logged once)"), None
+
+
+def check(run_dir: str | os.PathLike, dictionary: bool = False) -> pa.Table:
+    """All points of a run as one table (`read`), after checking the folder's rule: each live
+    file readable, of the columns, with good values (`table_problem`), of its own seq, and
+    every point once. Raises MetricsDamaged naming the file."""
     loaded = _load(run_dir, dictionary and len(parts(run_dir)) == 1)
-    for _, t in loaded:
-        if isinstance(t, MetricsDamaged):
-            raise t
-    tables = [t for _, t in loaded]
+    for part, t in loaded:
+        why = str(t) if isinstance(t, MetricsDamaged) else table_problem(t, part.path)
+        if why:
+            raise MetricsDamaged(why)
+    why = _overlap([p for p, _ in loaded])
+    if why:
+        raise MetricsDamaged(why)
+    if not loaded:
+        return SCHEMA.empty_table()
+    why, legacy = _repeats(loaded)
+    if why:
+        raise MetricsDamaged(why)
+    table = _joined([t for _, t in loaded], dictionary)
+    if legacy is not None:  # the legacy repeat read once
+        keep = np.ones(table.num_rows, bool)
+        keep[legacy] = False
+        table = table.filter(pa.array(keep))
+    return table
+
+
+def _joined(tables: list[pa.Table], dictionary: bool) -> pa.Table:
     if len(tables) == 1:  # a finished run: its record file as stored
         table = tables[0]
     else:
@@ -164,6 +242,15 @@ def read(run_dir: str | os.PathLike, keys: list[str] | None = None,
         table = table.set_column(0, "key", pc.dictionary_encode(table["key"]))
     if dictionary:
         table = table.combine_chunks()
+    return table
+
+
+def read(run_dir: str | os.PathLike, keys: list[str] | None = None,
+         dictionary: bool = False) -> pa.Table:
+    """All points of a run (or of `keys` only) as one table, files in the order written;
+    an empty table when there are none. `dictionary`: keys dictionary-coded, one chunk (for
+    a reader of many long records). Raises MetricsDamaged (`check`)."""
+    table = check(run_dir, dictionary)
     if keys is not None:
         table = table.filter(pc.is_in(table["key"], pa.array(keys, pa.string())))
     return table
@@ -185,12 +272,11 @@ def table_problem(table: pa.Table, where: object = "metrics") -> str | None:
 
 
 def problem(run_dir: str | os.PathLike) -> str | None:
-    """What is wrong with a run's metrics record (a file unreadable or of other columns, or
-    table_problem of its points), or None."""
-    for part, t in _load(run_dir):
-        why = str(t) if isinstance(t, MetricsDamaged) else table_problem(t, part.path)
-        if why:
-            return why
+    """What is wrong with a run's metrics folder (`check`), or None."""
+    try:
+        check(run_dir)
+    except MetricsDamaged as e:
+        return str(e)
     return None
 
 
@@ -240,8 +326,45 @@ def write_record(run_dir: str | os.PathLike, table: pa.Table, seq: int = 0) -> P
     return part.path
 
 
+def _points(part: Part) -> int:
+    """The points of one file, from its footer."""
+    try:
+        return pq.ParquetFile(part.path).metadata.num_rows
+    except (OSError, pa.ArrowException) as e:
+        raise MetricsDamaged(f"{part.path}: unreadable ({e.__class__.__name__})") from None
+
+
+def resume_problem(run_dir: str | os.PathLike, counted: dict | None, step: int) -> str | None:
+    """After `truncate` to the checkpoint at `step`: what differs from the folder that
+    checkpoint counted (`MetricStore.manifest`), or None. A record cut back to `step` is held to the
+    points counted; any other folder to the files themselves, so a deleted or copied-in file
+    is named. Without a manifest (a checkpoint of an older mbpaac), a folder that holds
+    nothing at all behind a checkpoint past step 0."""
+    live = parts(run_dir)
+    folder = Path(run_dir) / FOLDER
+    if counted is None:
+        return (None if live or step == 0 else
+                f"{folder}: no metrics behind the checkpoint at step {step:,}")
+    names = [p.path.name for p in live]
+    if names == counted["files"]:
+        return None
+    if len(live) == 1 and live[0].kind == "r":
+        n = _points(live[0])
+        return None if n == counted["points"] else (
+            f"{live[0].path}: {n:,} points through step {step:,}, the checkpoint counted "
+            f"{counted['points']:,}")
+    missing = [f for f in counted["files"] if f not in names]
+    extra = [f for f in names if f not in counted["files"]]
+    return "; ".join([f"{folder / f}: counted by the checkpoint at step {step:,}, missing"
+                      for f in missing[:3]]
+                     + [f"{folder / f}: not a file the checkpoint at step {step:,} counted "
+                        "(copied in?)" for f in extra[:3]])
+
+
 class MetricStore:
-    """The writer of one run's metrics folder (the training loop's only one)."""
+    """The writer of one run's metrics folder (the training loop's only one). It knows the
+    files it holds: a merge that finds one of them gone, or a file it did not write, stops the
+    run naming it (a curve missing a window, or holding one twice, is never merged)."""
 
     def __init__(self, run_dir: str | os.PathLike):
         self.run_dir = Path(run_dir)
@@ -249,6 +372,15 @@ class MetricStore:
         self._rows: tuple[list, list, list] = ([], [], [])
         live, stale = _scan(self.run_dir)
         self._seq = max((p.seq for p in live + stale), default=-1) + 1
+        self._held(live)
+
+    def _held(self, live: list[Part]) -> None:
+        self._files = [p.path.name for p in live]
+        self._points = sum(_points(p) for p in live)
+
+    def manifest(self) -> dict:
+        """What a checkpoint stores of the folder (`resume_problem`): its files and points."""
+        return {"files": list(self._files), "points": self._points}
 
     def log(self, key: str, value: float, step: int) -> None:
         keys, steps, values = self._rows
@@ -262,8 +394,11 @@ class MetricStore:
         if not self._rows[0]:
             return 0
         table = pa.table(dict(zip(SCHEMA.names, self._rows)), schema=SCHEMA)
-        size = _write(Part.named(self.folder, "w", self._seq, step).path, table, WINDOW)
+        part = Part.named(self.folder, "w", self._seq, step)
+        size = _write(part.path, table, WINDOW)
         self._seq += 1
+        self._files.append(part.path.name)
+        self._points += table.num_rows
         self._rows = ([], [], [])
         return size
 
@@ -276,6 +411,8 @@ class MetricStore:
         for p in merge:
             if p.path != out.path:
                 p.path.unlink(missing_ok=True)
+        gone = {p.path.name for p in merge}
+        self._files = [f for f in self._files if f not in gone] + [out.path.name]
         return out.path
 
     def _sweep(self) -> list[Part]:
@@ -286,6 +423,13 @@ class MetricStore:
             p.path.unlink(missing_ok=True)
         for p in (self.folder.glob(".*.tmp") if self.folder.is_dir() else ()):
             p.unlink(missing_ok=True)
+        names = {p.path.name for p in live}
+        missing = [f for f in self._files if f not in names]
+        extra = [p.path for p in live if p.path.name not in self._files]
+        if missing or extra:
+            raise MetricsDamaged("; ".join(
+                [f"{self.folder / f}: written by this run, now missing" for f in missing[:3]]
+                + [f"{f}: not written by this run (copied in?)" for f in extra[:3]]))
         return live
 
     def checkpoint(self, step: int) -> int:
@@ -326,3 +470,4 @@ class MetricStore:
                 write_record(self.run_dir, t, p.seq)
                 cut = True
             p.path.unlink()
+        self._held(parts(self.run_dir))

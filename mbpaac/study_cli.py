@@ -81,12 +81,22 @@ def _rehearsal_table(path: Path, runs=None) -> str | None:
         "memory GB": t["full_memory_gb"].round(2),
         "disk GB": t["full_disk_gb"].round(2),
         **{c: t[c].round(1) for c in t.columns if c.startswith("hours on ")},
-        "killed+resumed": t["resumed"]})
+        "killed+resumed": t["resumed"],
+        "threads": t["threads"] if "threads" in t else "?",
+        "quiet": t["quiet"] if "quiet" in t else "not recorded"})
     head = (f"rehearsed {data['steps']:,} steps a run on {data['device']}, {data['when']}; "
             "the full runs extrapolated (steps/s, hours, memory, disk: on that machine): "
             f"all {len(t)} runs {t['full_hours'].sum():,.0f} hours, "
             f"{t['full_disk_gb'].sum():.1f} GB of disk")
-    return head + "\n" + shown.to_string()
+    busy = list(t.index[shown["quiet"] == "no"])
+    unknown = list(t.index[shown["quiet"].isin(["not recorded", "not logged"])])
+    notes = ([f"warning: {len(busy)} of {len(t)} runs rehearsed on a busy machine (the rest "
+              "of it used more than the cores left free): their steps/s are too low and "
+              f"their hours too high ({', '.join(busy)}); rehearse again when it is quiet"]
+             if busy else []) + (
+             [f"note: {len(unknown)} of {len(t)} rows do not record the machine's load; "
+              "their rates may be from a busy machine"] if unknown else [])
+    return "\n".join([head, shown.to_string(), *notes])
 
 
 def cmd_rehearse(args) -> int:
@@ -203,7 +213,8 @@ def _campaign_order(per_study: dict[str, list[RunRow]]) -> list[str]:
 class RunRow:
     """One run of a study as `study status` sees it."""
     spec: RunSpec
-    status: str            # a sacred status, MISSING, CORRUPT, or STOPPED (killed mid-run)
+    status: str            # a sacred status, MISSING, CORRUPT, MISMATCH (config edited), or
+    #                        STOPPED (killed mid-run): run_status's answer
     problem: str | None    # why it is CORRUPT
     step: int
     total: int
@@ -224,7 +235,7 @@ def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
     rows = []
     for r in expand(st, scale):
         d = run_dir_of(r, results)
-        status, problem = run_status(d)
+        status, problem = run_status(d, expected=r.config)
         total = r.config.get("total_steps", r.config.get("steps", 0))
         # a COMPLETED run is at its end; others' progress from their metrics so far
         step, sps = ((total, None) if status == "COMPLETED" else
@@ -484,15 +495,15 @@ def _run_study(st, args, results: Path) -> int:
     # one status for one run: a worker's COMPLETED is checked by the reader every command
     # uses (a COMPLETED run.json beside a damaged record is CORRUPT, not done)
     from mbpaac.study.spec import run_dir_of as _dir
-    from mbpaac.study.status import run_status
+    from mbpaac.study.status import MISMATCH, run_status
 
     by_name = {r.name: r for r in runs}
     for n, s in list(statuses.items()):
         if s == "COMPLETED" and n in by_name:
-            state, why = run_status(_dir(by_name[n], results))
-            if state == "CORRUPT":
-                statuses[n] = f"CORRUPT ({why})"
-    corrupt = sum(s.startswith("CORRUPT") for s in statuses.values())
+            state, why = run_status(_dir(by_name[n], results), expected=by_name[n].config)
+            if state in ("CORRUPT", MISMATCH):
+                statuses[n] = f"{state} ({why})"
+    corrupt = sum(s.startswith(("CORRUPT", MISMATCH)) for s in statuses.values())
     skipped = {n: s for n, s in statuses.items() if s.startswith(SKIPPED)}
     skipped.update({n: f"{SKIPPED} (training in {w[0]}, PID {w[1]})" for n, w in busy.items()})
     failed = {n: s for n, s in statuses.items() if s != "COMPLETED" and n not in skipped}
@@ -500,7 +511,7 @@ def _run_study(st, args, results: Path) -> int:
         print(f"run {n}: {s}", file=sys.stderr)
     done = sum(s == "COMPLETED" for s in statuses.values())
     print(f"{done}/{n_runs} runs COMPLETED under {study_results(results, st.name, args.scale)}"
-          + (f"; {corrupt} corrupt (not done: see above)" if corrupt else "")
+          + (f"; {corrupt} corrupt or edited (not done: see above)" if corrupt else "")
           + (f"; {len(skipped)} skipped (another process is training them: not done)"
              if skipped else ""))
     if not args.no_report:

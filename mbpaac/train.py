@@ -12,7 +12,6 @@ import math
 import os
 import shutil
 import signal
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.paac import PAAC, n_step_returns
 from mbpaac import metricstore
 from mbpaac.metricstore import MetricStore
-from mbpaac.runtime import Runtime
+from mbpaac.runtime import Interrupted, Runtime
 from mbpaac.tracking import write_failed
 
 CHECKPOINT = "checkpoint.pt"
@@ -76,56 +75,6 @@ class TrainingError(RuntimeError):
     """The run cannot go on (e.g. a non-finite loss); the message names step and quantity."""
 
 
-class Interrupted(KeyboardInterrupt):
-    """SIGTERM or Ctrl-C: the run checkpointed and stopped (sacred records INTERRUPTED)."""
-
-
-class StopRequest:
-    """SIGTERM / SIGINT set a flag; the loop checkpoints at the end of the current update and
-    raises Interrupted. A second Ctrl-C interrupts at once (KeyboardInterrupt).
-
-    One per process (`STOP`): the experiment installs it before the run starts, so a signal
-    during start-up (imports, env creation, a checkpoint's load) is held until the loop can
-    stop cleanly, and a launcher's worker passes a stop it received to it with `request`."""
-
-    def __init__(self):
-        self.signal: int | None = None
-        self.depth = 0
-
-    def request(self, signum: int) -> None:
-        self.signal = self.signal or signum
-
-    def _handler(self, signum, frame):
-        if self.signal == signal.SIGINT and signum == signal.SIGINT:
-            raise KeyboardInterrupt  # Ctrl-C twice: now
-        self.request(signum)
-
-    @contextlib.contextmanager
-    def installed(self):
-        """Handle SIGTERM / SIGINT inside the block (nested blocks share the outer one's);
-        the flag is cleared when the outermost block ends."""
-        main = threading.current_thread() is threading.main_thread()
-        old = ({s: signal.signal(s, self._handler) for s in (signal.SIGTERM, signal.SIGINT)}
-               if main and self.depth == 0 else {})  # signals reach the main thread only
-        self.depth += 1
-        try:
-            yield self
-        finally:
-            self.depth -= 1
-            for s, h in old.items():
-                signal.signal(s, h)
-            if self.depth == 0:
-                self.signal = None
-
-    def check(self, where: str) -> None:
-        """Raise Interrupted if a stop was requested (before the loop has anything to save)."""
-        if self.signal is not None:
-            name = signal.Signals(self.signal).name
-            print(f"{name} {where}: stopped before training; rerun to resume", flush=True)
-            raise Interrupted(f"{name} {where}")
-
-
-STOP = StopRequest()
 
 
 def pick_device(name: str) -> torch.device:
@@ -225,19 +174,25 @@ def _load_fallback(run_dir: Path, device: torch.device) -> dict | None:
     return None
 
 
-def open_metrics(run_dir: Path, step: int, pending=()) -> MetricStore:
+def open_metrics(run_dir: Path, step: int, pending=(), counted: dict | None = None
+                 ) -> MetricStore:
     """The run's metric store, cut to the points logged before the checkpoint at `step`
-    (`pending`: points at steps <= `step` it had not logged yet, MetricStore.truncate)."""
+    (`pending`: points at steps <= `step` it had not logged yet, MetricStore.truncate), and
+    checked against the folder that checkpoint counted (`counted`, MetricStore.manifest).
+    A folder that breaks the store's rule, or differs from what the checkpoint counted, is
+    refused: resuming it would end COMPLETED with a curve that is not the run's."""
+    redo = "delete the run directory to redo the run (its curve cannot be made whole)"
     why = metricstore.problem(run_dir)
     if why:
-        raise TrainingError(f"damaged metrics record ({why}); delete {run_dir / metricstore.FOLDER} "
-                            f"to resume with the curve restarting at step {step:,}, or delete the "
-                            "run directory to redo the run")
+        raise TrainingError(f"damaged metrics record ({why}); {redo}")
     store = MetricStore(run_dir)
     try:
         store.truncate(step, pending)
     except OSError as e:
         raise write_failed(run_dir / metricstore.FOLDER, e) from None
+    why = metricstore.resume_problem(run_dir, counted, step)
+    if why:
+        raise TrainingError(f"metrics not those of the checkpoint ({why}); {redo}")
     return store
 
 
@@ -309,6 +264,11 @@ class EpisodeLog:
             log("episode/length", length, s)
         log("episode/count", self.count, step)
         self.pending, self.flushed_at = [], step
+
+    def pending_points(self) -> list[tuple[str, int, float]]:
+        """The (key, step, value) points the pending episodes will log."""
+        return [(k, s, v) for s, ret, length in self.pending
+                for k, v in (("episode/return", ret), ("episode/length", length))]
 
     def state(self) -> dict:
         return {"pending": self.pending, "recent": list(self.recent), "count": self.count,
@@ -383,9 +343,10 @@ def train(cfg: dict, run_dir: Path, runtime: Runtime | None = None,
     checkpoint never runs ahead of them on disk; `flush` (the run record's heartbeat) is
     called right after."""
     flush = flush or (lambda: None)
-    with STOP.installed() as stop:
+    runtime = runtime or Runtime()
+    with runtime.stop.installed() as stop:
         stop.check("during start-up")
-        return _train(cfg, Path(run_dir), runtime or Runtime(), flush, stop)
+        return _train(cfg, Path(run_dir), runtime, flush, stop)
 
 
 def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> dict:
@@ -492,9 +453,8 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
         run.step, run.resumed = state["step"], True
         # the episodes the checkpoint held pending are logged again: a record cut back to
         # this step must not keep the copy a later window logged (each point once)
-        pending = [(k, s, v) for s, ret, length in run.episodes.pending
-                   for k, v in (("episode/return", ret), ("episode/length", length))]
-        run.store = open_metrics(run.run_dir, run.step, pending)
+        run.store = open_metrics(run.run_dir, run.step, run.episodes.pending_points(),
+                                 state.get("metrics"))
         print(f"resumed from {ckpt_path} at step {run.step:,}")
     else:
         logged = metricstore.last_step(run.run_dir)
@@ -626,6 +586,7 @@ def save(run: Run, runtime: Runtime, record_flush) -> None:
         "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else None,
         "episodes": run.episodes.state(),
         "bonus": bonus.state_dict() if bonus is not None else None,
+        "metrics": run.store.manifest(),  # the folder a resume holds the metrics to
     })
     save_policy(run.run_dir / POLICY, run.net, run.cfg, run.envs.n_actions, run.step)
     for hook in runtime.on_checkpoint:

@@ -379,3 +379,70 @@ def test_report_into_a_file_exits_2(tmp_path, capsys):
     f.write_text("x")
     assert main(["report", "appendix_c", "--scale", "cpu", "--reports", str(f)]) == 2
     assert "--reports" in capsys.readouterr().err and f.read_text() == "x"
+
+
+# --- 8. the metrics folder a resume finds is the one its checkpoint counted --------------------
+class _Crash(Exception):
+    """A crash right after a checkpoint (the run's directory keeps it)."""
+
+
+def _crash(run_dir):
+    raise _Crash(run_dir)
+
+
+def test_a_resume_without_the_metrics_its_checkpoint_counted_is_refused_not_completed(
+        tmp_path, tiny):
+    """Deleting the metrics folder (once the tool's own advice) and resuming used to end
+    COMPLETED with the curve from the checkpoint on; now it is one line and FAILED."""
+    from mbpaac.runtime import Runtime
+    from mbpaac.train import TrainingError
+
+    cfg = {**tiny, "eval_episodes": 0}
+    d = tmp_path / "run"
+    with pytest.raises(_Crash):
+        run_training(cfg, d, Runtime(progress=False, on_checkpoint=(_crash,)))
+    assert (d / "checkpoint.pt").exists()
+    shutil.rmtree(d / "metrics")
+    with pytest.raises(TrainingError, match=r"metrics/s\d{8}-0+200.parquet: counted by the "
+                                            r"checkpoint at step 200, missing.*delete the run "
+                                            r"directory"):
+        run_training(cfg, d, Runtime(progress=False))
+    assert run_status(d)[0] == "FAILED"
+
+
+def test_a_damaged_record_is_refused_with_advice_that_leads_to_a_whole_run(tmp_path):
+    from mbpaac.train import TrainingError, open_metrics
+
+    (tmp_path / "metrics").mkdir()
+    (tmp_path / "metrics" / "w00000000-000000000010.parquet").write_text("not parquet")
+    with pytest.raises(TrainingError) as e:
+        open_metrics(tmp_path, 3000)
+    assert "delete the run directory" in str(e.value) and "restarting" not in str(e.value)
+
+
+# --- 9. one status for one run: a config edited by hand ----------------------------------------
+def test_an_edited_config_is_one_state_in_status_run_and_report(tmp_path, tiny_regression_study,
+                                                                capsys):
+    from mbpaac.report import build_report
+
+    res = tmp_path / "results"
+    st = load_study(str(tiny_regression_study))
+    runs = expand(st, "smoke")
+    launch_local("regression", runs, res, workers=1)
+    d = run_dir_of(runs[0], res)
+    cfg = json.loads((d / "config.json").read_text())
+    (d / "config.json").write_text(json.dumps({**cfg, "steps": 31}))  # edited by hand
+    before = (d / "run.json").read_text()
+    assert run_status(d, expected=runs[0].config)[0] == "MISMATCH"
+    capsys.readouterr()
+    assert main(["study", "status", str(tiny_regression_study), "--scale", "smoke",
+                 "--results", str(res)]) in (0, 1)
+    assert "MISMATCH" in capsys.readouterr().out
+    rc = main(["study", "run", str(tiny_regression_study), "--results", str(res),
+               "--no-report"])
+    out = capsys.readouterr()
+    assert rc == 1 and "1/2 runs COMPLETED" in out.out and "1 corrupt or edited" in out.out
+    assert "stored config differs from the study's in steps" in out.err
+    assert (d / "run.json").read_text() == before  # not trained over
+    text = build_report(st, "smoke", res, tmp_path / "reports").read_text()
+    assert "stored config differs from the study's in steps" in text

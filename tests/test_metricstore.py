@@ -237,3 +237,109 @@ def test_a_superseded_record_beside_the_final_merge_is_never_read(tmp_path):
     metricstore.write_record(other, pa.table({"key": ["a"] * 2, "step": [10, 20],
                                               "value": [1.0, 2.0]}), seq=4)
     assert metricstore.series(other, "a")[0] == [10, 20]
+
+
+# --- what a folder may hold: every point once, each file its own seq (metricstore.check) -------
+def _copy_as(part: metricstore.Part, seq: int, through: int | None = None) -> Path:
+    """A copy of `part` under another seq (and `through`): what `cp` of a file leaves."""
+    dest = metricstore.Part.named(part.path.parent, part.kind, seq,
+                                  part.through if through is None else through).path
+    dest.write_bytes(part.path.read_bytes())
+    return dest
+
+
+def test_a_copied_segment_or_window_beside_its_original_is_damage_naming_both(tmp_path):
+    run = tmp_path / "run"
+    store = MetricStore(run)
+    _train(store, range(1, 12), [])           # segments at windows 5 and 10, window 11 open
+    assert metricstore.problem(run) is None
+    seg, _, window = metricstore.parts(run)
+    copy = _copy_as(seg, 30)                  # the segment again, as the newest file
+    why = metricstore.problem(run)
+    assert why and str(seg.path) in why and copy.name in why and "holds step" in why
+    with pytest.raises(metricstore.MetricsDamaged, match="a copied file"):
+        metricstore.read(run)
+    copy.unlink()
+    copy = _copy_as(window, 31)               # a window twice
+    assert copy.name in (metricstore.problem(run) or "")
+
+
+def test_two_files_of_one_seq_are_damage(tmp_path):
+    store = MetricStore(tmp_path)
+    _train(store, range(1, 4), [])
+    first = metricstore.parts(tmp_path)[0]
+    other = _copy_as(first, first.seq, first.through + 5)
+    why = metricstore.problem(tmp_path)
+    assert why and "two files of seq" in why and other.name in why
+
+
+def test_a_record_with_a_step_twice_is_damage_but_the_old_final_count_repeat_is_read_once(
+        tmp_path):
+    def record(d, keys, steps, values):
+        metricstore.write_record(d, pa.table({"key": keys, "step": steps, "value": values}))
+        return d
+
+    # every run before 2026-12-21 logged episode/count twice at its final step: read once
+    old = record(tmp_path / "old", ["episode/count"] * 3 + ["losses/v"] * 2,
+                 [100, 200, 200, 100, 200], [1.0, 2.0, 2.0, 0.5, 0.4])
+    assert metricstore.problem(old) is None
+    assert metricstore.series(old, "episode/count") == ([100, 200], [1.0, 2.0])
+    assert metricstore.read(old, dictionary=True).num_rows == 4
+    # any other repeat is damage: a loss twice, a count twice before the end, unequal counts
+    for name, keys, steps, values in [
+            ("loss", ["losses/v"] * 3, [100, 200, 200], [1.0, 2.0, 2.0]),
+            ("early", ["episode/count"] * 3, [100, 100, 200], [1.0, 1.0, 2.0]),
+            ("unequal", ["episode/count"] * 3, [100, 200, 200], [1.0, 2.0, 3.0])]:
+        why = metricstore.problem(record(tmp_path / name, keys, steps, values))
+        assert why and "holds step" in why, name
+    # episodes that end together share a step: one file may hold it many times
+    many = record(tmp_path / "many", ["episode/return"] * 3, [100, 100, 100], [1.0, 1.0, 2.0])
+    assert metricstore.problem(many) is None
+
+
+def test_a_resume_finds_the_files_its_checkpoint_counted_or_names_the_difference(tmp_path):
+    run = tmp_path / "run"
+    store = MetricStore(run)
+    _train(store, range(1, 11), [])           # checkpoints at windows 5 and 10
+    counted = store.manifest()
+    assert counted["points"] == 10 * (24 + 64) + 2 and len(counted["files"]) == 2
+    step = 10 * LOG_EVERY
+    _train(store, range(11, 13), [])          # two windows past the checkpoint, then a kill
+    MetricStore(run).truncate(step)
+    assert MetricStore(run).manifest() == counted
+    assert metricstore.resume_problem(run, counted, step) is None
+    first = metricstore.parts(run)[0].path
+    kept = first.read_bytes()
+    first.unlink()                            # a segment deleted by hand
+    why = metricstore.resume_problem(run, counted, step)
+    assert why and first.name in why and "missing" in why
+    first.write_bytes(kept)
+    stray = _copy_as(metricstore.parts(run)[1], 7, 10)  # a file copied in under an old seq
+    assert stray.name in (metricstore.resume_problem(run, counted, step) or "")
+    stray.unlink()
+    # a record cut back to the checkpoint: held to the points counted
+    MetricStore(run).finish(step)
+    store = MetricStore(run)
+    store.truncate(step)
+    assert metricstore.resume_problem(run, counted, step) is None
+    assert "points" in metricstore.resume_problem(run, {**counted, "points": 5}, step)
+    # a checkpoint of an older mbpaac (no manifest): an empty folder behind step > 0 refused
+    import shutil
+    shutil.rmtree(run / metricstore.FOLDER)
+    assert "no metrics behind" in metricstore.resume_problem(run, None, step)
+    assert metricstore.resume_problem(run, None, 0) is None
+
+
+def test_a_merge_that_finds_a_window_gone_or_a_stranger_stops_naming_it(tmp_path):
+    store = MetricStore(tmp_path)
+    _train(store, range(1, 4), [])
+    gone = metricstore.parts(tmp_path)[1].path
+    gone.unlink()                              # deleted while the run trains
+    with pytest.raises(metricstore.MetricsDamaged, match=f"{gone.name}: written by this run"):
+        store.checkpoint(3 * LOG_EVERY)
+    other = tmp_path / "other"
+    store = MetricStore(other)
+    _train(store, range(1, 4), [])
+    stranger = _copy_as(metricstore.parts(other)[0], 2, 5)   # copied in under an old seq
+    with pytest.raises(metricstore.MetricsDamaged, match=f"{stranger.name}: not written"):
+        store.finish(3 * LOG_EVERY)

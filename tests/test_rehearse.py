@@ -38,6 +38,7 @@ def test_rehearsing_a_study_runs_each_config_kills_and_resumes_one_and_prices_it
     for r in runs:
         assert r["sps"] > 0 and r["ddm_round_s"] > 0 and r["peak_rss_mb"] > 100
         assert r["checkpoint_mb"] > 0 and r["full_disk_gb"] > 0 and r["full_hours"] > 0
+        assert r["threads"] >= 1 and r["quiet"] in ("yes", "no")  # what it was measured beside
     show = subprocess.run([*cli, "show", "thesis_code", "--scale", "smoke", "--results",
                            str(tmp_path)], capture_output=True, text=True, timeout=60)
     rows = {line.split()[0]: line.split() for line in show.stdout.splitlines()
@@ -74,3 +75,35 @@ def test_a_run_is_priced_on_each_gpu_a_device_check_measured_its_bonus_on(tmp_pa
     assert du.device_hours == {"cuda-h100": pytest.approx(10.0)}  # 72M / 2000 / 3600
     assert bdu.device_hours == {}                                  # not measured there
     assert du.row()["hours on cuda-h100"] == pytest.approx(10.0)
+
+
+def test_a_rehearsal_row_says_whether_the_machine_was_quiet_and_show_flags_busy_ones(tmp_path):
+    """Rehearsed beside other work a run's rate is several times too low: each row records its
+    threads and the rest of the machine's load (perf/others_cpu_percent), and `study show`
+    warns about the rows measured on a busy machine."""
+    import os
+
+    import pyarrow as pa
+
+    from mbpaac import metricstore
+    from mbpaac.study.rehearse import _load_of
+    from mbpaac.study_cli import _rehearsal_table
+
+    cores = os.cpu_count() or 1
+    cfg = {"torch_threads": 1}
+    steps = [100, 200, 300]
+    for name, others in [("quiet", [250.0, 5.0, 10.0]), ("busy", [5.0, 10.0, 100.0 * cores])]:
+        metricstore.write_record(tmp_path / name, pa.table({
+            "key": ["perf/others_cpu_percent"] * 3, "step": steps, "value": others}))
+    # the first window holds the start-up and is not a steady one (its load is not counted)
+    assert _load_of(tmp_path / "quiet", cfg, steps[1:]) == (1, 10.0, "yes")
+    assert _load_of(tmp_path / "busy", cfg, steps[1:]) == (1, 100.0 * cores, "no")
+    assert _load_of(tmp_path / "quiet", cfg, [])[2] == "not logged"
+    row = dict(bonus="none", total_steps=1, sps=10.0, ddm_round_s=0.0, peak_rss_mb=1.0,
+               checkpoint_mb=1.0, record_mb=1.0, full_hours=1.0, full_memory_gb=1.0,
+               full_disk_gb=1.0, resumed="", threads=1, others_cpu_max=0.0)
+    path = tmp_path / "rehearsal.json"
+    path.write_text(json.dumps({"steps": 800, "device": "cpu", "when": "today", "runs": [
+        {**row, "run": "a-s0", "quiet": "yes"}, {**row, "run": "b-s0", "quiet": "no"}]}))
+    text = _rehearsal_table(path)
+    assert "1 of 2 runs rehearsed on a busy machine" in text and "(b-s0)" in text

@@ -9,8 +9,6 @@ import pandas as pd
 import pyarrow as pa
 
 from mbpaac import metricstore
-from mbpaac.config import RUNTIME_KEYS
-from mbpaac.rundir import config_differences
 from mbpaac.study.spec import Study, expand, run_dir_of
 from mbpaac.study.status import corrupt_metrics, run_status
 
@@ -78,15 +76,14 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
     rows, problems, tables = [], [], {}
     for spec in expand(study, scale):
         run_dir = run_dir_of(spec, results)
-        status, problem = run_status(run_dir, metrics=False)  # (checked below, as read)
+        status, problem = run_status(run_dir, metrics=False, expected=spec.config)
         row = {"run": spec.name, "key": spec.key, "dir": str(run_dir), "status": status,
                **{f"cfg.{k}": v for k, v in spec.config.items()},
                **{f"axis.{k}": v for k, v in spec.labels.items()}}
         if status == "COMPLETED" and not problem:
-            try:
-                table = metricstore.read(run_dir, dictionary=True)
-                problem = metricstore.table_problem(table, run_dir / metricstore.FOLDER)
-                if not problem and not table.num_rows:  # as run_status: no curve, not done
+            try:  # the record read once, checked as run_status checks it
+                table = metricstore.check(run_dir, dictionary=True)
+                if not table.num_rows:  # as run_status: no curve, not done
                     problem = (f"{run_dir / metricstore.FOLDER}: no metrics record (a "
                                "COMPLETED run holds its whole curve)")
             except metricstore.MetricsDamaged as e:
@@ -100,17 +97,11 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
         elif status != "COMPLETED":
             problems.append(f"{run_dir}: status {status}, not counted")
         else:
-            diff = config_differences(run_dir, spec.config, ignore=RUNTIME_KEYS)
-            if diff:
-                problems.append(f"{run_dir}: stored config differs from the study's in "
-                                f"{', '.join(diff)}; not counted")
-                row["status"] = "MISMATCH"
-            else:
-                tables[str(run_dir)] = table
-                result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
-                row.update({f"res.{k}": v for k, v in result.items()
-                            if not isinstance(v, (list, dict))})
-                row["info"] = str(run_dir / "info.json")
+            tables[str(run_dir)] = table
+            result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
+            row.update({f"res.{k}": v for k, v in result.items()
+                        if not isinstance(v, (list, dict))})
+            row["info"] = str(run_dir / "info.json")
         rows.append(row)
     return pd.DataFrame(rows), problems, Metrics(tables)
 

@@ -53,8 +53,7 @@ def _steady_rate(d: Path, device: str) -> tuple[str, float] | None:
         cores = int((json.loads((d / "info.json").read_text()).get("provenance") or {})
                     .get("cpu_count") or 1)
         threads = int(cfg.get("torch_threads") or cores)
-        allowed = max(0, cores - threads) * 100 + QUIET_OTHERS_PERCENT  # the other cores' work
-        busy = {s for s, o in zip(o_steps, others) if o > allowed}
+        busy = busy_windows(o_steps, others, cores, threads)
         quiet = [(s, r) for s, r in zip(steps, sps) if s not in busy]
         if busy and len(quiet) >= QUIET_WINDOWS:
             steps, sps = [s for s, _ in quiet], [r for _, r in quiet]
@@ -62,6 +61,14 @@ def _steady_rate(d: Path, device: str) -> tuple[str, float] | None:
     except (OSError, ValueError, KeyError):  # (MetricsDamaged is a ValueError)
         return None
     return None if rate is None else (cfg["bonus"], rate)
+
+
+def busy_windows(steps: list[int], others: list[float], cores: int, threads: int) -> set[int]:
+    """The log windows (their steps) in which everything else on the machine used more than
+    the cores a run of `threads` threads left free, plus QUIET_OTHERS_PERCENT of one core
+    (perf/others_cpu_percent: 100 = one core)."""
+    allowed = max(0, cores - threads) * 100 + QUIET_OTHERS_PERCENT
+    return {s for s, o in zip(steps, others) if o > allowed}
 
 
 def _here_dtype(bonus: str, here: dict) -> str | None:

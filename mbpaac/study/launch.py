@@ -22,13 +22,14 @@ from pathlib import Path
 from tqdm import tqdm
 
 from mbpaac.rundir import RunDirError, RunLock, owner
-from mbpaac.runtime import Runtime
+from mbpaac.runtime import Runtime, StopRequest
 from mbpaac.study.spec import RunSpec, experiments, run_dir_of
-from mbpaac.study.status import run_progress, run_status
+from mbpaac.study.status import MISMATCH, run_progress, run_status
 
 RESULTS = Path("results")
 NOT_STARTED = "NOT STARTED (interrupted)"
 _stopping = threading.Event()  # in a pool worker: the study is being stopped
+_STOP = StopRequest()          # in a pool worker: the stop request of the run it trains
 _busy = threading.Event()      # in a pool worker: a run is in flight
 
 
@@ -49,10 +50,10 @@ def _take_slot(slots) -> None:
 
 def _request_stop(signum, frame=None) -> None:
     """Stop the study: no further run starts, and a run starting up stops as soon as it can
-    (the training loop's STOP holds the request until its start-up is done)."""
+    (the run's StopRequest, handed to it in its Runtime, holds the request until its
+    start-up is done)."""
     _stopping.set()
-    if "mbpaac.train" in sys.modules:
-        sys.modules["mbpaac.train"].STOP.request(signum)
+    _STOP.request(signum)
 
 
 def _worker_init(parent: int, slots=None) -> None:
@@ -87,7 +88,7 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
     meanwhile copies it in. None (`--no-reuse`, a Ray task's scratch dir) trains regardless."""
     # no bar per run (the study has its own), and a study redoes what it cannot trust
     runtime = Runtime(progress=False, threads=threads, redo_corrupt=True,
-                      on_checkpoint=tuple(on_checkpoint))
+                      on_checkpoint=tuple(on_checkpoint), stop=_STOP)
     import logging
 
     import torch
@@ -99,8 +100,6 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
     if experiment == "atari":
         updates.setdefault("torch_threads", threads)
         updates.setdefault("env_threads", threads)
-    if experiment == "atari":
-        import mbpaac.train  # noqa: F401  (its STOP takes a stop request from here on)
     t0 = time.perf_counter()
     if _stopping.is_set():
         return spec.name, NOT_STARTED, 0.0
@@ -144,9 +143,11 @@ def pending(runs: list[RunSpec], results: Path = RESULTS) -> tuple[list[RunSpec]
                             f"{run_dir.resolve()}); a study writes only under {results}: "
                             "skipped (replace the link with a directory to run it)")
             continue
-        status, problem = run_status(run_dir)
+        status, problem = run_status(run_dir, expected=spec.config)
         if problem:
             problems.append(problem)
+        if status == MISMATCH:  # kept as it is: another config's run, never trained over
+            continue
         pid = owner(run_dir)
         if pid is not None:
             problems.append(f"{run_dir}: in use by another process (PID {pid}); skipped")
@@ -159,11 +160,15 @@ SKIPPED = "SKIPPED"  # a run another live process is training: not done, not fai
 
 
 def not_todo_status(spec: RunSpec, results: Path) -> str:
-    """What a run `pending` left out is: COMPLETED, or SKIPPED (another process owns it, or
-    its directory is a link out of results/)."""
+    """What a run `pending` left out is: COMPLETED, MISMATCH (its config.json is not the
+    study's), or SKIPPED (another process owns it, or its directory is a link out of
+    results/)."""
     run_dir = run_dir_of(spec, results)
     if run_dir.is_symlink():
         return f"{SKIPPED} (a symbolic link)"
+    status, why = run_status(run_dir, metrics=False, expected=spec.config)
+    if status == MISMATCH:
+        return f"{MISMATCH} ({why})"
     pid = owner(run_dir)
     return "COMPLETED" if pid is None else f"{SKIPPED} (in use by PID {pid})"
 

@@ -107,6 +107,11 @@ class Cost:
     full_memory_gb: float
     full_disk_gb: float
     resumed: str = ""     # "ok" for the run that was killed and resumed
+    threads: int = 0      # torch threads the rehearsed run used
+    others_cpu_max: float = float("nan")  # the most the rest of the machine used in a
+    #                       steady window (perf/others_cpu_percent, 100 = one core)
+    quiet: str = ""       # "yes", "no" (a window busier than cost.busy_windows allows), or
+    #                       "not logged"
     device_hours: dict[str, float] = field(default_factory=dict)  # device check -> hours
 
     def row(self) -> dict:
@@ -143,9 +148,26 @@ def measure(spec: RunSpec, cfg: dict, run_dir: Path, child: dict) -> Cost:
         unwritten = max(0, capacity - cfg["total_steps"]) * FRAME_BYTES
     record = points * RECORD_BYTES_PER_POINT
     disk = 2 * ckpt + policy + record
+    threads, others_max, quiet = _load_of(run_dir, cfg, [s for s, _ in steady])
     return Cost(spec.name, full["bonus"], T, T / (hours * 3600),
                 ddm_round, child["peak_rss_mb"], ckpt / 2**20, record / 2**20, hours,
-                (child["peak_rss_mb"] * 2**20 + unwritten) / 2**30, disk / 2**30)
+                (child["peak_rss_mb"] * 2**20 + unwritten) / 2**30, disk / 2**30,
+                threads=threads, others_cpu_max=others_max, quiet=quiet)
+
+
+def _load_of(run_dir: Path, cfg: dict, steady: list[int]) -> tuple[int, float, str]:
+    """(threads, the rest of the machine's most in a steady window, quiet?) of a rehearsed
+    run: a rate measured beside other work is too low and its hours too high."""
+    from mbpaac.study.cost import busy_windows
+
+    cores = os.cpu_count() or 1
+    threads = int(cfg.get("torch_threads") or cores)
+    o_steps, others = metricstore.series(run_dir, "perf/others_cpu_percent")
+    seen = [o for s, o in zip(o_steps, others) if s in steady]
+    if not seen:
+        return threads, float("nan"), "not logged"
+    busy = busy_windows(o_steps, others, cores, threads) & set(steady)
+    return threads, max(seen), "no" if busy else "yes"
 
 
 def record_points(run_dir: Path, cfg: dict, full: dict, windows: int, rounds: int,

@@ -7,11 +7,19 @@ from pathlib import Path
 from mbpaac import metricstore
 
 
-def run_status(run_dir: Path, metrics: bool = True) -> tuple[str, str | None]:
-    """(status, problem). status is a sacred status, 'MISSING' or 'CORRUPT' (problem says why).
+MISMATCH = "MISMATCH"  # a COMPLETED run whose stored config is not its study's (edited)
 
-    A corrupt run (unreadable run.json/config.json, or with `metrics` a damaged metrics
-    record) is never counted as done, and never deleted.
+
+def run_status(run_dir: Path, metrics: bool = True, expected: dict | None = None
+               ) -> tuple[str, str | None]:
+    """(status, problem): the one answer every command and the report give for a run
+    directory. status is a sacred status, 'MISSING', 'CORRUPT' or, with `expected` (the
+    study's resolved config), 'MISMATCH' for a COMPLETED run whose config.json says other
+    values (problem says why).
+
+    A corrupt or mismatched run (unreadable run.json/config.json, with `metrics` a metrics
+    folder that breaks metricstore.check, a config edited by hand) is never counted as done,
+    never redone over, and never deleted.
     """
     run_json = Path(run_dir) / "run.json"
     if not Path(run_dir).exists():
@@ -49,6 +57,15 @@ def run_status(run_dir: Path, metrics: bool = True) -> tuple[str, str | None]:
         if not ok:
             return "CORRUPT", (f"{info}: not a table of run facts (the compute table reads "
                                "it); delete the run directory to redo the run")
+    if status == "COMPLETED" and expected is not None:
+        from mbpaac.config import RUNTIME_KEYS
+        from mbpaac.rundir import config_differences
+
+        diff = config_differences(run_dir, expected, ignore=RUNTIME_KEYS)
+        if diff:
+            return MISMATCH, (f"{Path(run_dir) / 'config.json'}: stored config differs from "
+                              f"the study's in {', '.join(diff)} (edited, or another code "
+                              "version); not counted: delete the run directory to redo it")
     return status, None
 
 

@@ -5,13 +5,14 @@ metrics/ (training loss) and samples.npz (data, grid, predictive mean and std).
 """
 from __future__ import annotations
 
-import contextvars
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 
 from mbpaac import config as C
+from mbpaac import metricstore
 from mbpaac.metricstore import MetricStore
 from mbpaac.runtime import Runtime
 from mbpaac.uncertainty.data import ACTIVATION_NAMES, RANGES, ModelSpec, OptionError
@@ -50,10 +51,10 @@ def _spec(cfg: dict) -> ModelSpec:
                      cfg["passes"])
 
 
-def _main(_config, _run):
+def _main(_config, _run, threads: int):
     import torch
 
-    torch.set_num_threads(_THREADS.get())
+    torch.set_num_threads(threads)
     from mbpaac.experiment import provenance
 
     from mbpaac.uncertainty.regression import run_model
@@ -64,18 +65,16 @@ def _main(_config, _run):
                     ranges=cfg["ranges"], steps=cfg["steps"], lr=cfg["lr"],
                     grid_points=cfg["grid_points"], grid_margin=cfg["grid_margin"])
     run_dir = Path(_run.observers[0].dir)
+    # a rerun in the same directory starts its series afresh (a cut to step 0 would keep the
+    # earlier start's point at step 0 beside the new one)
+    shutil.rmtree(run_dir / metricstore.FOLDER, ignore_errors=True)
     store, every = MetricStore(run_dir), max(1, len(res.losses) // 200)
-    store.truncate(0)  # a rerun in the same directory starts its series afresh
     for i, loss in enumerate(res.losses[::every]):
         store.log("losses/train_mse", loss, i * every)
     store.finish(len(res.losses))
     np.savez_compressed(run_dir / "samples.npz", x=res.x, y=res.y, grid=res.grid,
                         mean=res.mean, std=res.std)
     return res.metrics
-
-
-# run_regression's thread count for the sacred main (sacred hands a main its config and _run)
-_THREADS: contextvars.ContextVar[int] = contextvars.ContextVar("threads", default=1)
 
 
 def run_regression(updates: dict | None, run_dir: str | os.PathLike,
@@ -88,10 +87,11 @@ def run_regression(updates: dict | None, run_dir: str | os.PathLike,
     cfg = resolve(updates)
     ex = Experiment("appendix_c", save_git_info=False)
     ex.add_config(dict(DEFAULTS))
-    ex.main(_main)
+    threads = (runtime or Runtime()).threads
+
+    def main(_config, _run):  # sacred hands a main its config and _run: threads bound here
+        return _main(_config, _run, threads)
+
+    ex.main(main)
     ex.observers = [RunDirObserver(run_dir)]
-    token = _THREADS.set((runtime or Runtime()).threads)
-    try:
-        return ex.run(config_updates=cfg)
-    finally:
-        _THREADS.reset(token)
+    return ex.run(config_updates=cfg)
