@@ -502,7 +502,7 @@ def test_timing_table_by_hand_without_a_results_tree():
     import pandas as pd
 
     from mbpaac.config import PHASES
-    from mbpaac.report.atari import timing_table
+    from mbpaac.report.atari.tables import timing_table
 
     done = pd.DataFrame({"variant": ["P", "D"], "dir": ["p", "d"], "cfg.bonus": ["none", "du"],
                          "cfg.log_every": [100, 100], "cfg.ddm_warmup": [0, 200],
@@ -529,7 +529,7 @@ def test_timing_table_gives_no_slowdown_across_machines(tmp_path):
 
     import pandas as pd
 
-    from mbpaac.report.atari import timing_table
+    from mbpaac.report.atari.tables import timing_table
 
     for d, cpu in (("p", "AMD EPYC"), ("d", "Intel Xeon"), ("e", "AMD EPYC")):
         (tmp_path / d).mkdir()

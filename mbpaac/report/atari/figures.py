@@ -1,0 +1,200 @@
+"""The Atari report's figures: each draws tables `tables.AtariTables` (or the points) hold
+into one PNG in the report folder and returns its name."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from mbpaac.config import RANDOM_SCORES  # noqa: E402
+from mbpaac.report import metrics as M  # noqa: E402
+from mbpaac.report.atari.tables import curve  # noqa: E402
+
+
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def learning_curves(points, done, games, variants, window, out, title) -> str | None:
+    if done.empty:
+        return None
+    fig, axes = plt.subplots(1, len(games), figsize=(max(6.0, 4.2 * len(games)), 3.6), squeeze=False)
+    for ax, game in zip(axes[0], games):
+        for v in variants:
+            rows = done[(done["game"] == game) & (done["variant"] == v)]
+            curves = [c for c in (curve(points, d, window) for d in rows["dir"]) if c is not None]
+            if not curves:
+                continue
+            hi = min(c[0].max() for c in curves)
+            grid = np.linspace(0, hi, 200)
+            ys = np.stack([M.on_grid(s, y, grid) for s, y in curves])
+            lo, hi, band = M.curve_band(ys)
+            # each game its own legend: a variant's seeds (and so its band) differ by game
+            line, = ax.plot(grid, ys.mean(0), label=f"{v} ({len(ys)} seeds, band {band})"
+                            if len(ys) > 1 else f"{v} (1 seed)", lw=1.3)
+            if len(ys) > 1:
+                ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
+        if game in RANDOM_SCORES:
+            ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1, label="random (thesis)")
+        ax.set_title(game)
+        ax.set_xlabel("agent steps")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        ax.legend(fontsize=6)
+    axes[0][0].set_ylabel(f"raw return (moving avg, {window} ep.)")
+    fig.suptitle(title)
+    _save(fig, out / "fig_learning_curves.png")
+    return "fig_learning_curves.png"
+
+
+def auc_figure(table: pd.DataFrame, per_run: pd.DataFrame, path: Path) -> None:
+    """Fig. 6.7: per game, each bonus's mean AUC ratio over seeds, whiskers at the seeds'
+    min..max; a game whose ratio is undefined is labelled so, not left as an empty slot."""
+    means = table.apply(pd.to_numeric, errors="coerce")
+    runs = per_run["auc_ratio_random_shifted"].groupby(["game", "variant"])
+    lo = (means - runs.min().unstack().reindex_like(means)).clip(lower=0)
+    hi = (runs.max().unstack().reindex_like(means) - means).clip(lower=0)
+    yerr = np.stack([np.stack([lo[v], hi[v]]) for v in means.columns])  # (variants, 2, games)
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    means.plot.bar(ax=ax, yerr=yerr, capsize=2, rot=0, width=0.8)
+    ax.axhline(1.0, color="black", lw=0.8)
+    for i, g in enumerate(means.index):
+        if means.loc[g].isna().all():
+            ax.text(i, 0.05, "undefined\n(PAAC at\nrandom level)", ha="center", va="bottom",
+                    fontsize=7)
+    ax.set_ylabel("AUC / PAAC AUC")
+    ax.set_xlabel("")
+    ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
+    ax.legend(ncols=len(means.columns), fontsize=8, loc="upper center",
+              bbox_to_anchor=(0.5, -0.1), frameon=False)
+    _save(fig, path)
+
+
+def performance_profiles(norm: dict, out: Path, seed=0) -> str | None:
+    """Fig.: fraction of runs with PAAC-normalised score > tau, per variant, with a
+    stratified bootstrap band (Agarwal et al. 2021, Fig. 5)."""
+    runs = {v: sum(map(len, scores.values())) for v, scores in norm.items()}
+    if not runs or max(runs.values()) < 2:  # a profile of one run per variant says nothing
+        return None
+    allx = np.concatenate([x for scores in norm.values() for x in scores.values()])
+    taus = np.linspace(min(0.0, allx.min()), max(2.0, allx.max()), 101)
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    for v, scores in norm.items():
+        frac, lo, hi = M.performance_profile(scores, taus, seed=seed)
+        line, = ax.plot(taus, frac, lw=1.3, label=f"{v} ({sum(map(len, scores.values()))} runs)")
+        if np.isfinite(lo).all():
+            ax.fill_between(taus, lo, hi, color=line.get_color(), alpha=0.15)
+    ax.axvline(1.0, color="grey", ls=":", lw=1)
+    ax.set_xlabel("PAAC-normalised score tau  (0 = random, 1 = PAAC)")
+    ax.set_ylabel("fraction of runs with score > tau")
+    ax.legend(fontsize=7)
+    _save(fig, out / "fig_performance_profiles.png")
+    return "fig_performance_profiles.png"
+
+
+def ddm_losses(points, done, out) -> str | None:
+    series = []
+    for _, r in done.iterrows():
+        ae = points.series(r["dir"], "ddm/ae_loss")
+        if not ae.empty:
+            heads = {}
+            for k in points.names(r["dir"]):
+                if k.startswith("ddm/tpm_loss_head"):
+                    heads[k[len("ddm/tpm_loss_"):]] = points.series(r["dir"], k)
+            series.append((r["name"], ae, points.series(r["dir"], "ddm/tpm_loss"), heads))
+    if not series:
+        return None
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, ae, tpm, heads in series:
+        a1.plot(ae.index, ae.values, lw=1, label=name)
+        line, = a2.plot(tpm.index, tpm.values, lw=1.2, label=name)
+        for h in heads.values():
+            a2.plot(h.index, h.values, lw=0.5, alpha=0.4, color=line.get_color())
+    a1.set_title("AE loss (eq. 4.1), mean of each DDM round")
+    a2.set_title("TPM loss (thin: per bootstrap head; Fig. 6.8)")
+    for a in (a1, a2):
+        a.set_xlabel("agent steps")
+        a.set_yscale("log")
+    a2.legend(fontsize=6)
+    _save(fig, out / "fig_ddm_losses.png")
+    return "fig_ddm_losses.png"
+
+
+def samples(done, out, max_runs=6, max_steps=4) -> tuple[str | None, str | None]:
+    runs = []
+    for _, r in done.iterrows():
+        files = sorted((Path(r["dir"]) / "samples").glob("step_*.npz"))
+        if files:
+            idx = np.unique(np.linspace(0, len(files) - 1, min(max_steps, len(files))).astype(int))
+            runs.append((r["name"], [files[i] for i in idx]))
+    runs = runs[:max_runs]
+    if not runs:
+        return None, None
+    n_img = 4
+    fig, axes = plt.subplots(2 * len(runs), max_steps * n_img // 2, squeeze=False,
+                             figsize=(1.3 * max_steps * n_img // 2, 1.45 * 2 * len(runs)))
+    for a in axes.ravel():
+        a.axis("off")
+    for i, (name, files) in enumerate(runs):
+        for j, f in enumerate(files):
+            s = np.load(f)
+            for k in range(min(n_img // 2, len(s["frames"]))):
+                col = j * (n_img // 2) + k
+                axes[2 * i, col].imshow(s["frames"][k], cmap="gray", vmin=0, vmax=255)
+                axes[2 * i + 1, col].imshow(s["recon"][k], cmap="gray", vmin=0, vmax=255)
+                if k == 0:
+                    axes[2 * i, col].set_title(f"{int(s['step']):,} steps", fontsize=7)
+        axes[2 * i, 0].text(-5, 42, f"{name}\nframe", fontsize=6, ha="right", va="center")
+        axes[2 * i + 1, 0].text(-5, 42, "recon", fontsize=6, ha="right", va="center")
+    fig.suptitle("Frames (upper row) and AE reconstructions (lower row) — Figs. 6.1/6.2", fontsize=9)
+    _save(fig, out / "fig_reconstructions.png")
+    # predictions: the newest sample of each run, frame + predicted next frame per action
+    fig, axes = plt.subplots(len(runs), 1 + max(len(np.load(f[-1])["pred_next"]) for _, f in runs),
+                             squeeze=False, figsize=(12, 1.6 * len(runs)))
+    for a in axes.ravel():
+        a.axis("off")
+    for i, (name, files) in enumerate(runs):
+        s = np.load(files[-1])
+        axes[i, 0].imshow(s["pred_frame"][0], cmap="gray", vmin=0, vmax=255)
+        axes[i, 0].set_title(f"{name}\nx_t @ {int(s['step']):,}", fontsize=6)
+        for a_idx, img in enumerate(s["pred_next"]):
+            axes[i, 1 + a_idx].imshow(img, cmap="gray", vmin=0, vmax=255)
+            axes[i, 1 + a_idx].set_title(f"a={a_idx}", fontsize=6)
+    fig.suptitle("DDM: predicted next frame for every action (decoded z_t + dz) — Figs. 6.3-6.5",
+                 fontsize=9)
+    _save(fig, out / "fig_predictions.png")
+    return "fig_reconstructions.png", "fig_predictions.png"
+
+
+def timing_figure(t: pd.DataFrame, points, done, variants, out: Path) -> str:
+    """Throughput, each setting's CPU use over time and where the time goes: one PNG."""
+    share = [c for c in t.columns if c.endswith("_%")]
+    fig, axes = plt.subplots(1, 3 if share else 2, figsize=(15 if share else 10, 3.4))
+    a1, a2 = axes[0], axes[1]
+    a1.bar(t.index, t["steps_per_s"], color="tab:blue")
+    a1.set_ylabel("agent steps / s")
+    a1.set_title("Throughput per setting (Fig. 6.10)")
+    for v in variants:
+        for d in done[done["variant"] == v]["dir"][:1]:
+            c = points.series(d, "perf/cpu_percent")
+            a2.plot(c.index, c.values, lw=1, label=v)
+    a2.set_title("Process CPU utilisation [%] (Fig. 6.11)")
+    a2.set_xlabel("agent steps")
+    a2.legend(fontsize=7)
+    if share:  # ms of wall time per 1000 agent steps, stacked by phase
+        a3, bottom = axes[2], np.zeros(len(t))
+        for c in share:
+            ms = (t[c].fillna(0) / 100 * 1e6 / t["steps_per_s"]).to_numpy()
+            a3.bar(t.index, ms, bottom=bottom, label=c[:-2])
+            bottom += ms
+        a3.set_ylabel("ms per 1000 agent steps")
+        a3.set_title("Where the time goes")
+        a3.legend(fontsize=7)
+    _save(fig, out / "fig_timing.png")
+    return "fig_timing.png"

@@ -1,0 +1,302 @@
+"""The Atari report's text: one markdown section per part of the thesis it reproduces, each
+reading its tables from `tables.AtariTables` by name (and writing them as CSV beside the
+README), drawing its figures through `figures`."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from mbpaac.config import is_ddm_bonus
+from mbpaac.report import metrics as M
+from mbpaac.report.atari import figures as F
+from mbpaac.report.atari.tables import (QUIET_OTHERS, UNDEFINED, AtariTables, cores_of, quiet,
+                                        same_machine, windows)
+from mbpaac.report.common import md_table, variant_with, write_table
+
+
+def _runs_section(t: AtariTables, out: Path) -> list[str]:
+    """The run listing and where each run trained (compute.csv)."""
+    text: list[str] = []
+    text += ["## Runs", "", md_table(t.listing), ""]
+    compute = t.compute
+    if compute is not None:
+        write_table(compute, out / "compute.csv")
+        text += ["Where each run trained and for how long, from its log windows (training "
+                 "and periodic evaluations; the final evaluation not included). CPU columns "
+                 "are the mean share of all the machine's cores used by the run itself and "
+                 "by every other process in the same windows; `quiet` = no window where "
+                 f"others used more than {QUIET_OTHERS:.0%} of the cores (runs from before "
+                 "that was logged: not logged). A run that was not quiet trained slower "
+                 "than it would alone; its learning is unaffected. `ddm_dtype`: the "
+                 "precision of the DDM's convolutions (`ddm_precision=auto` is bf16 where "
+                 "the CPU or GPU has it, fp32 elsewhere; latent projection, TPM and "
+                 "bonuses are fp32 either way).", "",
+                 md_table(compute), ""]
+    return text
+
+
+def _curves_section(t: AtariTables, out: Path) -> list[str]:
+    """Figs. 6.6 and 6.9: learning curves."""
+    window = t.window
+    text: list[str] = []
+    fig = F.learning_curves(t.points, t.done, t.games, t.variants, window, out, t.study.title)
+    if fig:
+        text += ["## Learning curves (Figs. 6.6, 6.9)", "",
+                 f"Moving average of the raw episode return over {window} episodes; mean over "
+                 "seeds; band = a 95% Student t interval of that mean from 3 seeds on, the "
+                 "min..max with 2 seeds (a range: a t interval on one degree of freedom spans "
+                 "12.7 standard errors; the legend says which); dotted = the thesis's random "
+                 "score.", "",
+                 f"![learning curves]({fig})", ""]
+    return text
+
+
+def _auc_section(t: AtariTables, out: Path) -> list[str]:
+    """Table 6.1 and Fig. 6.7: AUC ratios to PAAC, with PAAC's own seed noise."""
+    text: list[str] = []
+    if t.auc:
+        table, summary, per_run, seeds = t.auc.shown, t.auc.summary, t.auc.per_run, t.auc.paac_seeds
+        write_table(table, out / "auc_ratio_per_game.csv")
+        write_table(per_run, out / "auc_per_run.csv")
+        write_table(summary, out / "table_6_1_auc.csv")
+        text += ["## Table 6.1: AUC / PAAC AUC", "",
+                 "AUC of each bonus's reward curve over steps (trapezoid), divided by the PAAC run "
+                 "of the same game and seed, averaged over seeds. This table uses the "
+                 "random-score-shifted curves (return - random score), which keep the ratio "
+                 "meaningful for negative returns (Pong); both ratios per run are in "
+                 "auc_per_run.csv. The thesis's values sit beside ours. An average row is "
+                 "the mean of the games' ratios with a 95% t interval over seeds (each game's "
+                 "mean over its seeds, their variances summed, Satterthwaite's degrees of "
+                 f"freedom) and its standard error (SE), from {M.RUNS_FOR_INTERVAL} seeds a "
+                 "game on. A game whose PAAC "
+                 f"returns are not clearly (2 standard errors) above the random score gets "
+                 f"\"{UNDEFINED}\": its ratio would divide by noise; an average over fewer "
+                 "than two games is n/a.", "",
+                 md_table(summary), "", "Per game:", "", md_table(table), ""]
+        if not seeds.empty:
+            write_table(seeds.set_index(["game", "seed"]), out / "auc_paac_seeds.csv")
+            text += ["PAAC against itself: the same ratio between two seeds of PAAC (no "
+                     "bonus), "
+                     + ", ".join(f"{r.game} seed {r.seed} / seed {r.vs_seed} "
+                                 f"{r.auc_ratio_random_shifted:.3f}"
+                                 for r in seeds.itertuples())
+                     + " (auc_paac_seeds.csv): how far one run's ratio strays. The yardstick "
+                     "of an average row is its own standard error (SE above), which shrinks "
+                     "with the seeds and games it averages.", ""]
+        F.auc_figure(table, per_run, out / "fig_6_7_auc.png")
+        text += ["Fig. 6.7: bars are the mean over seeds, whiskers the seeds' min..max.", "",
+                 "![AUC bars](fig_6_7_auc.png)", ""]
+    return text
+
+
+def _scores_section(t: AtariTables, out: Path) -> list[str]:
+    """Table 6.2: final scores (the table: table_6_2_scores.csv, always written)."""
+    scores = t.scores
+    return ["## Table 6.2: final scores", "",
+            "Mean raw return of each run's final evaluation (stochastic policy, no-op starts); "
+            "'best' is the best seed, as the thesis reports, beside the mean over seeds with a "
+            "95% t-interval.", "", md_table(scores), ""]
+
+
+def _aggregate_section(t: AtariTables, out: Path) -> list[str]:
+    """Aggregates across games and runs (Agarwal et al. 2021)."""
+    text: list[str] = []
+    agg = t.aggregates
+    if agg is not None:
+        table, poi, norm, left_out = agg.table, agg.improvement, agg.normalised, agg.left_out
+        write_table(table, out / "aggregate.csv")
+        text += ["## Aggregates across games and runs (Agarwal et al. 2021)", "",
+                 "The field's aggregates, which the thesis does not report. IQM (mean of the "
+                 "middle 50% of runs), median and mean of PAAC-normalised final scores, "
+                 "(score - random) / (PAAC - random), pooled over games and runs, each with a "
+                 "95% stratified bootstrap interval (each game's runs resampled on their own; "
+                 f"scipy, seed 0) where every game has {M.BOOTSTRAP_MIN_RUNS} runs: under that "
+                 "the percentile bootstrap covers far less than 95% (75-85% at 3 runs a "
+                 "game, tests/test_stats.py), so no interval is given. An aggregate over fewer "
+                 "than two games or runs is n/a. "
+                 "A game enters only where every PAAC run's final evaluation lies clearly "
+                 "(2 standard errors over its episodes) above the random score, as Table "
+                 "6.1's guard: elsewhere PAAC - random is noise and the score divides by it.",
+                 ""]
+        if left_out:
+            text += [f"Left out (a PAAC run's final evaluation within noise of random): "
+                     f"{', '.join(left_out)}.", ""]
+        text += [md_table(table) if len(table) else "No game passes the guard.", ""]
+        if poi is not None:
+            write_table(poi, out / "probability_of_improvement.csv")
+            text += ["Probability of improvement over PAAC: the chance that a run of the bonus "
+                     "scores higher than a run of PAAC on the same game (ties count half), "
+                     "averaged over games, with a 95% stratified bootstrap interval; 0.5 = no "
+                     "difference. Needs two runs of each side, and for the interval "
+                     f"{M.BOOTSTRAP_MIN_RUNS} of each side per game (as the aggregates).", "",
+                     md_table(poi), ""]
+        fig = F.performance_profiles(norm, out)
+        if fig:
+            text += ["Performance profiles: the fraction of runs whose normalised score "
+                     "exceeds tau, band = 95% stratified bootstrap interval (drawn only where "
+                     f"every game has {M.BOOTSTRAP_MIN_RUNS} runs).", "",
+                     f"![performance profiles]({fig})", ""]
+    return text
+
+
+def _ddm_section(t: AtariTables, out: Path) -> list[str]:
+    """Fig. 6.8: the DDM's training losses."""
+    text: list[str] = []
+    fig = F.ddm_losses(t.points, t.done, out)
+    if fig:
+        text += ["## DDM training losses (Fig. 6.8)", "", f"![DDM losses]({fig})", ""]
+    return text
+
+
+def _reconstructions_section(t: AtariTables, out: Path) -> list[str]:
+    """Figs. 6.1-6.5: reconstructions, Breakout's objects, predictions."""
+    text: list[str] = []
+    rec, pred = F.samples(t.done, out)
+    if rec:
+        text += ["## Reconstructions (Figs. 6.1, 6.2)", "", f"![reconstructions]({rec})", ""]
+        objects = t.objects
+        if objects is not None:
+            write_table(objects, out / "breakout_objects.csv")
+            text += ["Breakout's moving objects in the reconstructions (section 6.1: paddle by "
+                     "200k steps, ball only after ~1.9M): contrast = (recon on the object - recon "
+                     "on the background) / (the same in the frame), 8 frames per sample; 1 = as "
+                     "sharp as the frame, 0 = invisible, — = no object in view.", "",
+                     md_table(objects.reset_index("run")), ""]
+        text += ["## DDM predictions (Figs. 6.3-6.5)", "", f"![predictions]({pred})", ""]
+    return text
+
+
+def _timing_section(t: AtariTables, out: Path) -> list[str]:
+    """Figs. 6.10, 6.11: steps/s, slowdowns, phases, and whether the machine was quiet."""
+    done, points, thesis = t.done, t.points, t.thesis
+    text: list[str] = []
+    timing = t.timing
+    if timing is not None:
+        fig = F.timing_figure(timing, points, done, t.variants, out)
+        write_table(timing, out / "timing.csv")
+        text += ["## Timing (Figs. 6.10, 6.11)", ""]
+        if "slowdown_vs_PAAC" in timing:
+            paac, slow = variant_with(done, "none"), timing["slowdown_vs_PAAC"]
+            ddm = sorted(set(done.loc[done["cfg.bonus"].map(is_ddm_bonus), "variant"]))
+            others = slow[slow.index.isin(ddm)].dropna()
+            if len(others):
+                ref = (f" (thesis, GTX 980: {thesis['slowdown_mean']}x)"
+                       if "slowdown_mean" in thesis else "")
+                text += [f"Mean slowdown of MB-PAAC ({', '.join(others.index)}) vs PAAC here: "
+                         f"{others.mean():.2f}x{ref}.", ""]
+            rest = slow.drop([paac, *ddm], errors="ignore").dropna()
+            if len(rest):
+                text += ["Other bonuses vs PAAC here: " + ", ".join(
+                    f"{v} {x:.2f}x" for v, x in rest.items()) + ".", ""]
+            where = timing.loc[paac, "machine"]
+            if ";" in where:
+                text += [f"No slowdowns: PAAC's runs trained on several machines ({where}), "
+                         "and a ratio of two CPUs' rates says nothing of the bonus.", ""]
+            elif slow.isna().any():
+                text += [f"No slowdown for {', '.join(slow.index[slow.isna()])}: not run on "
+                         f"PAAC's machine ({where}) alone, and a ratio of two CPUs' rates says "
+                         "nothing of the bonus (see `machine`).", ""]
+            du, dl = variant_with(done, "du"), variant_with(done, "dl")
+            if {du, dl} <= set(timing.index) and same_machine(timing.loc[du, "machine"],
+                                                                timing.loc[dl, "machine"]):
+                ratio = timing.loc[dl, "steps_per_s"] / timing.loc[du, "steps_per_s"]
+                ref = f" (thesis: {thesis['du_vs_dl']})" if "du_vs_dl" in thesis else ""
+                text += [f"DU / DL wall time here: {ratio:.3f}{ref}.", ""]
+        cores = cores_of(done) or 1
+        verdicts = {n: quiet(windows(points, d), cores) for n, d in zip(done["name"], done["dir"])}
+        loud = [f"{n} ({v})" for n, v in verdicts.items() if v.startswith("no:")]
+        unknown = [n for n, v in verdicts.items() if v.startswith("not logged")]
+        text += [("Quiet machine? `cpu_percent` is each run's own CPU use in its measured windows "
+                 f"(mean; `cpu_percent_min`: its lowest window), out of {100 * cores}% (all "
+                 "cores); the `quiet` column of the compute table under Runs says whether other "
+                 "processes ran beside it. "
+                 + (f"Not quiet (its rate is understated): {'; '.join(loud)}. " if loud else "")
+                 + (f"Not logged (runs from before that was): {', '.join(unknown)}. "
+                    if unknown else "")
+                 + ("Every run had the machine to itself." if not loud and not unknown else "")).rstrip(),
+                 ""]
+        text += ["Steps/s (total steps over total time)" + (" and the share of wall time per "
+                 "phase (`_%` columns: policy forward, env step, bonus, PAAC update, replay + "
+                 "DDM training, logging)" if any(c.endswith("_%") for c in timing) else "")
+                 + " are taken over the log windows after start-up and after the DDM's warm-up.",
+                 "",
+                 md_table(timing), "", f"![timing]({fig})", ""]
+    return text
+
+
+SECTIONS = [("runs", _runs_section), ("curves", _curves_section), ("auc", _auc_section),
+            ("scores", _scores_section), ("aggregate", _aggregate_section),
+            ("ddm", _ddm_section), ("reconstructions", _reconstructions_section),
+            ("timing", _timing_section)]
+
+
+def _agent_section(study, scale, runs, out) -> list[str]:
+    """Each game's best run, as a person sees it: the filmstrip `mbpaac study agent` made."""
+    import shutil
+
+    from mbpaac.report.load import AGENT_FILMSTRIP, best_runs
+
+    text = ["## The agent (best run per game)", ""]
+    for game, row in best_runs(runs).items():
+        strip = Path(row["dir"]) / AGENT_FILMSTRIP
+        head = (f"{game}: {row['run']} (final evaluation {row['res.eval_mean']:.1f}); replay it "
+                f"with `mbpaac play {row['dir']} --video {row['run']}.mp4`.")
+        if strip.exists():
+            name = f"agent_{game}.png"
+            shutil.copyfile(strip, out / name)
+            text += [head + " One episode of its policy, sampled actions, seed 0, 8 screens "
+                     "from start to end:", "", f"![{game} agent]({name})", ""]
+        else:
+            text += [head + f" No filmstrip yet: `make report-{study.name.replace('_', '-')} "
+                     f"SCALE={scale}` films it when the run's policy.pt is present.", ""]
+    return text if len(text) > 2 else text + ["No COMPLETED run with a final evaluation.", ""]
+
+
+def _claims_section(t: AtariTables, out: Path) -> list[str]:
+    from mbpaac.report import claims as C
+    from mbpaac.report import power as P
+
+    names, ev = t.claims, t.evidence()
+    table = C.check(names, ev)
+    write_table(table.set_index("claim"), out / "claims.csv")
+    plan = P.table(P.plan(names, ev))
+    write_table(plan, out / "power.csv")
+    table = table.assign(power=[_power_line(plan, c) for c in table["claim"]])
+    return ["## The thesis's claims, checked", "",
+            "Each claim of the thesis's section for this experiment, checked against these runs: "
+            f"{C.SUPPORTED}, {C.NOT_SUPPORTED}, or {C.UNTESTABLE} (and why). A claim about a "
+            "difference between methods is decided only by a 95% interval over seeds "
+            f"(a {M.INTERVAL_METHOD}) that lies on one side of 0; under "
+            f"{M.RUNS_FOR_INTERVAL} runs a side there is no interval, and the verdict says "
+            "how few runs it rests on (and which sides are that thin). A claim that one method "
+            "beats all the others is not supported while a rival has no run yet (the verdict "
+            "names it), and refuted by one rival clearly ahead however few runs the others "
+            "have; a claim over "
+            "AUC ratios leaves out (and names) a game whose PAAC is at random level, as Table "
+            "6.1's average rows do. An object counts as reconstructed once its contrast "
+            f"exceeds {C.VISIBLE} (breakout_objects.csv).", "",
+            "The power column: the runs a side that would give 80% power at alpha 0.05 for the "
+            "thesis's own effect, from the spread of these runs (noncentral t on Welch's, over "
+            "games Satterthwaite's, degrees of freedom), the range that the spread's own "
+            "uncertainty gives (80% chi-square interval of a standard deviation), and the runs "
+            "to add (power.csv; `mbpaac study plan` adds their hours on the machine it runs "
+            "on). A claim over one run's episodes or samples has none.", "",
+            md_table(table.set_index("claim")), "",
+            "Verdicts: " + (C.verdict_counts(table) or "none (no COMPLETED run to check)") + ".",
+            ""]
+
+
+def _power_line(plan: pd.DataFrame, claim: str) -> str:
+    """'n = 4 a side (2..31) for +0.111; add Seaquest: DU +1, PAAC +1' for a planned claim."""
+    if claim not in plan.index:  # claims on single runs' samples or episodes
+        return "no plan: it rests on single runs (a second seed a side gives a spread)"
+    r = plan.loc[claim]
+    if r["seeds_a_side"] == "-":
+        return r["note"] or "-"
+    if r["seeds_a_side"] == "inf":
+        return "no budget decides it: " + r["note"] if r["note"] else "no budget decides it"
+    effect = f" for {r['effect']}" if r["effect"] != "-" else ""
+    have = f"; {r['runs_now']} now"
+    add = f"; add {r['runs_to_add']}" if r["runs_to_add"] != "-" else "; enough runs already"
+    return f"n = {r['seeds_a_side']} a side ({r['seeds_range']}){effect}{have}{add}"
