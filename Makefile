@@ -7,7 +7,7 @@ LAUNCHER      ?= local
 PY            := $(VENV)/bin/python
 STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: setup test test-fast bench device-check calibrate tensorboard train-smoke clean-venv
+.PHONY: setup test test-fast bench bench-compare device-check calibrate tensorboard train-smoke clean-venv
 
 setup: $(STAMP)
 
@@ -36,8 +36,15 @@ device-check: setup
 calibrate: setup
 	$(PY) -m mbpaac.bench.device_check --steps 5120
 
+# Throughput benchmarks: each saved by pytest-benchmark under .benchmarks/<machine>/ (and the
+# newest as .benchmarks/latest.json, with the derived ceiling and slowdowns); bench-compare
+# runs them again against the last saved run, the way two commits are compared.
+BENCH = $(PY) -m pytest tests/benchmarks --benchmark-only --benchmark-columns=mean,stddev,rounds -p no:cacheprovider -s
 bench: setup
-	mkdir -p .benchmarks && $(PY) -m pytest tests/benchmarks --benchmark-only --benchmark-columns=mean,stddev,rounds -p no:cacheprovider -s --benchmark-json=.benchmarks/latest.json  # -s: the steps/s lines; the JSON: every extra_info
+	mkdir -p .benchmarks && $(BENCH) --benchmark-autosave --benchmark-json=.benchmarks/latest.json
+
+bench-compare: setup
+	$(BENCH) --benchmark-autosave --benchmark-compare
 
 # A short real PAAC run (a few minutes on 2 cores).
 train-smoke: setup

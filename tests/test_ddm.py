@@ -448,7 +448,7 @@ def test_al_bonus_of_step_t_is_l_ae_of_x_t_weighted_against_x_next():
     _traced_rollout(roll, 30)   # obs[0] = 30 + n = the last rollout's obs[T]
     bonus = model.intrinsic_reward(roll, 320, None)
     # _ValueAE's L_AE = 1000 * x_hat(x_t) + x_next: step t of env 0 has x_t = 30 + 10t and
-    # x_{t+1} = 40 + 10t (today's code paired x_t with x_{t-1} = 20 + 10t)
+    # x_{t+1} = 40 + 10t (a pairing of x_t with x_{t-1} = 20 + 10t would give 1000 * x_t + 20 + 10t)
     t = torch.arange(3.0)
     assert torch.allclose(bonus[:, 0], 1000 * (30 + 10 * t) + (40 + 10 * t))
     assert torch.allclose(bonus[:, 1], 1000 * (31 + 10 * t) + (41 + 10 * t))

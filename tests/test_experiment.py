@@ -11,7 +11,7 @@ import torch
 
 from mbpaac import config as C
 from mbpaac.experiment import run_training
-from mbpaac.train import CHECKPOINT, PAAC
+from mbpaac.train import CHECKPOINT, PAAC, TrainingError
 import records  # tests/records.py: a run's metric series
 
 
@@ -111,7 +111,7 @@ def test_nan_loss_fails_the_run_naming_the_step(tmp_path, tiny, monkeypatch):
         return out
 
     monkeypatch.setattr(PAAC, "update", poisoned)
-    with pytest.raises(Exception, match="non-finite PAAC loss .* at step 160"):
+    with pytest.raises(TrainingError, match="non-finite PAAC loss .* at step 160"):
         run_training(tiny, tmp_path / "nan")
     run = json.loads((tmp_path / "nan" / "run.json").read_text())
     assert run["status"] == "FAILED"

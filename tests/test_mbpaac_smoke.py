@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from mbpaac.curiosity.base import BonusError
 from mbpaac.experiment import run_training
 import records  # tests/records.py: a run's metric series
 
@@ -58,7 +59,7 @@ def test_nan_in_a_ddm_loss_fails_the_run_naming_step_and_quantity(tmp_path, monk
         return loss * float("nan"), bonus_loss, z
 
     monkeypatch.setattr(CD, "per_sample_loss", nan_loss)
-    with pytest.raises(Exception, match="non-finite AE loss at step 320"):
+    with pytest.raises(BonusError, match="non-finite AE loss at step 320"):
         run_training({**SMOKE, "bonus": "du"}, tmp_path / "nan")
     run = json.loads((tmp_path / "nan" / "run.json").read_text())
     assert run["status"] == "FAILED" and "AE loss at step 320" in "".join(run["fail_trace"])
@@ -73,7 +74,7 @@ def test_nan_bonus_never_reaches_the_policy_update(tmp_path, monkeypatch):
     real_update = PAAC.update
     monkeypatch.setattr(PAAC, "update", lambda self, *a: updates.append(a[-1]) or real_update(self, *a))
     monkeypatch.setattr(bonuses, "uncertainty_bonus", lambda mc, scale=1.0: mc.float().std(0).mean((0, 2)) * float("inf"))
-    with pytest.raises(Exception, match="non-finite DU bonus at step 20"):
+    with pytest.raises(BonusError, match="non-finite DU bonus at step 20"):
         run_training({**SMOKE, "bonus": "du"}, tmp_path / "inf")
     assert updates == []  # failed on the first rollout, before any policy update
 

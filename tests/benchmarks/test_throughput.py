@@ -6,7 +6,10 @@ E: AtariVectorEnv alone, random actions. L: the learner alone (t_max forwards of
 observations + one update of t_max*n_envs, synthetic data). P: end-to-end PAAC. On one machine
 env and learner share the cores, so 1/(1/E + 1/L) is P's ceiling. MB-PAAC: P with each bonus.
 DDM: achieved FLOP/s of the DDM's forward and training work against the best matmul in its
-dtype measured in the same process, and the chip's nominal peak. Rates land in each benchmark's extra_info (and the printed table's names).
+dtype measured in the same process, and the chip's nominal peak. Each benchmark stands alone:
+its rate lands in its own extra_info (pytest-benchmark's record), and what several give
+together (P's ceiling, each bonus's slowdown against P) is derived from those records at the
+end of the session (tests/benchmarks/conftest.py).
 """
 import json
 import os
@@ -25,7 +28,6 @@ from mbpaac.runtime import Runtime
 from mbpaac.train import train
 
 N, T = 32, 5
-RATES: dict[str, float] = {}
 
 
 def _cfg(**kw):
@@ -43,8 +45,7 @@ def test_E_env_alone(benchmark):
             env.step(a)
 
     benchmark.pedantic(steps, rounds=5, warmup_rounds=1)
-    RATES["E"] = 64 * N / benchmark.stats["mean"]
-    benchmark.extra_info["steps_per_s"] = RATES["E"]
+    benchmark.extra_info["steps_per_s"] = 64 * N / benchmark.stats["mean"]
     env.close()
 
 
@@ -64,8 +65,7 @@ def test_L_learner_alone(benchmark):
         learner.update(obs[:T], acts, n_step_returns(rewards, dones, boot, 0.99), 0)
 
     benchmark.pedantic(rollout_and_update, rounds=20, warmup_rounds=2)
-    RATES["L"] = T * N / benchmark.stats["mean"]
-    benchmark.extra_info["steps_per_s"] = RATES["L"]
+    benchmark.extra_info["steps_per_s"] = T * N / benchmark.stats["mean"]
 
 
 def _run_sps(tmp_path, name, **kw):
@@ -81,14 +81,8 @@ def _run_sps(tmp_path, name, **kw):
 
 def test_P_end_to_end_paac(benchmark, tmp_path):
     sps = benchmark.pedantic(lambda: _run_sps(tmp_path, "paac"), rounds=1)
-    RATES["P"] = sps
     benchmark.extra_info["steps_per_s"] = sps
-    if "E" in RATES and "L" in RATES:
-        ceiling = 1 / (1 / RATES["E"] + 1 / RATES["L"])
-        benchmark.extra_info.update(ceiling=ceiling, ratio=sps / ceiling)
-    print(f"\nE={RATES.get('E', float('nan')):.0f} L={RATES.get('L', float('nan')):.0f} "
-          f"P={sps:.0f} steps/s; P/ceiling="
-          f"{benchmark.extra_info.get('ratio', float('nan')):.2f}")
+    print(f"\nP={sps:.0f} steps/s")
 
 
 # every registered bonus but "mix" (a sum of the DDM's, priced by its parts)
@@ -99,10 +93,7 @@ def test_mbpaac_per_bonus(benchmark, tmp_path, bonus):
     sps = benchmark.pedantic(lambda: _run_sps(tmp_path, bonus, bonus=bonus, ddm_warmup=0,
                                               total_steps=20_480, **kw), rounds=1)
     benchmark.extra_info["steps_per_s"] = sps
-    if "P" in RATES:
-        benchmark.extra_info["slowdown_vs_paac"] = RATES["P"] / sps
-    RATES[bonus] = sps
-    print(f"\n{bonus}: {sps:.0f} steps/s, {RATES.get('P', float('nan')) / sps:.2f}x slower than PAAC")
+    print(f"\n{bonus}: {sps:.0f} steps/s")
 
 
 def test_ddm_achieved_flops_vs_best_matmul(benchmark):
