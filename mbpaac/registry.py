@@ -69,35 +69,35 @@ class Registry:
 
 
 NETWORKS = Registry("network")
-NETWORKS.register("nips", "mbpaac.networks:nips", "NIPS 2013 DQN net (PAAC's default)")
-NETWORKS.register("nature", "mbpaac.networks:nature", "Nature 2015 DQN net")
+NETWORKS.register("nips", "mbpaac.agent.networks:nips", "NIPS 2013 DQN net (PAAC's default)")
+NETWORKS.register("nature", "mbpaac.agent.networks:nature", "Nature 2015 DQN net")
 
 AUTOENCODERS = Registry("ae_arch")
-AUTOENCODERS.register("fc", "mbpaac.ddm.autoencoders:FC", "fully connected AE (5.3.1)")
-AUTOENCODERS.register("cmp", "mbpaac.ddm.autoencoders:CMP", "conv + max-pool AE")
-AUTOENCODERS.register("cd", "mbpaac.ddm.autoencoders:CD", "conv/deconv AE (the thesis's choice)")
-AUTOENCODERS.register("vcd", "mbpaac.ddm.autoencoders:VCD", "variational conv/deconv AE")
+AUTOENCODERS.register("fc", "mbpaac.bonus.ddm.autoencoders:FC", "fully connected AE (5.3.1)")
+AUTOENCODERS.register("cmp", "mbpaac.bonus.ddm.autoencoders:CMP", "conv + max-pool AE")
+AUTOENCODERS.register("cd", "mbpaac.bonus.ddm.autoencoders:CD", "conv/deconv AE (the thesis's choice)")
+AUTOENCODERS.register("vcd", "mbpaac.bonus.ddm.autoencoders:VCD", "variational conv/deconv AE")
 
 OPTIMIZERS = Registry("optimizer")
-OPTIMIZERS.register("rmsprop_tf", "mbpaac.optim:rmsprop_tf",
+OPTIMIZERS.register("rmsprop_tf", "mbpaac.agent.optim:rmsprop_tf",
                     "TensorFlow's RMSProp (Appendix B): mean square starts at 1, eps in the sqrt")
-OPTIMIZERS.register("rmsprop_torch", "mbpaac.optim:rmsprop_torch", "torch.optim.RMSprop")
+OPTIMIZERS.register("rmsprop_torch", "mbpaac.agent.optim:rmsprop_torch", "torch.optim.RMSprop")
 
 # An intrinsic-reward model is a class built as cls(cfg, n_actions, device, rng, run_dir) with
-# the interface of mbpaac.curiosity.base.IntrinsicModel. Tags: "ddm" = scored by the thesis's
+# the interface of mbpaac.bonus.base.Bonus. Tags: "ddm" = scored by the thesis's
 # deep dynamics model (mixable with bonus = "mix"); "baseline" = a later method of the field.
 BONUSES = Registry("bonus")
 for _name, _doc in (("al", "autoencoder loss (eq. 4.2)"), ("dl", "dynamics loss (eq. 4.3)"),
                     ("du", "MC-dropout dynamics uncertainty (eq. 4.4)"),
                     ("bdu", "bootstrapped dynamics uncertainty (eq. 4.5)")):
-    BONUSES.register(_name, "mbpaac.ddm.model:CuriosityModel", _doc, tags=("ddm",))
-BONUSES.register("mix", "mbpaac.ddm.model:CuriosityModel",
+    BONUSES.register(_name, "mbpaac.bonus.ddm.model:DDMBonus", _doc, tags=("ddm",))
+BONUSES.register("mix", "mbpaac.bonus.ddm.model:DDMBonus",
                  "weighted sum of DDM bonuses, weights in bonus_mix (7.3.3)")
-BONUSES.register("icm", "mbpaac.curiosity.icm:ICM",
+BONUSES.register("icm", "mbpaac.bonus.icm:ICM",
                  "ICM: forward error in inverse-dynamics features (Pathak et al. 2017)",
                  tags=("baseline",))
-BONUSES.register("rnd", "mbpaac.curiosity.rnd:RND",
+BONUSES.register("rnd", "mbpaac.bonus.rnd:RND",
                  "RND: predictor error against a fixed random net (Burda et al. 2018)",
                  tags=("baseline",))
-BONUSES.register("disagreement", "mbpaac.curiosity.disagreement:Disagreement",
+BONUSES.register("disagreement", "mbpaac.bonus.disagreement:Disagreement",
                  "variance of k forward models (Pathak et al. 2019)", tags=("baseline",))

@@ -13,7 +13,7 @@ TINY = dict(game="Breakout", n_envs=4, total_steps=400, log_every=40, checkpoint
 TINY_REGRESSION = """
 title = "tiny regression"
 thesis_section = "Appendix C"
-experiment = "regression"
+experiment = "appendix_c"
 [grid]
 model = [ { label = "relu", name = "relu_mc", passes = 4 }, { label = "boot", name = "boot2", heads = 2, passes = 1, dropout = 0.0 } ]
 seed = [0]

@@ -1,12 +1,12 @@
 """Test helpers for run records: a run's metric series as {key: {"steps", "values"}} (read
-from, or written to, its metrics folder through mbpaac.metricstore)."""
+from, or written to, its metrics folder through mbpaac.run.metricstore)."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import pyarrow as pa
 
-from mbpaac import metricstore
+from mbpaac.run import metricstore
 
 
 def load(run_dir: Path) -> dict[str, dict[str, list]]:

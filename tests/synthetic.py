@@ -17,7 +17,7 @@ import pyarrow as pa
 
 import pyarrow.compute as pc
 
-from mbpaac import metricstore
+from mbpaac.run import metricstore
 from mbpaac.config import PHASES, is_ddm_bonus
 from mbpaac.study.spec import expand
 

@@ -3,7 +3,7 @@ by one function for the training config and the Appendix C experiment alike."""
 import pytest
 
 from mbpaac import config as C
-from mbpaac.uncertainty import experiment as regression
+from mbpaac.appendix_c import experiment as regression
 
 
 @pytest.mark.parametrize("key,value,why", [

@@ -6,10 +6,10 @@ import torch
 
 from mbpaac import config as C
 from mbpaac import registry as R
-from mbpaac.curiosity.disagreement import Disagreement, EnsembleLinear, disagreement
-from mbpaac.curiosity.icm import ICM, ICMNets
-from mbpaac.curiosity.rnd import RND, RunningMeanStd
-from mbpaac.ddm.replay import FrameReplay
+from mbpaac.bonus.disagreement import Disagreement, EnsembleLinear, disagreement
+from mbpaac.bonus.icm import ICM, ICMNets
+from mbpaac.bonus.rnd import RND, RunningMeanStd
+from mbpaac.bonus.ddm.replay import FrameReplay
 
 CPU = torch.device("cpu")
 
@@ -100,7 +100,7 @@ def test_icm_inverse_model_learns_a_deterministic_toys_actions():
 
 
 def test_icm_forward_error_is_half_the_squared_distance():
-    from mbpaac.curiosity.icm import forward_error
+    from mbpaac.bonus.icm import forward_error
 
     phi_hat = torch.tensor([[1.0, 2.0, 0.0]])
     phi_next = torch.tensor([[0.0, 0.0, 3.0]])
@@ -181,15 +181,15 @@ def test_a_baselines_checkpoint_restores_its_bonus_exactly():
 
 # --- mixed DDM bonuses (7.3.3) -----------------------------------------------------------------
 def test_a_mix_is_the_weighted_sum_of_its_parts_each_normalised_alone():
-    from mbpaac.ddm.model import CuriosityModel
-    from mbpaac.train import Rollout
+    from mbpaac.bonus.ddm.model import DDMBonus
+    from mbpaac.run.train import Rollout
 
     common = dict(n_envs=4, device="cpu", beta_start=1.0, beta_end=1.0, bonus_clip=1e9,
                   mc_passes=4)
 
     def bonus_of(**kw):
         torch.manual_seed(0)
-        m = CuriosityModel(C.resolve({**common, **kw}), 4, CPU, np.random.default_rng(0))
+        m = DDMBonus(C.resolve({**common, **kw}), 4, CPU, np.random.default_rng(0))
         m.norm = {"max_ae": 2.0, "mean_ae": 1.0, "max_tpm": 0.5}
         roll = Rollout(5, 4, CPU)
         roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(3))
@@ -266,11 +266,11 @@ def test_priorities_take_the_last_loss_and_new_frames_the_maximum():
 
 def _ddm_and_rollout(**updates):
     """A CPU DDM on 4 envs and one random rollout it has begun with."""
-    from mbpaac.ddm.model import CuriosityModel
-    from mbpaac.train import Rollout
+    from mbpaac.bonus.ddm.model import DDMBonus
+    from mbpaac.run.train import Rollout
 
     cfg = C.resolve({"n_envs": 4, "device": "cpu", **updates})
-    m = CuriosityModel(cfg, 4, CPU, np.random.default_rng(0))
+    m = DDMBonus(cfg, 4, CPU, np.random.default_rng(0))
     roll = Rollout(5, 4, CPU)
     roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(0))
     m.begin(roll.obs[0])
@@ -298,7 +298,7 @@ def _count_steps(opt) -> list:
 def test_a_stop_request_cuts_a_ddm_round_between_minibatches_and_the_resume_finishes_it():
     """SIGTERM mid-round (a round is ~70 s on an AVX2 CPU): the run stops after the current
     minibatch, and the resumed run trains only the round's remaining minibatches."""
-    from mbpaac.ddm.model import CuriosityModel
+    from mbpaac.bonus.ddm.model import DDMBonus
 
     m, roll, cfg = _ddm_and_rollout(bonus="du", ddm_batches=10, ddm_batch_size=4,
                                     replay_capacity=64, mc_passes=2)
@@ -312,7 +312,7 @@ def test_a_stop_request_cuts_a_ddm_round_between_minibatches_and_the_resume_fini
     assert len(calls) == 3 and logged == []                   # no round logged, norm untouched
     assert m.norm == {"max_ae": 1.0, "mean_ae": 1.0, "max_tpm": 1.0}
 
-    resumed = CuriosityModel(cfg, 4, CPU, np.random.default_rng(1))
+    resumed = DDMBonus(cfg, 4, CPU, np.random.default_rng(1))
     resumed.load_state_dict(m.state_dict())
     more = _count_steps(resumed.opt_ae)
     assert resumed.train_round(0, lambda k, v, s: logged.append(k)) is True

@@ -3,16 +3,16 @@ import numpy as np
 import pytest
 import torch
 
-from mbpaac import bonus_scale as S
+from mbpaac.bonus import schedule as S
 from mbpaac import config as C
-from mbpaac.ddm import bonuses as B
-from mbpaac.ddm.attention import attention_weights, reconstruction_loss
-from mbpaac.ddm.autoencoders import AutoEncoder, keras_init_
+from mbpaac.bonus.ddm import bonuses as B
+from mbpaac.bonus.ddm.attention import attention_weights, reconstruction_loss
+from mbpaac.bonus.ddm.autoencoders import AutoEncoder, keras_init_
 from mbpaac.registry import AUTOENCODERS
-from mbpaac.ddm.model import CuriosityModel, Transitions
-from mbpaac.ddm.replay import FrameReplay
-from mbpaac.ddm.tpm import TPM
-from mbpaac.train import Rollout
+from mbpaac.bonus.ddm.model import DDMBonus, Transitions
+from mbpaac.bonus.ddm.replay import FrameReplay
+from mbpaac.bonus.ddm.tpm import TPM
+from mbpaac.run.train import Rollout
 
 
 def test_attention_weights_on_a_4x4_pair():
@@ -121,7 +121,7 @@ def test_ddm_init_reaches_every_ae_layer_and_leaves_the_tpm_as_the_code(init):
     cfg = C.resolve(dict(bonus="du", ae_arch="vcd", latent_dim=16, device="cpu",
                          ddm_init=init, tpm_width=64))
     torch.manual_seed(0)
-    model = CuriosityModel(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
     layers = [m for m in model.ae.modules()
               if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d, torch.nn.ConvTranspose2d))]
     assert len(layers) == 10  # 3 convs, fc 512, mean, logvar, decoder fc, 3 deconvs
@@ -145,7 +145,7 @@ def test_vcd_normalisers_run_over_samples_and_cd_over_minibatch_means():
     for arch in ("vcd", "cd"):
         cfg = C.resolve(dict(bonus="al", ae_arch=arch, n_envs=1, latent_dim=8, device="cpu",
                              ddm_batch_size=4, ddm_batches=3, ddm_precision="fp32"))
-        model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+        model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
         for t in range(10):
             row = model.replay.add(torch.randint(0, 255, (1, 84, 84), dtype=torch.uint8),
                                    torch.tensor([t == 0]))
@@ -196,7 +196,7 @@ def test_vcd_normalisers_are_bce_plus_kl_as_the_code_or_bce_alone():
     for choice, with_kl in (("bce_kl", True), ("bce", False)):
         cfg = C.resolve(dict(bonus="al", ae_arch="vcd", latent_dim=8, device="cpu",
                              vcd_norm=choice, tpm_width=16))
-        model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+        model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
         assert model.ae.norm_with_kl is with_kl
 
 
@@ -368,7 +368,7 @@ class _ValueAE(AutoEncoder):
 
 def test_bonus_of_step_t_uses_x_prev_x_t_a_t_and_x_next():
     cfg = C.resolve(dict(bonus="dl", n_envs=2, t_max=3, latent_dim=4, device="cpu"))
-    model = CuriosityModel(cfg, n_actions=3, device=torch.device("cpu"),
+    model = DDMBonus(cfg, n_actions=3, device=torch.device("cpu"),
                            rng=np.random.default_rng(0))
     model.ae = _ValueAE()
     seen = {}
@@ -404,7 +404,7 @@ def test_bonus_of_step_t_uses_x_prev_x_t_a_t_and_x_next():
 def test_bonus_is_zero_across_an_episode_end():
     cfg = C.resolve(dict(bonus="dl", n_envs=2, t_max=3, latent_dim=4, device="cpu",
                          bonus_clip=1e9, beta_start=1.0, beta_end=1.0))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     model.ae = _ValueAE()
     model.tpm.predict_one = lambda zp, z, a, head=0: torch.zeros_like(z)
     roll = Rollout(3, 2, torch.device("cpu"))
@@ -438,7 +438,7 @@ def _traced_rollout(roll, base):
 def test_al_bonus_of_step_t_is_l_ae_of_x_t_weighted_against_x_next():
     cfg = C.resolve(dict(bonus="al", n_envs=2, t_max=3, latent_dim=4, device="cpu",
                          bonus_clip=1e9, beta_start=1.0, beta_end=1.0))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     model.ae = _ValueAE()
     roll = Rollout(3, 2, torch.device("cpu"))
     _traced_rollout(roll, 0)
@@ -457,7 +457,7 @@ def test_al_bonus_of_step_t_is_l_ae_of_x_t_weighted_against_x_next():
 def test_ddm_training_weights_x_t_against_x_next():
     cfg = C.resolve(dict(bonus="du", n_envs=1, t_max=3, latent_dim=4, device="cpu",
                          ddm_batch_size=16, ddm_batches=1, mc_passes=2))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     for t in range(10):
         row = model.replay.add(_frame(t)[None], torch.tensor([t == 0]))
         model.replay.set_action(row, torch.tensor([0]))
@@ -477,7 +477,7 @@ def test_cache_is_reencoded_after_a_ddm_round():
     cfg = C.resolve(dict(bonus="du", n_envs=2, t_max=3, latent_dim=8, device="cpu",
                          ddm_warmup=0, ddm_every=10_000, ddm_batch_size=4, ddm_batches=3,
                          mc_passes=2, ddm_precision="fp32", replay_capacity=64))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     roll = Rollout(3, 2, torch.device("cpu"))
     gen = torch.Generator().manual_seed(0)
     roll.obs[:] = torch.randint(0, 255, roll.obs.shape, generator=gen, dtype=torch.uint8)
@@ -497,13 +497,13 @@ def test_cache_is_reencoded_after_a_ddm_round():
 
 def test_resume_restarts_episodes_in_the_ddm():
     cfg = C.resolve(dict(bonus="dl", n_envs=2, t_max=3, latent_dim=4, device="cpu"))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     roll = Rollout(3, 2, torch.device("cpu"))
     model.begin(roll.obs[0])
     model.observe(roll, 6, lambda *a: None)     # no done: prev_done is now all False
     assert not model.prev_done.any()
     state = model.state_dict()
-    resumed = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(1))
+    resumed = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(1))
     resumed.load_state_dict(state)
     resumed.begin(roll.obs[0])                  # train() resets the envs, then calls begin
     assert resumed.first_flags(roll)[0].all()   # obs[0] starts an episode in every env
@@ -519,7 +519,7 @@ def test_ddm_runs_in_either_precision_on_any_cpu(precision, bonus):
     cfg = C.resolve(dict(bonus=bonus, n_envs=2, t_max=3, device="cpu", ddm_precision=precision,
                          ddm_batch_size=4, ddm_batches=2, mc_passes=3, replay_capacity=64,
                          ddm_warmup=0))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     assert model.dtype == (torch.bfloat16 if precision == "bf16" else torch.float32)
     roll = Rollout(3, 2, torch.device("cpu"))
     roll.obs[:] = torch.randint(0, 255, roll.obs.shape, generator=torch.Generator().manual_seed(0),
@@ -548,7 +548,7 @@ def test_bf16_keeps_the_latents_fp32_so_a_small_latent_change_survives(arch):
     """DL's target z_{t+1} - z_t: in bf16 latents (8-bit mantissa) its error was ~70% of it on
     a trained DDM (docs/performance.md, "bf16 vs fp32 bonuses"); the latent projection now runs in fp32."""
     cfg = C.resolve(dict(bonus="dl", ae_arch=arch, n_envs=2, device="cpu", ddm_precision="bf16"))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     x, x_next = _moving_patch_frames()
     z16, zn16 = (model._encode(f)[0] for f in (x, x_next))
     model.dtype = torch.float32
@@ -565,7 +565,7 @@ def test_bf16_keeps_the_latents_fp32_so_a_small_latent_change_survives(arch):
 def test_the_tpm_scores_in_fp32_whatever_the_ddm_precision():
     cfg = C.resolve(dict(bonus="mix", bonus_mix="dl=1.0,du=1.0", n_envs=2, latent_dim=32,
                          device="cpu", ddm_precision="bf16", mc_passes=4))
-    model = CuriosityModel(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
+    model = DDMBonus(cfg, 3, torch.device("cpu"), np.random.default_rng(0))
     gen = torch.Generator().manual_seed(0)
     z_prev, z = torch.rand(2, 64, 32, generator=gen)
     a = torch.randint(0, 3, (64,), generator=gen)
@@ -587,7 +587,7 @@ def test_the_tpm_scores_in_fp32_whatever_the_ddm_precision():
 def test_the_cpu_allocator_setting_is_taken_where_glibc_runs():
     import platform
 
-    from mbpaac.cpu import tune_allocator
+    from mbpaac.run.cpu import tune_allocator
 
     if platform.libc_ver()[0] != "glibc":
         pytest.skip("mallopt is glibc's")

@@ -1,4 +1,4 @@
-"""The DDM's fast path (mbpaac/ddm/fast.py) computes what torch's plain layers and Adam do.
+"""The DDM's fast path (mbpaac/bonus/ddm/fast.py) computes what torch's plain layers and Adam do.
 
 A model as the run builds it and a copy rebuilt from torch's own ConvTranspose2d, NCHW
 layout and the default Adam train one fp32 round from the same state and the same random
@@ -11,15 +11,15 @@ import torch
 from torch import nn
 
 from mbpaac import config as C
-from mbpaac.ddm import bonuses as B
-from mbpaac.ddm import fast
-from mbpaac.ddm.model import CuriosityModel
-from mbpaac.train import Rollout
+from mbpaac.bonus.ddm import bonuses as B
+from mbpaac.bonus.ddm import fast
+from mbpaac.bonus.ddm.model import DDMBonus
+from mbpaac.run.train import Rollout
 
 CPU = torch.device("cpu")
 
 
-def _plain(model: CuriosityModel) -> CuriosityModel:
+def _plain(model: DDMBonus) -> DDMBonus:
     """A copy of `model` on torch's plain layers, layout and optimiser (state carried over)."""
     ref = copy.deepcopy(model)
     for parent in ref.ae.modules():
@@ -47,7 +47,7 @@ def test_a_fp32_round_and_its_bonus_match_torch_plain_layers(bonus):
                          replay_capacity=512, ddm_warmup=0, mc_passes=5,
                          ddm_precision="fp32", ddm_init="keras"))
     torch.manual_seed(0)
-    model = CuriosityModel(cfg, 4, CPU, np.random.default_rng(0))
+    model = DDMBonus(cfg, 4, CPU, np.random.default_rng(0))
     assert isinstance(model.opt_ae, torch.optim.Adam) and model.opt_ae.defaults["fused"]
     roll = Rollout(cfg["t_max"], cfg["n_envs"], CPU)
     g = torch.Generator().manual_seed(1)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from mbpaac import config as C
-from mbpaac.envs import AtariVec, env_settings
+from mbpaac.agent.envs import AtariVec, env_settings
 
 
 @pytest.mark.parametrize("game,n_actions", [("Pong", 6), ("Breakout", 4), ("Seaquest", 18),

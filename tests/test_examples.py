@@ -7,7 +7,7 @@ import torch
 
 from mbpaac import config as C
 from mbpaac import registry as R
-from mbpaac.experiment import run_training
+from mbpaac.run.experiment import run_training
 import records  # tests/records.py: a run's metric series
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,8 +50,8 @@ def test_a_two_method_bonus_trains_in_observe_without_a_preceding_intrinsic_rewa
     import numpy as np
     import pytest
 
-    from mbpaac.curiosity.base import TransitionBonus
-    from mbpaac.train import Rollout
+    from mbpaac.bonus.base import TransitionBonus
+    from mbpaac.run.train import Rollout
 
     monkeypatch.syspath_prepend(str(PLUGIN))
     from pixel_novelty import PixelNovelty

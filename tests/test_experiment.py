@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from mbpaac import config as C
-from mbpaac.experiment import run_training
-from mbpaac.train import CHECKPOINT, PAAC, TrainingError
+from mbpaac.run.experiment import run_training
+from mbpaac.run.train import CHECKPOINT, PAAC, TrainingError
 import records  # tests/records.py: a run's metric series
 
 
@@ -153,7 +153,7 @@ def test_periodic_evaluation_logs_with_the_final_protocol_and_leaves_training_al
 
 
 def test_the_phase_clock_charges_each_block_to_its_phase_and_the_rest_to_other(monkeypatch):
-    from mbpaac import train as T
+    from mbpaac.run import train as T
 
     now = iter([0.0, 2.0, 2.0, 5.0])         # act 0 -> 2 s, env 2 -> 5 s
     monkeypatch.setattr(T.time, "perf_counter", lambda: next(now))
@@ -169,7 +169,7 @@ def test_the_phase_clock_charges_each_block_to_its_phase_and_the_rest_to_other(m
 
 
 def test_the_schedule_says_when_windows_evaluations_and_checkpoints_are_due():
-    from mbpaac.train import Schedule
+    from mbpaac.run.train import Schedule
 
     cfg = {"log_every": 100, "checkpoint_every": 250, "eval_every": 0, "eval_episodes": 5}
     due = Schedule(cfg, step=0)

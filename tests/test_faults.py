@@ -13,12 +13,12 @@ import psutil
 import pytest
 import torch
 
-from mbpaac.experiment import run_training
-from mbpaac.rundir import RunLock, owner
+from mbpaac.run.experiment import run_training
+from mbpaac.run.rundir import RunLock, owner
 from mbpaac.study.launch import pending
 from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
-from mbpaac.study.status import run_status
+from mbpaac.run.status import run_status
 import records  # tests/records.py: a run's metric series
 
 ENV = dict(os.environ)
@@ -58,7 +58,7 @@ def test_a_second_writer_is_refused_naming_the_owner_and_a_killed_owner_frees_it
     d = tmp_path / "run"
     holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import time
-        from mbpaac.rundir import RunLock
+        from mbpaac.run.rundir import RunLock
         RunLock({str(d)!r}).acquire()
         print("locked", flush=True)
         time.sleep(60)""")], stdout=subprocess.PIPE, text=True)
@@ -113,8 +113,8 @@ def test_sigkill_right_after_a_checkpoint_leaves_no_gap_in_the_metrics(tmp_path,
     killed = tmp_path / "killed"
     code = textwrap.dedent(f"""
         import os, signal
-        from mbpaac.experiment import run_training
-        from mbpaac.runtime import Runtime
+        from mbpaac.run.experiment import run_training
+        from mbpaac.run.runtime import Runtime
         kill = lambda d: os.kill(os.getpid(), signal.SIGKILL)
         run_training({cfg!r}, {str(killed)!r}, Runtime(progress=False, on_checkpoint=(kill,)))""")
     out = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, timeout=120)
@@ -332,7 +332,7 @@ def test_no_sacred_heartbeat_thread_writes_beside_the_training_loop(tmp_path, ti
 
     from sacred.utils import IntervalTimer
 
-    from mbpaac.runtime import Runtime
+    from mbpaac.run.runtime import Runtime
 
     seen = []
     timers = lambda d: seen.append(  # noqa: E731
@@ -345,7 +345,7 @@ def test_no_sacred_heartbeat_thread_writes_beside_the_training_loop(tmp_path, ti
 def test_concurrent_record_writes_never_leave_a_torn_file(tmp_path):
     import threading
 
-    from mbpaac.tracking import RunDirObserver
+    from mbpaac.run.tracking import RunDirObserver
 
     obs = RunDirObserver(tmp_path / "run")
     obs._make_run_dir(None)

@@ -16,13 +16,13 @@ import torch
 
 from mbpaac import config as C
 from mbpaac.cli import main
-from mbpaac.experiment import run_training
-from mbpaac.rundir import RunLock, owner
+from mbpaac.run.experiment import run_training
+from mbpaac.run.rundir import RunLock, owner
 from mbpaac.study.launch import KEYS, launch_local
 from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import StudyError, expand, load_study
-from mbpaac.study.status import run_status
-from mbpaac.tracking import RecordWriteError
+from mbpaac.run.status import run_status
+from mbpaac.run.tracking import RecordWriteError
 from test_faults import CLI, ENV, _sigterm_and_wait, _wait, _with
 from test_faults import PAIR as FAULTS_PAIR  # tests/ is on sys.path (pytest prepends it)
 import records  # tests/records.py: a run's metric series
@@ -38,7 +38,7 @@ def _error_lines(stderr: str) -> list[str]:
 # --- 1. a record that does not reach disk stops the run ------------------------------------------
 def test_a_failed_metrics_write_fails_the_run_instead_of_completing_it(tmp_path, tiny,
                                                                        monkeypatch):
-    import mbpaac.metricstore as store
+    import mbpaac.run.metricstore as store
 
     real, calls = store.pq.write_table, []
 
@@ -196,7 +196,7 @@ def test_one_config_is_trained_once_when_two_studies_start_it_together(
     runs = expand(load_study(str(tiny_regression_study)), "smoke")
     # another study's worker holds the config's key: this study must not train a copy
     with RunLock(res / KEYS / runs[0].key):
-        statuses = launch_local("regression", runs, res, workers=1)
+        statuses = launch_local("appendix_c", runs, res, workers=1)
     assert statuses[runs[0].name].startswith("SKIPPED") and not run_dir_of(runs[0], res).exists()
     assert statuses[runs[1].name] == "COMPLETED"
 
@@ -210,13 +210,13 @@ def test_a_kill_in_the_final_evaluation_logs_the_last_window_once(tmp_path, tiny
 
 
 def test_a_ddm_round_cut_by_a_stop_is_finished_at_its_own_step():
-    from mbpaac.ddm.model import CuriosityModel
-    from mbpaac.train import Rollout
+    from mbpaac.bonus.ddm.model import DDMBonus
+    from mbpaac.run.train import Rollout
 
     cpu = torch.device("cpu")
     cfg = C.resolve(dict(bonus="du", n_envs=4, device="cpu", ddm_batches=6, ddm_batch_size=4,
                          replay_capacity=64, mc_passes=2, ddm_warmup=0))
-    m = CuriosityModel(cfg, 4, cpu, np.random.default_rng(0))
+    m = DDMBonus(cfg, 4, cpu, np.random.default_rng(0))
     roll = Rollout(5, 4, cpu)
     roll.obs.random_(0, 255, generator=torch.Generator().manual_seed(0))
     m.begin(roll.obs[0])
@@ -225,7 +225,7 @@ def test_a_ddm_round_cut_by_a_stop_is_finished_at_its_own_step():
         m.replay.set_action(m.replay.head - 1, roll.actions[0])
     m.stop_requested = lambda: True
     assert m.train_round(640, lambda *a: None) is False      # cut at step 640
-    resumed = CuriosityModel(cfg, 4, cpu, np.random.default_rng(1))
+    resumed = DDMBonus(cfg, 4, cpu, np.random.default_rng(1))
     resumed.load_state_dict(m.state_dict())
     resumed.begin(roll.obs[0])
     logged = []
@@ -249,7 +249,7 @@ def test_a_symlinked_run_directory_is_not_written_through(tmp_path, tiny_regress
     link = run_dir_of(runs[0], res)
     link.parent.mkdir(parents=True)
     link.symlink_to(outside)
-    statuses = launch_local("regression", runs, res, workers=1)
+    statuses = launch_local("appendix_c", runs, res, workers=1)
     assert statuses[runs[0].name].startswith("SKIPPED") and list(outside.iterdir()) == []
 
 
@@ -285,7 +285,7 @@ def test_damaged_records_are_corrupt_with_the_reason(tmp_path, damage, why):
 
 
 def test_train_on_a_damaged_metrics_record_is_one_clear_error(tmp_path):
-    from mbpaac.train import TrainingError, open_metrics
+    from mbpaac.run.train import TrainingError, open_metrics
 
     (tmp_path / "metrics").mkdir()
     (tmp_path / "metrics" / "w00000000-000000000010.parquet").write_text("not parquet")
@@ -394,8 +394,8 @@ def test_a_resume_without_the_metrics_its_checkpoint_counted_is_refused_not_comp
         tmp_path, tiny):
     """Deleting the metrics folder (once the tool's own advice) and resuming used to end
     COMPLETED with the curve from the checkpoint on; now it is one line and FAILED."""
-    from mbpaac.runtime import Runtime
-    from mbpaac.train import TrainingError
+    from mbpaac.run.runtime import Runtime
+    from mbpaac.run.train import TrainingError
 
     cfg = {**tiny, "eval_episodes": 0}
     d = tmp_path / "run"
@@ -411,7 +411,7 @@ def test_a_resume_without_the_metrics_its_checkpoint_counted_is_refused_not_comp
 
 
 def test_a_damaged_record_is_refused_with_advice_that_leads_to_a_whole_run(tmp_path):
-    from mbpaac.train import TrainingError, open_metrics
+    from mbpaac.run.train import TrainingError, open_metrics
 
     (tmp_path / "metrics").mkdir()
     (tmp_path / "metrics" / "w00000000-000000000010.parquet").write_text("not parquet")
@@ -428,7 +428,7 @@ def test_an_edited_config_is_one_state_in_status_run_and_report(tmp_path, tiny_r
     res = tmp_path / "results"
     st = load_study(str(tiny_regression_study))
     runs = expand(st, "smoke")
-    launch_local("regression", runs, res, workers=1)
+    launch_local("appendix_c", runs, res, workers=1)
     d = run_dir_of(runs[0], res)
     cfg = json.loads((d / "config.json").read_text())
     (d / "config.json").write_text(json.dumps({**cfg, "steps": 31}))  # edited by hand

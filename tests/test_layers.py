@@ -1,18 +1,31 @@
-"""Imports go one way (STYLE.md): model code -> the study layer -> the report layer -> the
-command line. Read from the source with `ast` (every import, function-level ones included),
-so a new upward import or a cycle between two parts of the package fails here."""
+"""The folders of mbpaac are its layers, and imports go one way, bottom to top (STYLE.md):
+
+    config, registry   the one config schema and the registries of swappable parts
+    agent/             envs, networks, optimiser, the PAAC learner
+    bonus/             the bonus interface, its schedule, the DDM (bonus/ddm/), the baselines
+    run/               the loop, checkpoints, stop, the sacred record, the metric store, status
+    appendix_c/        the Appendix C regression (a run of its own kind)
+    bench/             device check and timing tools (they train runs)
+    study/             study files -> runs, launchers, reuse, costs
+    report/            results/ -> reports/
+    cli/               the command line
+
+Read from the source with `ast` (every import, function-level ones included), so an import
+of a higher layer, a cycle, or a module in no layer fails here."""
 import ast
+import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "mbpaac"
-# the part of mbpaac a module belongs to (its first name below mbpaac) -> its layer;
-# every part not named here is model code (layer 0)
-LAYERS = {"study": 1, "report": 2, "study_cli": 3, "cli": 3}
+README = PACKAGE.parent / "README.md"
+# the part of mbpaac a module belongs to (its first name below mbpaac) -> its layer
+LAYERS = {"mbpaac": 0, "config": 0, "registry": 0, "agent": 1, "bonus": 2, "run": 3,
+          "appendix_c": 3, "bench": 4, "study": 5, "report": 6, "cli": 7}
 
 
 def _part(module: str) -> str:
     names = module.split(".")
-    return names[1] if len(names) > 1 else "mbpaac"
+    return names[1] if len(names) > 1 and names[1] != "__init__" else "mbpaac"
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -56,10 +69,42 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
+def test_every_part_of_mbpaac_is_in_a_layer():
+    assert sorted(set(import_graph()) - set(LAYERS)) == []
+
+
 def test_no_part_of_mbpaac_imports_a_layer_above_it():
     upward = sorted(f"{a} -> {b}" for a, bs in import_graph().items() for b in bs
-                    if LAYERS.get(b, 0) > LAYERS.get(a, 0))
+                    if LAYERS[b] > LAYERS[a])
     assert upward == []
+
+
+def test_the_model_layers_import_neither_sacred_nor_the_study_nor_the_report():
+    """agent/ and bonus/ are model code: no run record, no study, no report below them."""
+    graph = import_graph()
+    for part in ("agent", "bonus"):
+        assert graph.get(part, set()) <= {"config", "registry", "agent", "bonus"}, part
+    for path in [*(PACKAGE / "agent").rglob("*.py"), *(PACKAGE / "bonus").rglob("*.py")]:
+        assert "sacred" not in path.read_text(), path
+
+
+def test_every_module_is_in_the_readme_layout():
+    """Each module is named in the README's layout table: by its path, or in the row of its
+    folder (`| \`mbpaac/run/\` |` ... `\`train.py\``)."""
+    text = README.read_text()
+    layout = text[text.index("## Layout"):text.index("## Documentation")]
+    rows = [r for r in layout.splitlines() if r.startswith("| `mbpaac/")]
+    missing = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name in ("__init__.py", "__main__.py") or "__pycache__" in path.parts:
+            continue
+        rel = path.relative_to(PACKAGE.parent).as_posix()
+        folder, name = rel.rsplit("/", 1)
+        if f"`{rel}`" in layout:
+            continue
+        if not any(re.match(rf"\| `{re.escape(folder)}/`", r) and f"`{name}`" in r for r in rows):
+            missing.append(rel)
+    assert missing == []
 
 
 def test_the_parts_of_mbpaac_import_each_other_without_a_cycle():
@@ -70,3 +115,4 @@ def test_the_cycle_finder_finds_a_cycle_and_an_upward_import_is_seen():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
     assert _part("mbpaac.study.spec") == "study" and LAYERS["report"] > LAYERS["study"]
+    assert LAYERS["run"] > LAYERS["bonus"] > LAYERS["agent"]

@@ -4,8 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from mbpaac.curiosity.base import BonusError
-from mbpaac.experiment import run_training
+from mbpaac.bonus.base import BonusError
+from mbpaac.run.experiment import run_training
 import records  # tests/records.py: a run's metric series
 
 SMOKE = dict(game="Breakout", n_envs=4, total_steps=1600, ddm_warmup=320, ddm_every=320,
@@ -46,8 +46,8 @@ def test_mbpaac_trains_and_ddm_losses_fall(tmp_path, bonus, extra):
 
 
 def test_nan_in_a_ddm_loss_fails_the_run_naming_step_and_quantity(tmp_path, monkeypatch):
-    from mbpaac.ddm.autoencoders import CD
-    from mbpaac.paac import PAAC
+    from mbpaac.bonus.ddm.autoencoders import CD
+    from mbpaac.agent.paac import PAAC
 
     real = CD.per_sample_loss
     updates = []
@@ -67,8 +67,8 @@ def test_nan_in_a_ddm_loss_fails_the_run_naming_step_and_quantity(tmp_path, monk
 
 
 def test_nan_bonus_never_reaches_the_policy_update(tmp_path, monkeypatch):
-    from mbpaac.ddm import bonuses
-    from mbpaac.paac import PAAC
+    from mbpaac.bonus.ddm import bonuses
+    from mbpaac.agent.paac import PAAC
 
     updates = []
     real_update = PAAC.update

@@ -1,12 +1,12 @@
 """The metric store: per-window bytes that do not grow with the run, and a kill + resume that
-leaves the record of an unbroken run (mbpaac/metricstore.py)."""
+leaves the record of an unbroken run (mbpaac/run/metricstore.py)."""
 from pathlib import Path
 
 import pyarrow as pa
 import pytest
 
-from mbpaac import metricstore
-from mbpaac.metricstore import MetricStore
+from mbpaac.run import metricstore
+from mbpaac.run.metricstore import MetricStore
 
 LOG_EVERY, CHECKPOINT_EVERY = 10_000, 50  # agent steps; log windows
 
@@ -131,7 +131,7 @@ def test_a_kill_inside_a_merge_or_a_truncation_double_counts_nothing(tmp_path):
 
 
 def test_a_failed_write_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatch):
-    from mbpaac.tracking import RecordWriteError
+    from mbpaac.run.tracking import RecordWriteError
 
     def full(*a, **kw):
         raise OSError(28, "No space left on device")
@@ -212,7 +212,7 @@ def test_a_record_cut_back_to_a_checkpoint_drops_the_episodes_it_held_pending(tm
 
 def test_episode_count_is_logged_once_at_the_final_step(tmp_path, tiny):
     from mbpaac import config as C
-    from mbpaac.train import train
+    from mbpaac.run.train import train
 
     train(C.resolve(tiny), tmp_path)        # 400 steps, windows of 40: the last at 400
     steps = metricstore.series(tmp_path, "episode/count")[0]

@@ -16,9 +16,9 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from mbpaac import metricstore
-from mbpaac.metricstore import MetricsDamaged, MetricStore
-from mbpaac.train import EpisodeLog, TrainingError, open_metrics
+from mbpaac.run import metricstore
+from mbpaac.run.metricstore import MetricsDamaged, MetricStore
+from mbpaac.run.train import EpisodeLog, TrainingError, open_metrics
 
 ROLLOUT, WINDOW, CHECKPOINT, TOTAL = 20, 100, 260, 1200  # agent steps (checkpoints between
 # windows: episodes pending at a checkpoint are logged after it)

@@ -5,8 +5,8 @@ import torch
 
 from mbpaac.registry import NETWORKS
 from mbpaac import config as C
-from mbpaac.optim import TFRMSprop
-from mbpaac.paac import PAAC, linear_lr, n_step_returns, paac_loss
+from mbpaac.agent.optim import TFRMSprop
+from mbpaac.agent.paac import PAAC, linear_lr, n_step_returns, paac_loss
 
 
 def test_n_step_returns_across_episode_end():

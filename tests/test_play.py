@@ -6,8 +6,8 @@ import sys
 import imageio.v2 as imageio
 import pytest
 
-from mbpaac.experiment import run_training
-from mbpaac.play import play
+from mbpaac.run.experiment import run_training
+from mbpaac.run.play import play
 
 CLI = [sys.executable, "-m", "mbpaac.cli", "play"]
 pytestmark = pytest.mark.slow  # trains a run first; the fast tier stays under 2 minutes

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from mbpaac.uncertainty.regression import (ModelSpec, draw_inputs, OptionError, RegressionNet, make_data,
+from mbpaac.appendix_c.regression import (ModelSpec, draw_inputs, OptionError, RegressionNet, make_data,
                                            predict_samples, predictive, region_masks,
                                            true_function, train)
 

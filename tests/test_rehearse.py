@@ -85,9 +85,9 @@ def test_a_rehearsal_row_says_whether_the_machine_was_quiet_and_show_flags_busy_
 
     import pyarrow as pa
 
-    from mbpaac import metricstore
+    from mbpaac.run import metricstore
     from mbpaac.study.rehearse import _load_of
-    from mbpaac.study_cli import _rehearsal_table
+    from mbpaac.cli.study import _rehearsal_table
 
     cores = os.cpu_count() or 1
     cfg = {"torch_threads": 1}

@@ -564,12 +564,12 @@ def test_a_completed_run_without_its_metrics_record_is_corrupt_in_status_and_rep
     from mbpaac.report import build_report
     from mbpaac.study.launch import launch_local
     from mbpaac.study.spec import expand, load_study, run_dir_of
-    from mbpaac.study.status import run_status
+    from mbpaac.run.status import run_status
 
     res = tmp_path / "results"
     st = load_study(str(tiny_regression_study))
     runs = expand(st, "smoke")
-    launch_local("regression", runs, res, workers=1)
+    launch_local("appendix_c", runs, res, workers=1)
     d = run_dir_of(runs[0], res)
     shutil.rmtree(d / "metrics")
     status, why = run_status(d)

@@ -12,7 +12,7 @@ import pytest
 from mbpaac.study.launch import launch_local, pending
 from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import StudyError, expand, list_studies, load_study
-from mbpaac.study.status import run_status
+from mbpaac.run.status import run_status
 import records  # tests/records.py: a run's metric series
 
 TOY = """
@@ -319,7 +319,7 @@ def test_a_completed_run_of_the_same_config_in_another_study_is_reused(tmp_path,
 
     res = tmp_path / "results"
     first = expand(load_study(str(tiny_regression_study)), "smoke")
-    launch_local("regression", first, res, workers=1)
+    launch_local("appendix_c", first, res, workers=1)
     relu = run_dir_of(first[0], res)
     (relu / "checkpoint.pt").write_bytes(b"not to be copied")
     # a second study: the same relu run, the boot run with another seed (a new config)
@@ -368,7 +368,7 @@ def test_status_all_counts_a_run_shared_by_studies_once(tmp_path, capsys):
 
 def test_a_config_training_for_another_study_is_skipped_not_trained_twice(tmp_path,
                                                                             tiny_regression_study):
-    from mbpaac.rundir import RunLock
+    from mbpaac.run.rundir import RunLock
 
     res = tmp_path / "results"
     runs = expand(load_study(str(tiny_regression_study)), "smoke")
@@ -453,7 +453,7 @@ def test_an_interrupt_stops_a_multi_study_run_before_the_next_study(tmp_path, mo
 
 
 def test_a_niced_run_whose_autogroup_is_not_niced_is_told_how_to_yield():
-    from mbpaac.study_cli import nice_hint
+    from mbpaac.cli.study import nice_hint
 
     hint = nice_hint(10, "/autogroup-81 nice 0\n", 4242)
     assert hint is not None and "echo 10 > /proc/4242/autogroup" in hint
@@ -514,7 +514,7 @@ def test_two_cpus_of_one_name_with_different_features_get_different_estimates(tm
 
 
 def test_same_machine_reads_model_cores_isa_gpu_and_ddm_dtype():
-    from mbpaac.machine import auto_ddm_dtype, isa_features, same_machine
+    from mbpaac.run.machine import auto_ddm_dtype, isa_features, same_machine
 
     a = {"cpu": "AMD EPYC", "cores": 2, "isa": ["avx512_bf16", "avx512f", "avx2"], "gpu": None}
     assert same_machine(a, dict(a))
@@ -561,8 +561,8 @@ def test_threads_a_run_default_to_the_cores_shared_among_workers_or_what_is_aske
     monkeypatch.setattr(launch, "execute", lambda exp, spec, d, threads, *a, **k:
                         seen.append(threads) or (spec.name, "COMPLETED", 0.0))
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
-    launch.launch_local("regression", runs, tmp_path / "a", workers=1)
-    launch.launch_local("regression", runs, tmp_path / "b", workers=1, threads=1)
+    launch.launch_local("appendix_c", runs, tmp_path / "a", workers=1)
+    launch.launch_local("appendix_c", runs, tmp_path / "b", workers=1, threads=1)
     assert seen == [2] * len(runs) + [1] * len(runs)
     # the CLI passes it on; a timed study keeps every core and says so; 0 is refused
     asked = []
@@ -594,7 +594,7 @@ def test_one_worker_shows_the_agent_steps_of_its_runs(tmp_path, tiny_regression_
         return spec.name, "COMPLETED", 0.0
 
     monkeypatch.setattr(launch, "execute", train)
-    launch.launch_local("regression", runs, tmp_path / "r", workers=1)
+    launch.launch_local("appendix_c", runs, tmp_path / "r", workers=1)
     err = capsys.readouterr().err
     total = sum(r.config["steps"] for r in runs)
     assert "agent steps: 100%" in err and f"{total:.1f}/{total:.1f}" in err, err
@@ -638,7 +638,7 @@ def test_a_reuse_copy_that_fails_leaves_no_hidden_directory(tmp_path, tiny_regre
 
     res = tmp_path / "results"
     first = expand(load_study(str(tiny_regression_study)), "smoke")
-    launch_local("regression", first, res, workers=1)
+    launch_local("appendix_c", first, res, workers=1)
     other = tmp_path / "other.toml"
     other.write_text(tiny_regression_study.read_text().replace('title = "tiny regression"',
                                                                 'title = "other"'))
@@ -657,7 +657,7 @@ def test_a_reuse_copy_that_fails_leaves_no_hidden_directory(tmp_path, tiny_regre
 
 
 def test_a_symlink_at_a_lock_path_is_refused_and_never_written_through(tmp_path):
-    from mbpaac.rundir import RunDirError, RunLock, owner
+    from mbpaac.run.rundir import RunDirError, RunLock, owner
 
     outside = tmp_path / "outside.txt"
     outside.write_text("keep")
@@ -675,7 +675,7 @@ def test_a_status_probe_never_makes_a_run_start_fail(tmp_path):
     import fcntl
     import threading
 
-    from mbpaac.rundir import LOCK, RunLock, owner
+    from mbpaac.run.rundir import LOCK, RunLock, owner
 
     run = tmp_path / "run"
     RunLock(run).acquire().release()
@@ -708,7 +708,7 @@ def test_study_run_counts_a_corrupt_run_as_corrupt_not_completed(tmp_path, monke
 
     res = tmp_path / "results"
     runs = expand(load_study(str(tiny_regression_study)), "smoke")
-    launch_local("regression", runs, res, workers=1)
+    launch_local("appendix_c", runs, res, workers=1)
     shutil.rmtree(run_dir_of(runs[0], res) / "metrics")
     monkeypatch.setattr(launch, "launch_local",
                         lambda experiment, specs, results, **kw: {r.name: "COMPLETED" for r in specs})

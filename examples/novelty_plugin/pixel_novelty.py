@@ -9,7 +9,7 @@ bonus. tests/test_examples.py trains it for a few rollouts.
 import torch
 from torch import nn
 
-from mbpaac.curiosity.base import TransitionBonus, frames01
+from mbpaac.bonus.base import TransitionBonus, frames01
 
 
 class PixelNovelty(TransitionBonus):

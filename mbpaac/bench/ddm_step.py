@@ -19,7 +19,7 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--profile", action="store_true", help="torch.profiler's top operators")
     args = p.parse_args(argv)
-    from mbpaac.cpu import tune_allocator
+    from mbpaac.run.cpu import tune_allocator
 
     tuned = False if args.plain_malloc else tune_allocator()
     import numpy as np
@@ -27,12 +27,12 @@ def main(argv=None) -> int:
 
     from mbpaac import config as C
     from mbpaac.bench.device_check import dtype_name, matmul_reference
-    from mbpaac.ddm.model import CuriosityModel
-    from mbpaac.machine import fma_peak
+    from mbpaac.bonus.ddm.model import DDMBonus
+    from mbpaac.run.machine import fma_peak
 
     cfg = C.resolve(dict(bonus="du", device="cpu", ddm_batches=10, replay_capacity=4096,
                          ddm_warmup=0, ddm_precision=args.precision))
-    m = CuriosityModel(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
+    m = DDMBonus(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
     g = torch.Generator().manual_seed(0)
     for _ in range(100):
         row = m.replay.add(torch.randint(0, 255, (32, 84, 84), generator=g, dtype=torch.uint8),

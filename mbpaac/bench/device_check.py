@@ -23,9 +23,9 @@ import textwrap
 import time
 from pathlib import Path
 
-from mbpaac import metricstore
-from mbpaac.rates import steady_sps
-from mbpaac.machine import cpu_model, identity, slug
+from mbpaac.run import metricstore
+from mbpaac.run.rates import steady_sps
+from mbpaac.run.machine import cpu_model, identity, slug
 
 SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus": "dl"}),
             ("DU", {"bonus": "du"}), ("BDU", {"bonus": "bdu", "heads": 10}),
@@ -49,8 +49,8 @@ def time_settings(cfg: dict, workdir: Path) -> list[dict]:
     import torch
 
     from mbpaac import config as C
-    from mbpaac.runtime import Runtime
-    from mbpaac.train import train
+    from mbpaac.run.runtime import Runtime
+    from mbpaac.run.train import train
 
     rows = []
     for label, extra in SETTINGS:
@@ -75,7 +75,7 @@ def time_settings(cfg: dict, workdir: Path) -> list[dict]:
 
 def kill_and_resume(cfg: dict, workdir: Path) -> dict:
     """DU: SIGKILL right after the first checkpoint, resume; compare with an unbroken run."""
-    from mbpaac.experiment import run_training
+    from mbpaac.run.experiment import run_training
 
     steps = cfg["total_steps"]
     du = {**cfg, "bonus": "du", "checkpoint_every": max(steps // 2, 160)}
@@ -83,8 +83,8 @@ def kill_and_resume(cfg: dict, workdir: Path) -> dict:
     run_training(du, ref)
     code = textwrap.dedent(f"""
         import os, signal
-        from mbpaac.experiment import run_training
-        from mbpaac.runtime import Runtime
+        from mbpaac.run.experiment import run_training
+        from mbpaac.run.runtime import Runtime
         kill = lambda d: os.kill(os.getpid(), signal.SIGKILL)
         run_training({du!r}, {str(killed)!r}, Runtime(progress=False, on_checkpoint=(kill,)))""")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=1800)
@@ -142,9 +142,9 @@ def ddm_flops(device_name: str, reduced: bool = False) -> dict:
     from torch.utils.flop_counter import FlopCounterMode
 
     from mbpaac import config as C
-    from mbpaac.ddm.model import CuriosityModel
-    from mbpaac.machine import fma_peak
-    from mbpaac.train import Rollout
+    from mbpaac.bonus.ddm.model import DDMBonus
+    from mbpaac.run.machine import fma_peak
+    from mbpaac.run.train import Rollout
 
     device = torch.device(device_name)
 
@@ -165,7 +165,7 @@ def ddm_flops(device_name: str, reduced: bool = False) -> dict:
 
     small = dict(n_envs=8, mc_passes=4, ddm_batch_size=8) if reduced else {}
     cfg = C.resolve({"bonus": "du", "device": device_name, "ddm_batches": 5, **small})
-    model = CuriosityModel(cfg, 4, device, np.random.default_rng(0))
+    model = DDMBonus(cfg, 4, device, np.random.default_rng(0))
     dtype = dtype_name(model.dtype)
     mm = matmul_reference(model.dtype, device, (512,) if reduced else (1024, 2048, 4096))
     roll = Rollout(cfg["t_max"], cfg["n_envs"], device)
@@ -231,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
               "device_name": (torch.cuda.get_device_name(0) if device.startswith("cuda")
                               else cpu_model()),
               "cpu_count": os.cpu_count(), "torch": torch.__version__, "rows": rows,
-              # what rates are matched by (mbpaac.machine.same_machine; `study show` reads it)
+              # what rates are matched by (mbpaac.run.machine.same_machine; `study show` reads it)
               "machine": identity(torch.cuda.get_device_name(0) if device.startswith("cuda")
                                   else None),
               "kill_resume": kill, "flops": ddm_flops(device, args.reduced),

@@ -24,8 +24,8 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
     import torch
 
     from mbpaac import config as C
-    from mbpaac.ddm.model import CuriosityModel, Transitions
-    from mbpaac.train import load_checkpoint
+    from mbpaac.bonus.ddm.model import DDMBonus, Transitions
+    from mbpaac.run.train import load_checkpoint
 
     state = load_checkpoint(Path(run_dir), torch.device("cpu"))
     if state is None or state.get("bonus") is None:
@@ -36,7 +36,7 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
     cfg = json.loads((Path(run_dir) / "config.json").read_text())
     cfg = C.resolve({k: v for k, v in cfg.items() if k in C.SCHEMA} | {"device": "cpu"})
     n_actions = int(state["bonus"]["tpm"]["body.0.weight"].shape[1] - 2 * cfg["latent_dim"])
-    model = CuriosityModel(cfg, n_actions, torch.device("cpu"), np.random.default_rng(seed))
+    model = DDMBonus(cfg, n_actions, torch.device("cpu"), np.random.default_rng(seed))
     model.load_state_dict(state["bonus"])
     gen = torch.Generator().manual_seed(seed)
     xp, x, a, xn, *_ = model.replay.sample(samples, gen)
@@ -59,8 +59,8 @@ def measure(run_dir: Path, samples: int = 2048, seed: int = 0) -> dict:
         return {"median_rel_diff": float(per.median()),
                 "mean_rel_diff_of_means": float(abs(a.mean() - b.mean()) / b.mean().abs())}
 
-    from mbpaac.ddm.model import bf16_supported
-    from mbpaac.machine import cpu_model
+    from mbpaac.bonus.ddm.model import bf16_supported
+    from mbpaac.run.machine import cpu_model
 
     return {"run": str(run_dir), "step": state["step"], "samples": samples,
             # native: this CPU's bf16 kernels (AVX512-BF16/AMX); else torch emulates bf16

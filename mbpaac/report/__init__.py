@@ -16,7 +16,7 @@ def build_report(study, scale: str, results: Path = Path("results"),
     out.mkdir(parents=True, exist_ok=True)
     for old in (*out.glob("*.png"), *out.glob("*.csv"), out / "README.md"):
         old.unlink(missing_ok=True)  # a report is rebuilt whole: no figure outlives its data
-    builder = appendix_c if study.experiment == "regression" else atari
+    builder = appendix_c if study.experiment == "appendix_c" else atari
     return builder.build(study, scale, runs, problems, out, points)
 
 

@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from mbpaac.report.common import header, md_table, write_table  # noqa: E402
-from mbpaac.uncertainty.data import true_function  # noqa: E402
+from mbpaac.appendix_c.data import true_function  # noqa: E402
 
 METRICS = ["std_inside", "std_gap", "std_outside", "nll", "rmse", "predict_ms"]
 FIGURES = {"C.1": (["relu_mc", "tanh_mc"], "MC dropout: ReLU (left) vs Tanh (right)"),
@@ -110,7 +110,7 @@ def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path,
           points=None) -> Path:
     from mbpaac.study.spec import REPORT_SECTIONS
 
-    sections = set(study.data.get("report", {}).get("sections", REPORT_SECTIONS["regression"]))
+    sections = set(study.data.get("report", {}).get("sections", REPORT_SECTIONS["appendix_c"]))
     done = runs[runs["status"] == "COMPLETED"]
     steps = sorted(set(runs["cfg.steps"]))
     text = [header(study, scale, runs, problems, f"{', '.join(map(str, steps))} Adam steps"), ""]

@@ -22,7 +22,7 @@ def machine(run_dir: Path, prov: dict) -> str:
         model = json.loads((run_dir / "run.json").read_text())["host"]["cpu"] + ", "
     except (OSError, ValueError, KeyError, TypeError):
         model = ""
-    from mbpaac.machine import ISA_NAMES
+    from mbpaac.run.machine import ISA_NAMES
 
     isa = prov.get("isa")  # one CPU name hides chips of different ISA; None: not recorded
     feats = f", {' + '.join(ISA_NAMES.get(f, f) for f in isa) or 'no AVX2'}" if isa is not None else ""

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from mbpaac import metricstore
+from mbpaac.run import metricstore
 from mbpaac.study.spec import Study, expand, run_dir_of
-from mbpaac.study.status import corrupt_metrics, run_status
+from mbpaac.run.status import corrupt_metrics, run_status
 
 
 class Metrics:

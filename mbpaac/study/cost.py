@@ -20,8 +20,8 @@ CALIBRATE = "make calibrate"     # the short device check that measures this mac
 
 
 def _record_identity(d: Path) -> tuple[dict, str | None] | None:
-    """(machine identity, DDM dtype) of a run record (mbpaac.machine.identity_of)."""
-    from mbpaac.machine import identity_of
+    """(machine identity, DDM dtype) of a run record (mbpaac.run.machine.identity_of)."""
+    from mbpaac.run.machine import identity_of
 
     try:
         info = json.loads((d / "info.json").read_text())
@@ -34,11 +34,11 @@ def _record_identity(d: Path) -> tuple[dict, str | None] | None:
 
 
 def _steady_rate(d: Path, device: str) -> tuple[str, float] | None:
-    """(bonus, agent steps/s) of a COMPLETED run: its steady rate (mbpaac/rates.py); None for a
+    """(bonus, agent steps/s) of a COMPLETED run: its steady rate (mbpaac/run/rates.py); None for a
     run that can't tell."""
-    from mbpaac import metricstore
-    from mbpaac.rates import steady_sps
-    from mbpaac.study.status import run_status
+    from mbpaac.run import metricstore
+    from mbpaac.run.rates import steady_sps
+    from mbpaac.run.status import run_status
 
     if run_status(d)[0] != "COMPLETED":
         return None
@@ -74,7 +74,7 @@ def busy_windows(steps: list[int], others: list[float], cores: int, threads: int
 def _here_dtype(bonus: str, here: dict) -> str | None:
     """The DDM dtype a run of `bonus` computes in here under ddm_precision = auto."""
     from mbpaac.config import is_ddm_bonus
-    from mbpaac.machine import auto_ddm_dtype
+    from mbpaac.run.machine import auto_ddm_dtype
 
     if not is_ddm_bonus(bonus):
         return None
@@ -83,7 +83,7 @@ def _here_dtype(bonus: str, here: dict) -> str | None:
 
 def _check_rates(path: Path, here: dict) -> dict[str, float]:
     """bonus -> steps/s of a device-check JSON taken on this kind of machine, else {}."""
-    from mbpaac.machine import same_machine
+    from mbpaac.run.machine import same_machine
 
     try:
         data = json.loads(path.read_text())
@@ -100,13 +100,13 @@ def _check_rates(path: Path, here: dict) -> dict[str, float]:
 
 def measured_rates(results: Path, device: str = "cpu",
                    here: dict | None = None) -> tuple[dict[str, float], str]:
-    """bonus -> agent steps/s measured on this kind of machine (mbpaac.machine.same_machine:
+    """bonus -> agent steps/s measured on this kind of machine (mbpaac.run.machine.same_machine:
     model, cores, ISA features, GPU and the DDM dtype), and where they came from. Sources, in
     order: device checks (results/device_check/*.json), COMPLETED timing runs, then the cpu
     and paper runs of any study. A bonus with no rate from a matching machine is left out:
     its estimate is unknown (`estimate_seconds` gives nan), never another machine's rate.
     Reads JSON and Parquet only (no torch)."""
-    from mbpaac.machine import describe, identity, same_machine
+    from mbpaac.run.machine import describe, identity, same_machine
 
     here = here or identity()
     found: dict[str, tuple[float, str]] = {}
@@ -142,7 +142,7 @@ def measured_rates(results: Path, device: str = "cpu",
 
 
 def estimate_seconds(experiment: str, cfg: dict, rates: dict[str, float] | None = None) -> float:
-    if experiment == "regression":
+    if experiment == "appendix_c":
         return (REGRESSION_S_PER_STEP * cfg["steps"] * (1 + REGRESSION_PER_HEAD * cfg["heads"])
                 + REGRESSION_START_S)
     rates = rates or {}

@@ -21,10 +21,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mbpaac.rundir import RunDirError, RunLock, owner
-from mbpaac.runtime import Runtime, StopRequest
+from mbpaac.run.rundir import RunDirError, RunLock, owner
+from mbpaac.run.runtime import Runtime, StopRequest
 from mbpaac.study.spec import RunSpec, experiments, run_dir_of
-from mbpaac.study.status import MISMATCH, run_progress, run_status
+from mbpaac.run.status import MISMATCH, run_progress, run_status
 
 RESULTS = Path("results")
 NOT_STARTED = "NOT STARTED (interrupted)"

@@ -42,7 +42,7 @@ def unpack(blob: bytes, run_dir: Path) -> None:
     merge deleted on the worker's node go here too)."""
     import shutil
 
-    from mbpaac.metricstore import FOLDER
+    from mbpaac.run.metricstore import FOLDER
 
     run_dir.mkdir(parents=True, exist_ok=True)
     with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:

@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mbpaac import metricstore
+from mbpaac.run import metricstore
 from mbpaac.config import is_ddm_bonus
 from mbpaac.study.spec import RunSpec
-from mbpaac.study.status import run_status
+from mbpaac.run.status import run_status
 
 CHECKPOINT, POLICY = "checkpoint.pt", "policy.pt"
 FRAME_BYTES = 84 * 84 + 8 + 1 + 1 + 4  # a replay slot: frame, action, two flags, priority
@@ -65,8 +65,8 @@ def rehearsal_config(cfg: dict, steps: int) -> dict:
 
 def _child_main(argv: list[str]) -> int:
     """python -m mbpaac.study.rehearse CONFIG_JSON RUN_DIR [--kill-at-checkpoint]"""
-    from mbpaac.experiment import run_training
-    from mbpaac.runtime import Runtime
+    from mbpaac.run.experiment import run_training
+    from mbpaac.run.runtime import Runtime
 
     cfg, run_dir = json.loads(argv[0]), Path(argv[1])
     kill = (lambda d: os.kill(os.getpid(), signal.SIGKILL),) if "--kill-at-checkpoint" in argv else ()

@@ -17,9 +17,9 @@ import tempfile
 from pathlib import Path
 
 from mbpaac import config as C
-from mbpaac.rundir import owner
+from mbpaac.run.rundir import owner
 from mbpaac.study.spec import RunSpec, run_dir_of
-from mbpaac.study.status import run_status
+from mbpaac.run.status import run_status
 
 LEFT_BEHIND = ("checkpoint.pt", "checkpoint.prev.pt", "cout.txt", "tb", "_sources", ".lock",
                ".reserve", "*.tmp", "*.corrupt")

@@ -1,7 +1,7 @@
 """Study files: parse, check and expand to an ordered list of runs (pure; no training).
 
 A study file (TOML) holds:
-    title, thesis_section, experiment ("atari" or "regression")
+    title, thesis_section, experiment ("atari" or "appendix_c")
     [base]            overrides of the experiment's defaults
     [grid]            axes, expanded in file order as a cartesian product; an axis value that
                       is a table sets several keys together (its `label`, if any, names it)
@@ -45,7 +45,7 @@ CELL_KEYS = {"match", "set", "scales"}
 REPORT_SECTIONS = {
     "atari": ("runs", "curves", "auc", "scores", "aggregate", "ddm", "reconstructions",
               "timing", "agent", "claims"),
-    "regression": ("uncertainty", "claims", "figures"),
+    "appendix_c": ("uncertainty", "claims", "figures"),
 }
 REPORT_KEYS = {"sections", "smoothing_episodes", "claims"}
 # The thesis claims an Atari report can check (mbpaac.report.claims.CLAIMS has one function each)
@@ -53,7 +53,7 @@ ATARI_CLAIMS = ("bonus_matches_paac", "du_best", "du_best_final", "beats_random"
                 "paddle_by_200k", "cd_best", "ball_earlier_with_attention",
                 "sharper_with_attention")
 THESIS_KEYS = {"atari": {"auc_ratio", "final_score", "slowdown_mean", "du_vs_dl"},
-               "regression": set()}
+               "appendix_c": set()}
 PRESETS_FILE = "presets.toml"  # shared override tables, written once (not a study)
 
 
@@ -67,14 +67,14 @@ class StudyError(ValueError):
 
 def experiments():
     """experiment name -> (resolve(updates) -> cfg, run(updates, run_dir, runtime))."""
-    from mbpaac.uncertainty import experiment as regression
+    from mbpaac.appendix_c import experiment as regression
 
     def atari_run(updates, run_dir, runtime):
-        from mbpaac.experiment import run_training
+        from mbpaac.run.experiment import run_training
 
         return run_training(updates, run_dir, runtime)
 
-    return {"atari": (C.resolve, atari_run), "regression": (regression.resolve,
+    return {"atari": (C.resolve, atari_run), "appendix_c": (regression.resolve,
                                                             regression.run_regression)}
 
 

@@ -20,12 +20,12 @@ import torch
 from scipy import stats
 
 from mbpaac import config as C
-from mbpaac import metricstore
-from mbpaac.envs import AtariVec
+from mbpaac.run import metricstore
+from mbpaac.agent.envs import AtariVec
 from mbpaac.registry import NETWORKS
-from mbpaac.paac import PAAC, n_step_returns
-from mbpaac.runtime import Runtime
-from mbpaac.train import train
+from mbpaac.agent.paac import PAAC, n_step_returns
+from mbpaac.run.runtime import Runtime
+from mbpaac.run.train import train
 
 N, T = 32, 5
 

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from mbpaac import rates
+from mbpaac.run import rates
 from mbpaac.config import PHASES, RANDOM_SCORES
 from mbpaac.report import metrics as M
 from mbpaac.report.common import machine, variant_with
@@ -377,7 +377,7 @@ def compute_table(points, done) -> pd.DataFrame | None:
 
 
 def _run_timing(points, r: pd.Series) -> dict | None:
-    """One run's steady windows (mbpaac/rates.py): steps/s, its CPU use (mean, lowest) and
+    """One run's steady windows (mbpaac/run/rates.py): steps/s, its CPU use (mean, lowest) and
     each phase's share of wall time; None for a run with no steady window."""
     cfg = {k: r[f"cfg.{k}"] for k in ("log_every", "ddm_warmup", "bonus")}
     steady = lambda m: rates.steady(points.series(r["dir"], m), cfg)  # noqa: E731

@@ -1,4 +1,5 @@
-"""What the training loop sees of an intrinsic-reward model, and the parts every bonus shares.
+"""A bonus (intrinsic reward): what the training loop sees of one (`Bonus`, its abstract
+methods), and the parts every bonus shares.
 
 The loop knows five calls (Dopamine's small agent interface):
     model = cls(cfg, n_actions, device, rng, run_dir)
@@ -17,12 +18,13 @@ both from one forward pass over the rollout.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from mbpaac import bonus_scale as B
+from mbpaac.bonus import schedule as B
 
 
 class BonusError(RuntimeError):
@@ -34,7 +36,9 @@ def check_finite(name: str, value: torch.Tensor, step: int) -> None:
         raise BonusError(f"non-finite {name} at step {step}")
 
 
-class IntrinsicModel:
+class Bonus(ABC):
+    """The interface the loop calls (above); a bonus defines the four abstract methods, and
+    inherits the schedule, the clip and the logging."""
     name = "bonus"
 
     def __init__(self, cfg: dict, n_actions: int, device: torch.device,
@@ -78,6 +82,22 @@ class IntrinsicModel:
                          intrinsic_mean=intrinsic.mean(), beta=beta)
         return intrinsic
 
+    @abstractmethod
+    def intrinsic_reward(self, roll, step: int, log) -> torch.Tensor:
+        """(T, N) i_t for the rollout just collected (through `finish`)."""
+
+    @abstractmethod
+    def observe(self, roll, step: int, log) -> None:
+        """Learn from the rollout (train, log, sample); call `end_observe` last."""
+
+    @abstractmethod
+    def state_dict(self) -> dict:
+        """Everything a checkpoint needs to resume the bonus."""
+
+    @abstractmethod
+    def load_state_dict(self, s: dict) -> None:
+        """Restore what `state_dict` returned."""
+
     def end_observe(self, roll, step: int, log, prefix: str = "ddm") -> None:
         self.prev_done = roll.dones[-1].clone()
         if step >= self.next_log:
@@ -86,7 +106,7 @@ class IntrinsicModel:
             self.next_log += self.cfg["log_every"]
 
 
-class TransitionBonus(IntrinsicModel):
+class TransitionBonus(Bonus):
     """Bonus of (s_t, a_t, s_{t+1}) from torch modules in `self.nets`, trained by `self.opt`
     once per rollout on its valid transitions (s_{t+1} of the same episode).
 

@@ -1,5 +1,5 @@
 """Curiosity bonuses (thesis 4.2, eqs. 4.2-4.5) and the stochastic-environment adjustment
-(4.2.1); beta's schedule and the clip every bonus shares are in `mbpaac.bonus_scale`.
+(4.2.1); beta's schedule and the clip every bonus shares are in `mbpaac.bonus.schedule`.
 
 Pure functions on (B,) or (T, h, B, |z|) tensors; the DDM wrapper calls them once per rollout.
 """

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from mbpaac import config as C
-from mbpaac import metricstore
-from mbpaac.metricstore import MetricStore
-from mbpaac.runtime import Runtime
-from mbpaac.uncertainty.data import ACTIVATION_NAMES, RANGES, ModelSpec, OptionError
+from mbpaac.run import metricstore
+from mbpaac.run.metricstore import MetricStore
+from mbpaac.run.runtime import Runtime
+from mbpaac.appendix_c.data import ACTIVATION_NAMES, RANGES, ModelSpec, OptionError
 
 SCHEMA: dict[str, C.Key] = {
     "name": C.Key("relu_mc", "model label used in tables and figures"),
@@ -55,9 +55,9 @@ def _main(_config, _run, threads: int):
     import torch
 
     torch.set_num_threads(threads)
-    from mbpaac.experiment import provenance
+    from mbpaac.run.experiment import provenance
 
-    from mbpaac.uncertainty.regression import run_model
+    from mbpaac.appendix_c.regression import run_model
 
     cfg = {k: _config[k] for k in SCHEMA}
     _run.info["provenance"] = provenance()
@@ -80,8 +80,8 @@ def _main(_config, _run, threads: int):
 def run_regression(updates: dict | None, run_dir: str | os.PathLike,
                    runtime: Runtime | None = None):
     """Validate, then run one regression model in `run_dir` (sacred FileStorage layout)."""
-    from mbpaac.experiment import SETTINGS  # noqa: F401  (shared sacred settings)
-    from mbpaac.tracking import RunDirObserver
+    from mbpaac.run.experiment import SETTINGS  # noqa: F401  (shared sacred settings)
+    from mbpaac.run.tracking import RunDirObserver
     from sacred import Experiment
 
     cfg = resolve(updates)

@@ -12,8 +12,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mbpaac.ddm.attention import reconstruction_loss
-from mbpaac.ddm.fast import ConvTranspose2d
+from mbpaac.bonus.ddm.attention import reconstruction_loss
+from mbpaac.bonus.ddm.fast import ConvTranspose2d
 
 
 def fp32(layer, h: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,7 @@
 """The training loop: env -> rollout -> learner, with checkpoints and bounded logging.
 
 `train(cfg, run_dir)` knows nothing of sacred; the experiment wraps it. It appends the run's
-metric series to `<run>/metrics/` (mbpaac/metricstore.py). One
+metric series to `<run>/metrics/` (mbpaac/run/metricstore.py). One
 iteration collects t_max steps from n_envs games, computes n-step returns (plus the DDM's
 curiosity bonus when `bonus != none`) and makes one PAAC update.
 """
@@ -24,14 +24,14 @@ import torch
 from tqdm import tqdm
 
 from mbpaac.config import EVAL_SEED_OFFSET, PHASES
-from mbpaac.cpu import tune_allocator
-from mbpaac.envs import AtariVec
+from mbpaac.run.cpu import tune_allocator
+from mbpaac.agent.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
-from mbpaac.paac import PAAC, n_step_returns
-from mbpaac import metricstore
-from mbpaac.metricstore import MetricStore
-from mbpaac.runtime import Interrupted, Runtime
-from mbpaac.tracking import write_failed
+from mbpaac.agent.paac import PAAC, n_step_returns
+from mbpaac.run import metricstore
+from mbpaac.run.metricstore import MetricStore
+from mbpaac.run.runtime import Interrupted, Runtime
+from mbpaac.run.tracking import write_failed
 
 CHECKPOINT = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"  # the one before, kept for when the newest cannot be read
@@ -403,7 +403,7 @@ class Run:
     envs: AtariVec
     net: torch.nn.Module
     learner: PAAC
-    bonus: object | None          # an IntrinsicModel (mbpaac/curiosity/base.py), or None
+    bonus: object | None          # an Bonus (mbpaac/bonus/base.py), or None
     episodes: EpisodeLog
     step: int = 0
     resumed: bool = False
@@ -417,7 +417,7 @@ def build(cfg: dict, run_dir: Path) -> Run:
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
     if device.type == "cpu":
-        tune_allocator()  # large tensors from the heap, not fresh pages (mbpaac/cpu.py)
+        tune_allocator()  # large tensors from the heap, not fresh pages (mbpaac/run/cpu.py)
         torch.set_num_threads(cfg["torch_threads"] or os.cpu_count() or 1)
     rng = seed_everything(cfg["seed"])
     envs = AtariVec(cfg)

@@ -31,7 +31,7 @@ def cmd_show(args) -> int:
         ests.append(est)
         steps = r.config.get("total_steps", r.config.get("steps"))
         print(f"  {r.dirname:48s} steps={steps:>12,}  ~{_fmt(est)}")
-    where = "this machine's CPU" if st.experiment == "regression" else f"rates from {source}"
+    where = "this machine's CPU" if st.experiment == "appendix_c" else f"rates from {source}"
     print(f"{len(runs)} runs; estimated {_total(e for e in ests)} in total, one run at a time "
           f"({where})")
     rehearsal = rehearsal_path(Path(args.results), st.name, args.scale)
@@ -109,7 +109,7 @@ def cmd_rehearse(args) -> int:
 
     from tqdm import tqdm
 
-    from mbpaac.machine import cpu_model
+    from mbpaac.run.machine import cpu_model
     from mbpaac.study import rehearse
 
     st = load_study(args.study)
@@ -227,10 +227,10 @@ class RunRow:
 def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
     """Each run of the study at the scale: status, step, rate, owner, reuse source and the
     seconds of work left (0 for COMPLETED runs and those `study run` would reuse)."""
-    from mbpaac.rundir import owner
+    from mbpaac.run.rundir import owner
     from mbpaac.study.spec import run_dir_of
     from mbpaac.study.reuse import source_of
-    from mbpaac.study.status import run_progress, run_status
+    from mbpaac.run.status import run_progress, run_status
 
     rows = []
     for r in expand(st, scale):
@@ -330,7 +330,7 @@ def cmd_plan(args) -> int:
 def cmd_agent(args) -> int:
     """Film each game's best run (highest final evaluation) that has a policy: agent.png in its
     run dir, which the report shows (make report-<name> calls this)."""
-    from mbpaac.play import PlayError, play
+    from mbpaac.run.play import PlayError, play
     from mbpaac.report.load import AGENT_FILMSTRIP, best_runs, load_runs
 
     st = load_study(args.study)
@@ -495,7 +495,7 @@ def _run_study(st, args, results: Path) -> int:
     # one status for one run: a worker's COMPLETED is checked by the reader every command
     # uses (a COMPLETED run.json beside a damaged record is CORRUPT, not done)
     from mbpaac.study.spec import run_dir_of as _dir
-    from mbpaac.study.status import MISMATCH, run_status
+    from mbpaac.run.status import MISMATCH, run_status
 
     by_name = {r.name: r for r in runs}
     for n, s in list(statuses.items()):

@@ -13,7 +13,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mbpaac.curiosity.base import TransitionBonus, frames01
+from mbpaac.bonus.base import TransitionBonus, frames01
 
 
 def icm_features() -> nn.Sequential:

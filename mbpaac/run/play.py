@@ -30,7 +30,7 @@ def load_policy(run_dir: Path):
     import torch
 
     from mbpaac.registry import NETWORKS
-    from mbpaac.train import POLICY
+    from mbpaac.run.train import POLICY
 
     run_dir = Path(run_dir)
     try:
@@ -93,7 +93,7 @@ def play(run_dir: Path, episodes: int = 1, video: Path | None = None, greedy: bo
     import torch
     from ale_py.vector_env import AtariVectorEnv
 
-    from mbpaac.envs import AtariVec, env_settings
+    from mbpaac.agent.envs import AtariVec, env_settings
 
     net, cfg, blob = load_policy(run_dir)
     torch.manual_seed(seed)  # sampled actions: the same seed plays the same game

@@ -111,7 +111,7 @@ def _write(path: Path, table: pa.Table, options: dict) -> int:
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
-        from mbpaac.tracking import write_failed
+        from mbpaac.run.tracking import write_failed
 
         raise write_failed(path, e) from None
     return size
@@ -192,7 +192,6 @@ def _repeats(loaded: list[tuple[Part, pa.Table]]) -> tuple[str | None, int | Non
     if not bad.num_rows:
         return None, None
     last = pc.max(t["step"]).as_py()
-    legacy = None
     if bad.num_rows == 1 and len(loaded) == 1:  # a record of the final-step count repeat
         key, step, n = (bad[c][0].as_py() for c in ("key", "step", "file_count"))
         rows = np.flatnonzero(pc.and_(pc.equal(t["key"], key),

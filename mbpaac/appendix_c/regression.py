@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from mbpaac.uncertainty.data import (ACTIVATION_NAMES, NOISE_STD, RANGES, ModelSpec,  # noqa: F401
+from mbpaac.appendix_c.data import (ACTIVATION_NAMES, NOISE_STD, RANGES, ModelSpec,  # noqa: F401
                                      OptionError,
                                      check_options, check_ranges, draw_inputs, make_data,
                                      region_masks, true_function)

@@ -45,11 +45,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(str(e))
     run_dir = args.run_dir or Path("results/adhoc") / (
         f"{cfg['game']}-{cfg['bonus']}-s{cfg['seed']}-{C.run_key(cfg)}")
-    from mbpaac.curiosity.base import BonusError
-    from mbpaac.experiment import run_training
-    from mbpaac.runtime import Runtime
-    from mbpaac.rundir import RunDirError
-    from mbpaac.train import TrainingError
+    from mbpaac.bonus.base import BonusError
+    from mbpaac.run.experiment import run_training
+    from mbpaac.run.runtime import Runtime
+    from mbpaac.run.rundir import RunDirError
+    from mbpaac.run.train import TrainingError
 
     print(f"run directory: {run_dir}", file=sys.stderr)
     try:
@@ -68,7 +68,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
-    from mbpaac.play import PlayError, play
+    from mbpaac.run.play import PlayError, play
 
     try:
         play(args.run_dir, args.episodes, args.video, args.greedy, args.seed, args.filmstrip)
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=cmd_play)
     p = sub.add_parser("config", help="list every config key with default and description")
     p.set_defaults(func=cmd_config)
-    from mbpaac.study_cli import add_study_parser  # a missing import fails loudly here
+    from mbpaac.cli.study import add_study_parser  # a missing import fails loudly here
 
     add_study_parser(sub)
     args = parser.parse_args(argv)

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mbpaac.heads import BootstrapHeads
+from mbpaac.agent.heads import BootstrapHeads
 
 
 class TPM(nn.Module):

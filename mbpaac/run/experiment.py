@@ -1,10 +1,10 @@
 """The sacred experiment: one training run, tracked in a directory the caller names.
 
-    from mbpaac.experiment import run_training
+    from mbpaac.run.experiment import run_training
     run = run_training({"game": "Breakout", "total_steps": 200_000}, "results/adhoc/b1")
 
 The run directory holds sacred's config.json, run.json (status, result) and info.json (env
-settings, versions, machine), the metric series in metrics/ (mbpaac/metricstore.py), plus
+settings, versions, machine), the metric series in metrics/ (mbpaac/run/metricstore.py), plus
 checkpoint.pt (not for git). Starting the
 same config in the same directory again resumes from the checkpoint.
 """
@@ -23,10 +23,10 @@ from sacred import Experiment, SETTINGS  # noqa: E402
 from sacred.utils import apply_backspaces_and_linefeeds  # noqa: E402
 
 from mbpaac import config as C  # noqa: E402
-from mbpaac.machine import cpu_model, isa_features  # noqa: E402
-from mbpaac.rundir import RunLock, config_differences, stored_status  # noqa: E402
-from mbpaac.runtime import Runtime  # noqa: E402
-from mbpaac.tracking import RunDirObserver  # noqa: E402
+from mbpaac.run.machine import cpu_model, isa_features  # noqa: E402
+from mbpaac.run.rundir import RunLock, config_differences, stored_status  # noqa: E402
+from mbpaac.run.runtime import Runtime  # noqa: E402
+from mbpaac.run.tracking import RunDirObserver  # noqa: E402
 
 SETTINGS.CAPTURE_MODE = "sys"
 SETTINGS.DISCOVER_SOURCES = "none"
@@ -85,8 +85,8 @@ def code_version() -> str | None:
 
 
 def _train(_config, _run, runtime: Runtime):
-    from mbpaac.envs import env_settings
-    from mbpaac.train import train as train_loop
+    from mbpaac.agent.envs import env_settings
+    from mbpaac.run.train import train as train_loop
 
     cfg = {k: _config[k] for k in C.SCHEMA}
     C.validate(cfg)

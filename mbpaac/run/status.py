@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from mbpaac import metricstore
+from mbpaac.run import metricstore
 
 
 MISMATCH = "MISMATCH"  # a COMPLETED run whose stored config is not its study's (edited)
@@ -59,7 +59,7 @@ def run_status(run_dir: Path, metrics: bool = True, expected: dict | None = None
                                "it); delete the run directory to redo the run")
     if status == "COMPLETED" and expected is not None:
         from mbpaac.config import RUNTIME_KEYS
-        from mbpaac.rundir import config_differences
+        from mbpaac.run.rundir import config_differences
 
         diff = config_differences(run_dir, expected, ignore=RUNTIME_KEYS)
         if diff:

@@ -1,6 +1,6 @@
 """The DDM trained beside PAAC, and the per-rollout intrinsic reward (thesis 4.1-4.2, Alg. 1).
 
-`CuriosityModel` is what the training loop sees (the interface of curiosity.base):
+`DDMBonus` is what the training loop sees (the interface of bonus.base, `Bonus`):
     begin(obs0)                         once, with the first observations
     intrinsic_reward(roll, step, log)   (T, N) i_t for the rollout just collected
     observe(roll, step, log)            store the rollout in replay; train the DDM on schedule
@@ -18,15 +18,15 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from mbpaac.curiosity.base import IntrinsicModel
-from mbpaac.curiosity.base import check_finite as _finite
+from mbpaac.bonus.base import Bonus
+from mbpaac.bonus.base import check_finite as _finite
 from mbpaac.config import mix_parts
-from mbpaac.ddm import bonuses as B
-from mbpaac.ddm import fast
+from mbpaac.bonus.ddm import bonuses as B
+from mbpaac.bonus.ddm import fast
 from mbpaac.registry import AUTOENCODERS
-from mbpaac.ddm.autoencoders import keras_init_
-from mbpaac.ddm.replay import FrameReplay
-from mbpaac.ddm.tpm import TPM
+from mbpaac.bonus.ddm.autoencoders import keras_init_
+from mbpaac.bonus.ddm.replay import FrameReplay
+from mbpaac.bonus.ddm.tpm import TPM
 
 
 def bf16_supported(device: torch.device) -> bool:
@@ -54,18 +54,18 @@ class Transitions:
     ae_loss: torch.Tensor | None  # (B,) L_AE(x_t, x_{t+1}) when a part needs it
 
 
-def score_al(m: "CuriosityModel", b: Transitions) -> torch.Tensor:
+def score_al(m: "DDMBonus", b: Transitions) -> torch.Tensor:
     return B.al_bonus(b.ae_loss, m.norm["max_ae"])
 
 
-def score_dl(m: "CuriosityModel", b: Transitions) -> torch.Tensor:
+def score_dl(m: "DDMBonus", b: Transitions) -> torch.Tensor:
     m.tpm.eval()
     dz = m.tpm.predict_one(b.z_prev, b.z, b.actions, 0).float()
     m.tpm.train()
     return B.dl_bonus((dz - (b.z_next - b.z)).pow(2).mean(1), m.norm["max_tpm"])
 
 
-def score_uncertainty(m: "CuriosityModel", b: Transitions) -> torch.Tensor:
+def score_uncertainty(m: "DDMBonus", b: Transitions) -> torch.Tensor:
     # T MC passes x h heads in one forward (h = 1: DU, h > 1: BDU)
     mc = m.tpm.mc_predict(b.z_prev, b.z, b.actions, m.cfg["mc_passes"])
     return B.uncertainty_bonus(mc, m.cfg["du_scale"])
@@ -76,7 +76,7 @@ def score_uncertainty(m: "CuriosityModel", b: Transitions) -> torch.Tensor:
 DDM_SCORES = {"al": score_al, "dl": score_dl, "du": score_uncertainty, "bdu": score_uncertainty}
 
 
-class CuriosityModel(IntrinsicModel):
+class DDMBonus(Bonus):
     def __init__(self, cfg: dict, n_actions: int, device: torch.device,
                  rng: np.random.Generator, run_dir: Path | None = None):
         super().__init__(cfg, n_actions, device, rng, run_dir)

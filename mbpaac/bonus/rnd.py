@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mbpaac.curiosity.base import TransitionBonus
+from mbpaac.bonus.base import TransitionBonus
 
 
 class RunningMeanStd(nn.Module):

@@ -1,7 +1,7 @@
 """The schedule and clip every intrinsic bonus goes through, whatever computes it (the DDM's
 AL/DL/DU/BDU or the field's ICM, RND, disagreement), so bonuses compare like for like.
 
-Pure functions; below both `mbpaac.curiosity` (the loop's bonus interface) and `mbpaac.ddm`.
+Pure functions; below both `mbpaac.bonus` (the loop's bonus interface) and `mbpaac.bonus.ddm`.
 """
 from __future__ import annotations
 

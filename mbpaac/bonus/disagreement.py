@@ -15,8 +15,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mbpaac.curiosity.base import TransitionBonus, frames01
-from mbpaac.curiosity.icm import FEATURES, icm_features
+from mbpaac.bonus.base import TransitionBonus, frames01
+from mbpaac.bonus.icm import FEATURES, icm_features
 
 
 class EnsembleLinear(nn.Module):

@@ -1,7 +1,7 @@
 """Run tracking: a sacred FileStorageObserver that writes into one named directory.
 
 Sacred keeps the run's record (config.json, run.json with status and result, info.json); the
-metric series go to the run's metrics folder (mbpaac/metricstore.py), not through sacred,
+metric series go to the run's metrics folder (mbpaac/run/metricstore.py), not through sacred,
 whose observer would rewrite every series in one metrics.json at every window."""
 from __future__ import annotations
 
@@ -74,7 +74,7 @@ class RunDirObserver(FileStorageObserver):
     def log_metrics(self, metrics_by_name, info):
         """Nothing: the series are the metric store's (a `_run.log_scalar` is a bug)."""
         if metrics_by_name:
-            raise RuntimeError("metrics go to mbpaac.metricstore, not sacred's log_scalar")
+            raise RuntimeError("metrics go to mbpaac.run.metricstore, not sacred's log_scalar")
 
     def save_json(self, obj, filename):
         from sacred.serializer import flatten

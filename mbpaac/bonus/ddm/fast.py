@@ -14,7 +14,7 @@ found the time outside the kernels, and these remove it:
   runs a dozen element-wise passes per step); its arithmetic is the same to float rounding.
 - `to_device`: channels-last activations on a CPU, oneDNN's native layout, so no layout
   conversion runs between layers.
-- the allocator: `mbpaac.cpu.tune_allocator` (every activation from reused heap pages).
+- the allocator: `mbpaac.run.cpu.tune_allocator` (every activation from reused heap pages).
 - the MC-dropout std: two passes over the samples (`ddm.bonuses.uncertainty_bonus`).
 
 Tried and left out, with the profile's reasons in docs/performance.md: the 1-channel first

@@ -1,0 +1,5 @@
+import sys
+
+from mbpaac.cli import main
+
+sys.exit(main())
