@@ -214,7 +214,7 @@ class RunRow:
     """One run of a study as `study status` sees it."""
     spec: RunSpec
     status: str            # a sacred status, MISSING, CORRUPT, MISMATCH (config edited), or
-    #                        STOPPED (killed mid-run): run_status's answer
+    #                        STOPPED (killed mid-run): the plan's status (study.plan)
     problem: str | None    # why it is CORRUPT
     step: int
     total: int
@@ -225,32 +225,28 @@ class RunRow:
 
 
 def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
-    """Each run of the study at the scale: status, step, rate, owner, reuse source and the
-    seconds of work left (0 for COMPLETED runs and those `study run` would reuse)."""
-    from mbpaac.run.rundir import owner
-    from mbpaac.study.spec import run_dir_of
-    from mbpaac.study.reuse import source_of
-    from mbpaac.run.status import run_progress, run_status
+    """Each run of the study at the scale, from its plan (study.plan): status, step, rate,
+    owner, reuse source and the seconds of work left (0 for COMPLETED runs and those
+    `study run` would reuse)."""
+    from mbpaac.run.status import run_progress
+    from mbpaac.study.plan import REUSE, SKIP, plan
 
     rows = []
-    for r in expand(st, scale):
-        d = run_dir_of(r, results)
-        status, problem = run_status(d, expected=r.config)
+    for p in plan(expand(st, scale), results):
+        r, d, status = p.spec, p.run_dir, p.status
         total = r.config.get("total_steps", r.config.get("steps", 0))
         # a COMPLETED run is at its end; others' progress from their metrics so far
         step, sps = ((total, None) if status == "COMPLETED" else
-                     run_progress(d) if status != "MISSING" else (0, None))
-        pid = owner(d) if d.exists() else None
-        if status == "RUNNING" and pid is None:
-            status = "STOPPED"  # RUNNING on disk, but no live process owns it (killed)
-        reuse = source_of(r, results) if status == "MISSING" else None
+                     run_progress(d) if status not in ("MISSING", "LINK") else (0, None))
+        pid = p.pid if p.action == SKIP and p.where == d else None
+        reuse = p.where if p.action == REUSE else None
         if status == "COMPLETED" or reuse:
             eta = 0.0
         elif sps and pid is not None:
             eta = (total - step) / sps
         else:
             eta = estimate_seconds(st.experiment, r.config, rates) * (1 - step / max(total, 1))
-        rows.append(RunRow(r, status, problem, step, total, sps, pid, reuse, eta))
+        rows.append(RunRow(r, status, p.problem, step, total, sps, pid, reuse, eta))
     return rows
 
 
@@ -448,7 +444,8 @@ def cmd_run(args) -> int:
 
 
 def _run_study(st, args, results: Path) -> int:
-    from mbpaac.study.launch import SKIPPED, launch_local
+    from mbpaac.study.launch import launch_local
+    from mbpaac.study.plan import SKIPPED
 
     runs = expand(st, args.scale)
     if args.only:
@@ -458,21 +455,18 @@ def _run_study(st, args, results: Path) -> int:
     print(f"results: {study_results(results.resolve(), st.name, args.scale)}", file=sys.stderr)
     n_runs, busy = len(runs), {}
     if not args.no_reuse:
-        from mbpaac.study.spec import run_dir_of
-        from mbpaac.study.reuse import reuse_completed, trained_elsewhere
+        from mbpaac.study.plan import REUSE, SKIP, plan
+        from mbpaac.study.reuse import copy_in
 
-        for spec, src in reuse_completed(runs, results):
-            print(f"{spec.name}: reused the COMPLETED run {src} (same config, key {spec.key}); "
-                  "--no-reuse trains it again", file=sys.stderr)
-        for spec in runs:
-            if not run_dir_of(spec, results).exists():
-                busy[spec.name] = trained_elsewhere(spec, results)
-        for name, where in busy.items():
-            if where:
-                print(f"{name}: skipped, the same config is training in {where[0]} (PID "
-                      f"{where[1]}); rerun when it is done to reuse it (--no-reuse trains a "
+        for p in plan(runs, results):
+            if p.action == REUSE and copy_in(p.spec, p.where, results):
+                print(f"{p.spec.name}: reused the COMPLETED run {p.where} (same config, key "
+                      f"{p.spec.key}); --no-reuse trains it again", file=sys.stderr)
+            elif p.action == SKIP and p.where != p.run_dir:
+                busy[p.spec.name] = (p.where, p.pid)
+                print(f"{p.spec.name}: skipped, the same config is training in {p.where} (PID "
+                      f"{p.pid}); rerun when it is done to reuse it (--no-reuse trains a "
                       "second copy)", file=sys.stderr)
-        busy = {n: w for n, w in busy.items() if w}
         runs = [r for r in runs if r.name not in busy]
     if args.launcher == "ray":
         from mbpaac.study.ray_launcher import launch_ray

@@ -21,10 +21,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mbpaac.run.rundir import RunDirError, RunLock, owner
+from mbpaac.run.rundir import RunDirError, RunLock
 from mbpaac.run.runtime import Runtime, StopRequest
 from mbpaac.study.spec import RunSpec, experiments, run_dir_of
-from mbpaac.run.status import MISMATCH, run_progress, run_status
+from mbpaac.run.status import run_progress
+from mbpaac.study.plan import SKIPPED, TRAIN, plan, to_train
 
 RESULTS = Path("results")
 NOT_STARTED = "NOT STARTED (interrupted)"
@@ -134,43 +135,8 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
 
 
 def pending(runs: list[RunSpec], results: Path = RESULTS) -> tuple[list[RunSpec], list[str]]:
-    """Runs still to do, and the corrupt run directories found (reported, kept, redone)."""
-    todo, problems = [], []
-    for spec in runs:
-        run_dir = run_dir_of(spec, results)
-        if run_dir.is_symlink() or not run_dir.resolve().is_relative_to(Path(results).resolve()):
-            problems.append(f"{run_dir}: a symbolic link leading out of {results} (to "
-                            f"{run_dir.resolve()}); a study writes only under {results}: "
-                            "skipped (replace the link with a directory to run it)")
-            continue
-        status, problem = run_status(run_dir, expected=spec.config)
-        if problem:
-            problems.append(problem)
-        if status == MISMATCH:  # kept as it is: another config's run, never trained over
-            continue
-        pid = owner(run_dir)
-        if pid is not None:
-            problems.append(f"{run_dir}: in use by another process (PID {pid}); skipped")
-        elif status != "COMPLETED":
-            todo.append(spec)
-    return todo, problems
-
-
-SKIPPED = "SKIPPED"  # a run another live process is training: not done, not failed
-
-
-def not_todo_status(spec: RunSpec, results: Path) -> str:
-    """What a run `pending` left out is: COMPLETED, MISMATCH (its config.json is not the
-    study's), or SKIPPED (another process owns it, or its directory is a link out of
-    results/)."""
-    run_dir = run_dir_of(spec, results)
-    if run_dir.is_symlink():
-        return f"{SKIPPED} (a symbolic link)"
-    status, why = run_status(run_dir, metrics=False, expected=spec.config)
-    if status == MISMATCH:
-        return f"{MISMATCH} ({why})"
-    pid = owner(run_dir)
-    return "COMPLETED" if pid is None else f"{SKIPPED} (in use by PID {pid})"
+    """Runs still to do here, and the warnings about the others (`plan.to_train`)."""
+    return to_train(plan(runs, results, reuse=False))
 
 
 def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
@@ -182,7 +148,8 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
     over an agent-steps bar (`steps_bar`).
     threads: torch and env threads a run (default: the cores shared among the workers; give
     fewer where other work holds cores, or runs oversubscribe them)."""
-    todo, problems = pending(runs, results)
+    planned = plan(runs, results, reuse=False)
+    todo, problems = to_train(planned)
     for p in problems:
         print(f"warning: {p}" + ("" if "skipped" in p else "; treated as not done (left in place)"),
               file=sys.stderr)
@@ -193,7 +160,7 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
     else:
         workers = max(1, min(workers or cores, len(todo) or 1, cores))
     threads = threads or max(1, cores // workers)
-    out = {r.name: not_todo_status(r, results) for r in runs if r not in todo}
+    out = {p.spec.name: p.outcome for p in planned if p.action != TRAIN}
     if not todo:
         return out
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", desc="study",

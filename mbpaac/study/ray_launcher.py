@@ -18,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mbpaac.study.launch import not_todo_status, pending
+from mbpaac.study.plan import TRAIN, plan, to_train
 from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import RunSpec
 
@@ -129,10 +129,11 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-    todo, problems = pending(runs, results)
+    planned = plan(runs, results, reuse=False)
+    todo, problems = to_train(planned)
     for p in problems:
         print(f"warning: {p}; treated as not done (left in place)", file=sys.stderr)
-    out = {r.name: not_todo_status(r, results) for r in runs if r not in todo}
+    out = {p.spec.name: p.outcome for p in planned if p.action != TRAIN}
     if not todo:
         return out
     started_here = _connect()

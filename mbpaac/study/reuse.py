@@ -63,34 +63,38 @@ def trained_elsewhere(spec: RunSpec, results: Path) -> tuple[Path, int] | None:
 _copytree = shutil.copytree  # (a test makes it fail half-way)
 
 
+def copy_in(spec: RunSpec, src: Path, results: Path) -> bool:
+    """Copy the COMPLETED run `src` in as spec's missing run directory (its compact record,
+    `reused_from` in its info.json); False when another process made the directory first."""
+    target = run_dir_of(spec, results)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{spec.dirname}.", dir=target.parent))
+    try:
+        _copytree(src, tmp, ignore=shutil.ignore_patterns(*LEFT_BEHIND), dirs_exist_ok=True)
+        info_path = tmp / "info.json"
+        info = json.loads(info_path.read_text()) if info_path.exists() else {}
+        info["reused_from"] = str(src.relative_to(results))
+        info_path.write_text(json.dumps(info, indent=2))
+        tmp.chmod(0o755)        # mkdtemp's 0700 is not a run directory's mode
+    except BaseException:       # a full disk, a signal: no half copy is left behind
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    try:
+        os.rename(tmp, target)  # atomic: a reader sees no half-copied run
+    except OSError:             # another process made the directory meanwhile
+        shutil.rmtree(tmp, ignore_errors=True)
+        return False
+    return True
+
+
 def reuse_completed(runs: list[RunSpec], results: Path) -> list[tuple[RunSpec, Path]]:
     """Fill each missing run directory of `runs` from a COMPLETED run of the same key;
     returns (spec, source) for each one filled."""
     filled = []
     for spec in runs:
-        target = run_dir_of(spec, results)
-        if target.exists():
+        if run_dir_of(spec, results).exists():
             continue
         src = source_of(spec, results)
-        if src is None:
-            continue
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{spec.dirname}.", dir=target.parent))
-        try:
-            _copytree(src, tmp, ignore=shutil.ignore_patterns(*LEFT_BEHIND),
-                      dirs_exist_ok=True)
-            info_path = tmp / "info.json"
-            info = json.loads(info_path.read_text()) if info_path.exists() else {}
-            info["reused_from"] = str(src.relative_to(results))
-            info_path.write_text(json.dumps(info, indent=2))
-            tmp.chmod(0o755)        # mkdtemp's 0700 is not a run directory's mode
-        except BaseException:       # a full disk, a signal: no half copy is left behind
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        try:
-            os.rename(tmp, target)  # atomic: a reader sees no half-copied run
-        except OSError:             # another process made the directory meanwhile
-            shutil.rmtree(tmp, ignore_errors=True)
-            continue
-        filled.append((spec, src))
+        if src is not None and copy_in(spec, src, results):
+            filled.append((spec, src))
     return filled
