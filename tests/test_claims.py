@@ -5,7 +5,7 @@ import pytest
 
 from mbpaac.report import claims as C
 from mbpaac.report import metrics as M
-from mbpaac.study.spec import ATARI_CLAIMS
+from mbpaac.report.claims import ATARI_CLAIMS
 
 
 def test_every_claim_name_the_study_layer_allows_has_a_check():
@@ -327,8 +327,10 @@ def test_an_unknown_claim_in_a_study_file_names_the_key(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text('title = "t"\nexperiment = "atari"\n[grid]\nseed = [0]\n[scales.smoke]\n'
                  '[report]\nsections = ["claims"]\nclaims = ["paddle_by_100k"]\n')
+    from mbpaac.report.checks import check_study
+
     with pytest.raises(StudyError, match="report.claims.*unknown claim 'paddle_by_100k'"):
-        load_study(str(p))
+        check_study(load_study(str(p)))
 
 
 def test_of_two_du_variants_the_one_otherwise_like_the_baseline_is_du():

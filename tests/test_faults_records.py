@@ -446,3 +446,14 @@ def test_an_edited_config_is_one_state_in_status_run_and_report(tmp_path, tiny_r
     assert (d / "run.json").read_text() == before  # not trained over
     text = build_report(st, "smoke", res, tmp_path / "reports").read_text()
     assert "stored config differs from the study's in steps" in text
+
+
+def test_a_bad_report_table_is_refused_by_study_run_before_anything_trains(tmp_path, capsys):
+    """The report layer checks [report] and [thesis]; every command that loads a study does
+    so before it acts."""
+    p = tmp_path / "s.toml"
+    p.write_text(STUDY.format(top="", bonus=ONE, extra='[report]\nsections = ["tables"]',
+                              scale='presets = ["smoke"]'))
+    rc = main(["study", "run", str(p), "--results", str(tmp_path / "results"), "--no-report"])
+    assert rc == 2 and "report.sections" in capsys.readouterr().err
+    assert not (tmp_path / "results").exists()

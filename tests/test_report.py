@@ -409,8 +409,11 @@ def test_unknown_report_and_thesis_keys_are_refused(tmp_path, extra, key):
 
     p = tmp_path / "bad.toml"
     p.write_text(textwrap.dedent(STUDY).replace("[thesis.final_score]", extra + "\n[thesis.final_score]"))
+    from mbpaac.report.checks import check_study
+
+    st = load_study(str(p))  # the study layer knows only that the tables exist
     with pytest.raises(StudyError) as e:
-        load_study(str(p))
+        check_study(st)
     assert e.value.key == key
 
 

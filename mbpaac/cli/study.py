@@ -13,15 +13,24 @@ from mbpaac.study.cost import estimate_seconds, fmt_duration as _fmt, measured_r
 from mbpaac.study.spec import (RunSpec, StudyError, expand, list_studies, load_study,
                                study_results)
 
+def _load(name: str):
+    """A study file, its [report] and [thesis] tables checked too (the report layer's)."""
+    from mbpaac.report.checks import check_study
+
+    st = load_study(name)
+    check_study(st)
+    return st
+
+
 def cmd_list(args) -> int:
     for name in list_studies():
-        st = load_study(name)
+        st = _load(name)
         print(f"{name:20s} {st.data.get('thesis_section', ''):28s} scales: {', '.join(st.scales)}")
     return 0
 
 
 def cmd_show(args) -> int:
-    st = load_study(args.study)
+    st = _load(args.study)
     runs = expand(st, args.scale)
     rates, source = measured_rates(Path(args.results))
     print(f"{st.title}  [{st.data.get('thesis_section', '')}]  scale={args.scale}")
@@ -112,7 +121,7 @@ def cmd_rehearse(args) -> int:
     from mbpaac.run.machine import cpu_model
     from mbpaac.study import rehearse
 
-    st = load_study(args.study)
+    st = _load(args.study)
     if st.experiment != "atari":
         raise UsageError(f"study {st.name}: only Atari studies are rehearsed (a "
                          f"{st.experiment} run is seconds long: run it)")
@@ -162,7 +171,7 @@ def cmd_status(args) -> int:
     names = list_studies() if args.study == "all" else [args.study]
     per_study: dict[str, list[RunRow]] = {}
     for name in names:
-        st = load_study(name)
+        st = _load(name)
         if args.study == "all" and args.scale not in st.scales:
             continue
         per_study[st.name] = _status_one(st, args.scale, results, rates, source)
@@ -285,7 +294,7 @@ def cmd_plan(args) -> int:
 
     if not 0 < args.power < 1 or not 0 < args.alpha < 1:
         raise UsageError(f"--power {args.power}, --alpha {args.alpha}: each in (0, 1)")
-    st = load_study(args.study)
+    st = _load(args.study)
     if st.experiment != "atari":
         raise UsageError(f"study {st.name}: no claims over seeds (a {st.experiment} study)")
     results = Path(args.results)
@@ -329,7 +338,7 @@ def cmd_agent(args) -> int:
     from mbpaac.run.play import PlayError, play
     from mbpaac.report.load import AGENT_FILMSTRIP, best_runs, load_runs
 
-    st = load_study(args.study)
+    st = _load(args.study)
     if st.experiment != "atari":
         return 0
     runs, _, _ = load_runs(st, args.scale, Path(args.results))
@@ -354,7 +363,7 @@ def cmd_tensorboard(args) -> int:
     """Serve a study's runs (each run's tb/ directory) in TensorBoard, on loopback only."""
     import subprocess
 
-    st = load_study(args.study)
+    st = _load(args.study)
     logdir = study_results(args.results, st.name, args.scale)
     print(f"TensorBoard on http://127.0.0.1:{args.port} for {logdir} (Ctrl-C to stop)")
     try:
@@ -368,9 +377,9 @@ def _studies_to_run(args, results: Path) -> list:
     """The studies `study run` names, in order; `all`: every study with the scale, least work
     left first (runs a bigger study shares with it are then reused, not trained again)."""
     if args.study != ["all"]:
-        return [load_study(name) for name in args.study]
+        return [_load(name) for name in args.study]
     rates, _ = measured_rates(results)
-    studies = {st.name: st for st in map(load_study, list_studies()) if args.scale in st.scales}
+    studies = {st.name: st for st in map(_load, list_studies()) if args.scale in st.scales}
     per_study = {n: _rows(st, args.scale, results, rates) for n, st in studies.items()}
     return [studies[n] for n in _campaign_order(per_study)]
 
@@ -522,13 +531,13 @@ def cmd_report(args) -> int:
     from mbpaac.report import build_report
 
     if args.study != "all":
-        st = load_study(args.study)
+        st = _load(args.study)
         out = build_report(st, args.scale, Path(args.results), Path(args.reports))
         print(f"report: {out}")
         return 0
     t0, n = time.perf_counter(), 0
     for name in list_studies():
-        st = load_study(name)
+        st = _load(name)
         for scale in st.scales:
             if study_results(args.results, st.name, scale).is_dir():
                 out = build_report(st, scale, Path(args.results), Path(args.reports))

@@ -9,7 +9,10 @@ from pathlib import Path
 def build_report(study, scale: str, results: Path = Path("results"),
                  reports: Path = Path("reports")) -> Path:
     from mbpaac.report import appendix_c, atari
+    from mbpaac.report.checks import check_study
     from mbpaac.report.load import load_runs
+
+    check_study(study)
 
     runs, problems, points = load_runs(study, scale, results)  # every record read once
     out = Path(reports) / study.name / scale

@@ -108,7 +108,7 @@ def _claims(per_seed: pd.DataFrame) -> list[str]:
 
 def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path,
           points=None) -> Path:
-    from mbpaac.study.spec import REPORT_SECTIONS
+    from mbpaac.report.checks import REPORT_SECTIONS
 
     sections = set(study.data.get("report", {}).get("sections", REPORT_SECTIONS["appendix_c"]))
     done = runs[runs["status"] == "COMPLETED"]

@@ -15,8 +15,8 @@ the others is not supported while a rival has no COMPLETED run ("not testable at
 over AUC ratios leaves out, and names, a game whose PAAC is at random level.
 
 A study lists the claims its report checks in `[report] claims = [...]`: names from
-mbpaac.study.spec.ATARI_CLAIMS (the one list, which validates study files below the report
-layer), each the name of its function here (CLAIMS).
+ATARI_CLAIMS below, each the name of its function here (CLAIMS); report.check_study refuses
+any other.
 
 Inputs (`Evidence`): `done` one row per COMPLETED run (variant, game, seed, name, cfg.*,
 res.*, dir); `pending` the same for the study's other runs (not COMPLETED yet: a verdict
@@ -35,7 +35,6 @@ import pandas as pd
 from mbpaac.config import RANDOM_SCORES
 from mbpaac.report import metrics as M
 from mbpaac.report.common import variant_with
-from mbpaac.study.spec import ATARI_CLAIMS
 
 SUPPORTED, NOT_SUPPORTED, UNTESTABLE = "supported", "not supported", "not testable at this scale"
 VERDICTS = (SUPPORTED, NOT_SUPPORTED, UNTESTABLE)
@@ -438,8 +437,11 @@ def sharper_with_attention(ev: Evidence) -> list[dict]:
     return [row]
 
 
-# the claim of each name in the study layer's list (which validates study files): a name
-# without its function here fails at import
+# The thesis claims an Atari report can check, each the name of its function above (a name
+# without its function fails at import)
+ATARI_CLAIMS = ("bonus_matches_paac", "du_best", "du_best_final", "beats_random",
+                "paddle_by_200k", "cd_best", "ball_earlier_with_attention",
+                "sharper_with_attention")
 CLAIMS = {name: globals()[name] for name in ATARI_CLAIMS}
 
 

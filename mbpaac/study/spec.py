@@ -11,7 +11,7 @@ A study file (TOML) holds:
     [scales.<name>]   per scale (smoke, cpu, paper): `presets` (names of tables in
                       studies/presets.toml, applied in order), `overrides` of the config,
                       `seeds` (replaces the seed axis), `grid` (narrows other axes)
-    [report], [thesis]  read by the report layer only
+    [report], [thesis]  read and checked by the report layer only (report.check_study)
     timed = true      its runs measure wall time: a local launch runs them one at a time,
                       each with every core (the timing study)
 """
@@ -41,19 +41,6 @@ TOP_KEYS = {"title", "thesis_section", "experiment", "description", "base", "gri
             "exclude", "scales", "report", "thesis", "timed"}
 SCALE_KEYS = {"seeds", "description", "overrides", "grid", "presets"}
 CELL_KEYS = {"match", "set", "scales"}
-# What a study's [report] may ask for, per experiment (the report builds these and no others)
-REPORT_SECTIONS = {
-    "atari": ("runs", "curves", "auc", "scores", "aggregate", "ddm", "reconstructions",
-              "timing", "agent", "claims"),
-    "appendix_c": ("uncertainty", "claims", "figures"),
-}
-REPORT_KEYS = {"sections", "smoothing_episodes", "claims"}
-# The thesis claims an Atari report can check (mbpaac.report.claims.CLAIMS has one function each)
-ATARI_CLAIMS = ("bonus_matches_paac", "du_best", "du_best_final", "beats_random",
-                "paddle_by_200k", "cd_best", "ball_earlier_with_attention",
-                "sharper_with_attention")
-THESIS_KEYS = {"atari": {"auc_ratio", "final_score", "slowdown_mean", "du_vs_dl"},
-               "appendix_c": set()}
 PRESETS_FILE = "presets.toml"  # shared override tables, written once (not a study)
 
 
@@ -159,31 +146,6 @@ def load_presets(directory: Path = STUDIES_DIR) -> dict[str, dict]:
         raise StudyError(path, "toml", f"not valid TOML: {e}") from None
 
 
-def _check_report(path, study: "Study") -> None:
-    """[report] and [thesis] are checked like every other table: unknown keys are refused."""
-    report, thesis = study.data.get("report", {}), study.data.get("thesis", {})
-    for key in report:
-        if key not in REPORT_KEYS:
-            raise StudyError(path, f"report.{key}", f"unknown key; allowed: "
-                             f"{', '.join(sorted(REPORT_KEYS))}")
-    allowed = REPORT_SECTIONS[study.experiment]
-    for name in report.get("sections", []):
-        if name not in allowed:
-            raise StudyError(path, "report.sections", f"unknown section {name!r}; allowed: "
-                             f"{', '.join(allowed)}")
-    claims = report.get("claims", [])
-    if claims and (study.experiment != "atari" or not isinstance(claims, list)):
-        raise StudyError(path, "report.claims", "a list of claim names, for atari studies")
-    for name in claims:
-        if name not in ATARI_CLAIMS:
-            raise StudyError(path, "report.claims", f"unknown claim {name!r}; allowed: "
-                             f"{', '.join(ATARI_CLAIMS)}")
-    for key in thesis:
-        if key not in THESIS_KEYS[study.experiment]:
-            raise StudyError(path, f"thesis.{key}", "unknown key; allowed: "
-                             f"{', '.join(sorted(THESIS_KEYS[study.experiment])) or 'none'}")
-
-
 def _check_match_tables(path, name: str, tables, allowed: set[str], scales: list[str]) -> None:
     if not isinstance(tables, list):
         raise StudyError(path, name, "expected an array of tables ([[...]])")
@@ -232,12 +194,11 @@ def load_study(name_or_path: str) -> Study:
                          ".toml) names results/<study>/: letters, digits and . _ + = - only, "
                          "not starting with '.'")
     study = Study(path.stem, path, data)
-    if study.experiment not in REPORT_SECTIONS:  # == the experiments() registry's keys
+    if study.experiment not in experiments():
         raise StudyError(path, "experiment", f"{study.experiment!r}; allowed: "
                          f"{', '.join(experiments())}")
     if not study.scales:
         raise StudyError(path, "scales", "a study needs at least one scale (smoke, cpu, paper)")
-    _check_report(path, study)
     _check_match_tables(path, "cells", data.get("cells", []), CELL_KEYS, study.scales)
     _check_match_tables(path, "exclude", data.get("exclude", []), {"match", "scales"},
                         study.scales)
