@@ -403,7 +403,7 @@ class Run:
     envs: AtariVec
     net: torch.nn.Module
     learner: PAAC
-    bonus: object | None          # an Bonus (mbpaac/bonus/base.py), or None
+    bonus: object | None          # a Bonus (mbpaac/bonus/base.py), or None
     episodes: EpisodeLog
     step: int = 0
     resumed: bool = False
