@@ -103,7 +103,7 @@ SEED_LIMIT = 2**31 - 1        # the ALE vector env's seeds are 32-bit signed
 EVAL_SEED_OFFSET = 2_000_000  # periodic evaluations seed their envs seed + 2M + step
 
 SCHEMA: dict[str, Key] = {
-    # --- environment (thesis 5.2, Appendix A; SPEC "Environment") ---
+    # --- environment (thesis 5.2, Appendix A) ---
     "game": Key("Breakout", "ALE game: a thesis short name (Pong, Breakout, Seaquest, Qbert, "
                 "MontezumaRevenge) or any ALE ROM id such as 'space_invaders'"),
     "n_envs": Key(32, "number of parallel environments n_e", low=1),
@@ -115,7 +115,7 @@ SCHEMA: dict[str, Key] = {
                                      low=0.0, high=1.0, below=True),
     "fire_reset": Key(False, "press FIRE on reset (the thesis code did not)"),
     "max_episode_frames": Key(108_000, "episode truncation [emulator frames] (30 min)", low=1),
-    # --- PAAC (thesis 2.4.3, Appendix B; SPEC "PAAC") ---
+    # --- PAAC (thesis 2.4.3, Appendix B) ---
     "network": Key("nips", "policy/value network", NETWORKS),
     "init": Key("torch", "policy-net init: torch = U(+-1/sqrt(fan_in)) as the PAAC/thesis code; "
                 "orthogonal = gain sqrt 2 torso, 0.01 policy, 1 value, zero biases (A2C practice)",
@@ -152,7 +152,7 @@ SCHEMA: dict[str, Key] = {
     "eval_max_frames": Key(108_000, "truncation of evaluation episodes [emulator frames]", low=1),
     "eval_every": Key(0, "periodic evaluation interval [agent steps], the final evaluation's "
                       "protocol; 0 = off (the thesis: final evaluation only)", neutral=0, low=0),
-    # --- deep dynamics model (thesis 4.1, 5.3, 5.4; SPEC "Deep dynamics model") ---
+    # --- deep dynamics model (thesis 4.1, 5.3, 5.4) ---
     "bonus": Key("none", "intrinsic reward: none (plain PAAC); the DDM's al, dl, du, bdu, or mix "
                  "(a weighted sum, bonus_mix); the field's icm, rnd, disagreement; plugins "
                  "(mbpaac/registry.py)", BONUSES),

@@ -109,7 +109,7 @@ def test_keras_init_by_hand():
         w = layer.weight.abs().max().item()
         assert 0.9 * bound < w <= bound, (layer, w, bound)
         assert layer.bias.abs().max().item() == 0.0
-    assert (6 / 2340) ** 0.5 == pytest.approx(0.0506, abs=1e-4)   # SPEC: CD's first conv
+    assert (6 / 2340) ** 0.5 == pytest.approx(0.0506, abs=1e-4)   # CD's first conv, as the author's code initialises it
     # torch's default for the same conv: U(+-1/sqrt(36)) = U(+-0.167), biases too
     torch.manual_seed(0)
     plain = AUTOENCODERS["cd"](256).conv[0]
@@ -171,7 +171,7 @@ def test_vcd_normalisers_run_over_samples_and_cd_over_minibatch_means():
 
 
 def test_vcd_normalisers_are_bce_plus_kl_as_the_code_or_bce_alone():
-    """SPEC 'VCD in the code': AL = BCE / max(BCE + KL), the adjustment BCE / mean(BCE + KL)."""
+    """The author's code for VCD: AL = BCE / max(BCE + KL), the adjustment BCE / mean(BCE + KL)."""
     torch.manual_seed(0)
     ae = AUTOENCODERS["vcd"](16)
     x = torch.rand(4, 1, 84, 84)

@@ -1,4 +1,4 @@
-"""The folders of mbpaac are its layers, and imports go one way, bottom to top (STYLE.md):
+"""The folders of mbpaac are its layers, and imports go one way, bottom to top:
 
     config, registry   the one config schema and the registries of swappable parts
     agent/             envs, networks, optimiser, the PAAC learner

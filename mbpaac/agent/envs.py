@@ -1,4 +1,4 @@
-"""The thesis's Atari setup on ale-py's C++ vector env (thesis 5.2; SPEC "Environment").
+"""The thesis's Atari setup on ale-py's C++ vector env (thesis 5.2, Appendix A).
 
 84x84 grayscale, 4-frame stack, action repeat 4 with a max over the last 2 frames, 0-30
 no-op starts, no sticky actions, the minimal action set, no episode end on life loss.

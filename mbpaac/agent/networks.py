@@ -1,4 +1,4 @@
-"""Policy/value networks NIPS and NATURE (SPEC "PAAC"; Mnih et al. 2013, 2015)."""
+"""Policy/value networks NIPS and NATURE (thesis 2.4.3; Mnih et al. 2013, 2015)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""RMSProp with TensorFlow 1's semantics, the optimiser Appendix B names (SPEC "PAAC").
+"""RMSProp with TensorFlow 1's semantics, the optimiser Appendix B names.
 
 TF1's `tf.train.RMSPropOptimizer` (momentum 0) differs from `torch.optim.RMSprop` twice:
 the mean square starts at 1, not 0, and eps sits inside the square root:

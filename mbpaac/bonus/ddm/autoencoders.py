@@ -1,4 +1,4 @@
-"""The four autoencoders of thesis 4.1.1 / 5.3.1 (SPEC "Deep dynamics model"): FC, CMP, CD, VCD.
+"""The four autoencoders of thesis 4.1.1 / 5.3.1: FC, CMP, CD, VCD.
 
 Every AE maps frames (B, 1, 84, 84) float in [0, 1] to latents z (B, |z|) and back to
 (B, 1, 84, 84). `per_sample_loss` is the training loss per frame (eq. 4.1 with attention)
