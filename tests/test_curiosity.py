@@ -319,3 +319,19 @@ def test_a_stop_request_cuts_a_ddm_round_between_minibatches_and_the_resume_fini
     assert len(more) == 7                                     # 3 + 7 = ddm_batches
     assert "ddm/ae_loss" in logged and resumed.round is None
     assert resumed.norm["max_ae"] != 1.0                      # normalisers from all 10 batches
+
+
+def test_a_bonus_missing_a_method_the_loop_calls_cannot_be_built():
+    """Bonus's abstract methods are the loop's calls: a class without one fails at once,
+    naming it, instead of at the first rollout that calls it."""
+    import torch
+
+    from mbpaac.bonus.base import Bonus
+
+    class Half(Bonus):
+        def intrinsic_reward(self, roll, step, log):
+            return torch.zeros(1)
+
+    cfg = C.resolve({"device": "cpu"})
+    with pytest.raises(TypeError, match="observe"):
+        Half(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
