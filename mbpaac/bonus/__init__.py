@@ -1,1 +1,2 @@
-"""Intrinsic-reward models: the interface the training loop sees, and the field's baselines."""
+"""The bonus (layer 2): the interface the training loop calls (`base.Bonus`), the beta
+schedule and clip, the deep dynamics model (`ddm/`) and the field's baselines."""
