@@ -739,3 +739,22 @@ def test_a_rate_for_estimates_skips_windows_a_test_suite_shared(tmp_path):
         "cpu": "AMD EPYC", "cpu_count": 2, "isa": ["avx2"], "gpu": None}}))
     rates, _ = measured_rates(tmp_path, here=ident)
     assert rates["none"] == pytest.approx(1000.0)
+
+
+def test_a_launched_run_gets_the_config_its_study_resolved_and_resolves_nothing_again(
+        tmp_path, tiny_regression_study, monkeypatch):
+    """One straight path: expand resolves each run's config once; the launcher hands that
+    config down, and the run's directory records exactly it."""
+    import json
+
+    from mbpaac.appendix_c import experiment as appendix_c
+
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    calls = []
+    real = appendix_c.resolve
+    monkeypatch.setattr(appendix_c, "resolve", lambda u: calls.append(u) or real(u))
+    out = launch_local("appendix_c", runs, tmp_path / "r", workers=1)
+    assert set(out.values()) == {"COMPLETED"} and calls == []
+    for spec in runs:
+        stored = json.loads((run_dir_of(spec, tmp_path / "r") / "config.json").read_text())
+        assert {k: stored[k] for k in spec.config} == spec.config

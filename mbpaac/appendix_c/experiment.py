@@ -51,7 +51,7 @@ def _spec(cfg: dict) -> ModelSpec:
                      cfg["passes"])
 
 
-def _main(_config, _run, threads: int):
+def _main(_config, _run, threads: int, run_dir: Path):
     import torch
 
     torch.set_num_threads(threads)
@@ -64,7 +64,6 @@ def _main(_config, _run, threads: int):
     res = run_model(_spec(cfg), cfg["seed"], n_train=cfg["n_train"], n_test=cfg["n_test"],
                     ranges=cfg["ranges"], steps=cfg["steps"], lr=cfg["lr"],
                     grid_points=cfg["grid_points"], grid_margin=cfg["grid_margin"])
-    run_dir = Path(_run.observers[0].dir)
     # a rerun in the same directory starts its series afresh (a cut to step 0 would keep the
     # earlier start's point at step 0 beside the new one)
     shutil.rmtree(run_dir / metricstore.FOLDER, ignore_errors=True)
@@ -80,17 +79,22 @@ def _main(_config, _run, threads: int):
 def run_regression(updates: dict | None, run_dir: str | os.PathLike,
                    runtime: Runtime | None = None):
     """Validate, then run one regression model in `run_dir` (sacred FileStorage layout)."""
+    return run_resolved(resolve(updates), run_dir, runtime)
+
+
+def run_resolved(cfg: dict, run_dir: str | os.PathLike, runtime: Runtime | None = None):
+    """`run_regression` of a config resolved already (a study's expand hands it down)."""
     from mbpaac.run.experiment import SETTINGS  # noqa: F401  (shared sacred settings)
     from mbpaac.run.tracking import RunDirObserver
     from sacred import Experiment
 
-    cfg = resolve(updates)
+    run_dir = Path(run_dir)
     ex = Experiment("appendix_c", save_git_info=False)
     ex.add_config(dict(DEFAULTS))
     threads = (runtime or Runtime()).threads
 
-    def main(_config, _run):  # sacred hands a main its config and _run: threads bound here
-        return _main(_config, _run, threads)
+    def main(_config, _run):  # sacred hands a main its config and _run: the rest bound here
+        return _main(_config, _run, threads, run_dir)
 
     ex.main(main)
     ex.observers = [RunDirObserver(run_dir)]

@@ -40,16 +40,16 @@ SETTINGS.DEFAULT_BEAT_INTERVAL = 0.0
 
 
 
-def experiment(runtime: Runtime) -> Experiment:
-    """The sacred experiment of one run: its main trains with `runtime` (sacred hands a main
-    its config and _run only, so the runtime is bound here, per run)."""
+def experiment(runtime: Runtime, run_dir: Path) -> Experiment:
+    """The sacred experiment of one run: its main trains in `run_dir` with `runtime` (sacred
+    hands a main its config and _run only, so both are bound here, per run)."""
     ex = Experiment("mbpaac", save_git_info=False)
     ex.captured_out_filter = apply_backspaces_and_linefeeds
     ex.add_config(dict(C.DEFAULTS))
 
     def train(_config, _run):
         """Train PAAC / MB-PAAC with the run's config; returns the result stored in run.json."""
-        return _train(_config, _run, runtime)
+        return _train(_config, _run, runtime, run_dir)
 
     ex.main(train)
     return ex
@@ -84,15 +84,14 @@ def code_version() -> str | None:
         return None
 
 
-def _train(_config, _run, runtime: Runtime):
+def _train(_config, _run, runtime: Runtime, run_dir: Path):
+    """The run itself, on the config sacred echoes back (resolved once, by run_training)."""
     from mbpaac.agent.envs import env_settings
     from mbpaac.run.train import train as train_loop
 
     cfg = {k: _config[k] for k in C.SCHEMA}
-    C.validate(cfg)
     _run.info["env"] = env_settings(cfg)
     _run.info["provenance"] = provenance()
-    run_dir = Path(_run.observers[0].dir) if _run.observers else Path("results/adhoc/unobserved")
     # metrics reach metrics/ (and the heartbeat run.json) at every log window and before
     # every checkpoint, from this thread: sacred's timer thread is off (beat 0)
     observer = _run.observers[0] if _run.observers else None
@@ -127,7 +126,12 @@ def run_training(updates: dict | None, run_dir: str | os.PathLike,
     Raises ConfigError before anything is written when a key or value is bad, or when
     run_dir holds a run of another config (runtime keys aside); RunDirError when another live
     process owns run_dir. A COMPLETED run is not redone (returns AlreadyCompleted)."""
-    cfg = C.resolve(updates)
+    return run_resolved(C.resolve(updates), run_dir, runtime)
+
+
+def run_resolved(cfg: dict, run_dir: str | os.PathLike, runtime: Runtime | None = None):
+    """`run_training` of a config resolved already (`config.resolve`'s output, as a study's
+    expand hands it down with the launcher's thread counts): nothing resolves it again."""
     run_dir = Path(run_dir)
     diff = config_differences(run_dir, cfg, ignore=C.RUNTIME_KEYS)
     if diff:
@@ -147,7 +151,7 @@ def run_training(updates: dict | None, run_dir: str | os.PathLike,
             print(f"{run_dir}: already COMPLETED; nothing to do", file=sys.stderr)
             return AlreadyCompleted(run_dir)
         observer = RunDirObserver(run_dir)
-        ex = experiment(runtime)
+        ex = experiment(runtime, run_dir)
         ex.observers = [observer]
         try:
             return ex.run(config_updates=cfg)

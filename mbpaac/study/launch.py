@@ -97,10 +97,9 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
     logging.getLogger("mbpaac").setLevel(logging.WARNING)
     logging.getLogger("appendix_c").setLevel(logging.WARNING)
     torch.set_num_threads(threads)
-    updates = dict(spec.updates)
-    if experiment == "atari":
-        updates.setdefault("torch_threads", threads)
-        updates.setdefault("env_threads", threads)
+    cfg = dict(spec.config)  # resolved once, by the study's expand; handed down as it is
+    if experiment == "atari":  # the launcher's threads, unless the study sets its own
+        cfg.update({k: threads for k in ("torch_threads", "env_threads") if k not in spec.updates})
     t0 = time.perf_counter()
     if _stopping.is_set():
         return spec.name, NOT_STARTED, 0.0
@@ -120,7 +119,7 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
                 return spec.name, "COMPLETED", 0.0
     _busy.set()
     try:
-        result = run(updates, run_dir, runtime)
+        result = run(cfg, run_dir, runtime)
         status = result.status
     except KeyboardInterrupt:  # SIGTERM / Ctrl-C: checkpointed, INTERRUPTED on disk
         _stopping.set()

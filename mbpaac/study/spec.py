@@ -53,16 +53,17 @@ class StudyError(ValueError):
 
 
 def experiments():
-    """experiment name -> (resolve(updates) -> cfg, run(updates, run_dir, runtime))."""
-    from mbpaac.appendix_c import experiment as regression
+    """experiment name -> (resolve(updates) -> cfg, run(cfg, run_dir, runtime)): a study
+    resolves each run's config once (`expand`) and its launcher hands that config down."""
+    from mbpaac.appendix_c import experiment as appendix_c
 
-    def atari_run(updates, run_dir, runtime):
-        from mbpaac.run.experiment import run_training
+    def atari_run(cfg, run_dir, runtime):
+        from mbpaac.run.experiment import run_resolved
 
-        return run_training(updates, run_dir, runtime)
+        return run_resolved(cfg, run_dir, runtime)
 
-    return {"atari": (C.resolve, atari_run), "appendix_c": (regression.resolve,
-                                                            regression.run_regression)}
+    return {"atari": (C.resolve, atari_run),
+            "appendix_c": (appendix_c.resolve, appendix_c.run_resolved)}
 
 
 @dataclass(frozen=True)
