@@ -343,3 +343,17 @@ def test_a_merge_that_finds_a_window_gone_or_a_stranger_stops_naming_it(tmp_path
     stranger = _copy_as(metricstore.parts(other)[0], 2, 5)   # copied in under an old seq
     with pytest.raises(metricstore.MetricsDamaged, match=f"{stranger.name}: not written"):
         store.finish(3 * LOG_EVERY)
+
+
+def test_a_step_twice_is_found_in_a_sorted_record_and_in_an_unsorted_file_alike(tmp_path):
+    """Merged files are sorted by key then step and checked in one vectorised pass; any other
+    file (a window, a hand-made record) by grouping: both find the same repeat."""
+    import pyarrow.parquet as pq
+
+    rows = {"key": ["b", "a", "b", "a"], "step": [20, 10, 10, 10], "value": [1.0, 2.0, 3.0, 2.0]}
+    metricstore.write_record(tmp_path / "sorted", pa.table(rows))
+    (tmp_path / "raw" / "metrics").mkdir(parents=True)
+    pq.write_table(pa.table(rows), tmp_path / "raw" / "metrics" / "w00000000-000000000020.parquet")
+    for name in ("sorted", "raw"):
+        why = metricstore.problem(tmp_path / name)
+        assert why and "series 'a' holds step 10" in why, (name, why)

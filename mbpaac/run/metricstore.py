@@ -172,10 +172,40 @@ def _overlap(live: list[Part]) -> str | None:
     return None
 
 
+def _record_repeats(part: Part, t: pa.Table) -> tuple[str | None, int | None] | None:
+    """`_repeats` of one file sorted by key then step (every merged segment and record is):
+    a repeat is a row equal in key and step to the one before it, found in one vectorised
+    pass. None when the file is not so sorted (then the general check runs)."""
+    key = t["key"].combine_chunks()
+    if not pa.types.is_dictionary(key.type):
+        key = pc.dictionary_encode(key)
+    idx = key.indices.to_numpy(zero_copy_only=False)
+    steps = t["step"].to_numpy()
+    same_key = idx[1:] == idx[:-1]
+    if not (np.all(idx[1:] >= idx[:-1]) and np.all(~same_key | (steps[1:] >= steps[:-1]))):
+        return None  # sorted files list their keys in first-seen order: indices never fall
+    names = key.dictionary.to_pylist()
+    many = np.isin(idx[1:], [i for i, n in enumerate(names) if n in MANY_A_STEP])
+    rows = np.flatnonzero(same_key & (steps[1:] == steps[:-1]) & ~many) + 1
+    if not len(rows):
+        return None, None
+    first = names[idx[rows[0]]], int(steps[rows[0]])
+    if len(rows) == 1 and first == (LEGACY_REPEAT, int(steps.max())):
+        values = t["value"].take(pa.array([rows[0] - 1, rows[0]])).to_pylist()
+        if values[0] == values[1]:  # the final-step count of a record before 2026-12-21
+            return None, int(rows[0])
+    return (f"{part.path}: series {first[0]!r} holds step {first[1]:,} twice ({len(rows):,} "
+            "repeated points in all; each point is logged once)"), None
+
+
 def _repeats(loaded: list[tuple[Part, pa.Table]]) -> tuple[str | None, int | None]:
     """(what holds a point twice, or None; the row of a legacy final episode/count repeat to
     drop, or None). A series outside MANY_A_STEP holds each step once; one in it holds a step
     in one file only (the files of a copy hold the same steps)."""
+    if len(loaded) == 1 and loaded[0][1].num_rows:
+        fast = _record_repeats(*loaded[0])
+        if fast is not None:
+            return fast
     tables = [t.append_column("file", pa.array(np.full(t.num_rows, i, np.int32)))
               for i, (_, t) in enumerate(loaded)]
     t = pa.concat_tables(tables, promote_options="permissive") if len(tables) > 1 else tables[0]
