@@ -13,6 +13,7 @@ from mbpaac.study.cost import estimate_seconds, fmt_duration as _fmt, measured_r
 from mbpaac.study.spec import (RunSpec, StudyError, expand, list_studies, load_study,
                                study_results)
 
+
 def _load(name: str):
     """A study file, its [report] and [thesis] tables checked too (the report layer's)."""
     from mbpaac.report.checks import check_study
