@@ -357,3 +357,21 @@ def test_a_step_twice_is_found_in_a_sorted_record_and_in_an_unsorted_file_alike(
     for name in ("sorted", "raw"):
         why = metricstore.problem(tmp_path / name)
         assert why and "series 'a' holds step 10" in why, (name, why)
+
+
+def test_a_start_over_keeps_no_point_of_the_earlier_start_not_even_at_step_0(tmp_path):
+    """No checkpoint means nothing to keep: a cut to step 0 kept the earlier start's points
+    at step 0 (an Appendix C run logs its first loss there) beside the new ones."""
+    first = MetricStore(tmp_path)
+    first.log("losses/train_mse", 1.0, 0)
+    first.log("losses/train_mse", 0.5, 10)
+    first.finish(10)
+    (tmp_path / "metrics" / ".w00000009-000000000010.parquet.tmp").write_bytes(b"half")
+    metricstore.clear(tmp_path)
+    again = MetricStore(tmp_path)
+    again.log("losses/train_mse", 0.9, 0)
+    again.finish(0)
+    assert metricstore.series(tmp_path, "losses/train_mse") == ([0], [0.9])
+    # the new start's record alone: nothing of the first start, its temporary file included
+    assert [p.kind for p in metricstore.parts(tmp_path)] == ["r"]
+    assert len(list((tmp_path / "metrics").iterdir())) == 1

@@ -55,8 +55,9 @@ def _life(run: pathlib.Path, disk: dict, faults: Faults, rng, mutate: float) -> 
     """One process: resume from disk['ckpt'] (or start), train to the end; 'done'."""
     state = copy.deepcopy(disk.get("ckpt"))
     log = EpisodeLog(cap=10**6, rng=np.random.default_rng(0))
-    if state is None:
-        step, store = 0, open_metrics(run, 0)
+    if state is None:  # no checkpoint: the loop starts over (train.restore)
+        metricstore.clear(run)
+        step, store = 0, MetricStore(run)
     else:
         log.load(state["episodes"])
         step = state["step"]

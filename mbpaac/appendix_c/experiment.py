@@ -6,7 +6,6 @@ metrics/ (training loss) and samples.npz (data, grid, predictive mean and std).
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -64,9 +63,7 @@ def _main(_config, _run, threads: int, run_dir: Path):
     res = run_model(_spec(cfg), cfg["seed"], n_train=cfg["n_train"], n_test=cfg["n_test"],
                     ranges=cfg["ranges"], steps=cfg["steps"], lr=cfg["lr"],
                     grid_points=cfg["grid_points"], grid_margin=cfg["grid_margin"])
-    # a rerun in the same directory starts its series afresh (a cut to step 0 would keep the
-    # earlier start's point at step 0 beside the new one)
-    shutil.rmtree(run_dir / metricstore.FOLDER, ignore_errors=True)
+    metricstore.clear(run_dir)  # a rerun in the same directory starts its series afresh
     store, every = MetricStore(run_dir), max(1, len(res.losses) // 200)
     for i, loss in enumerate(res.losses[::every]):
         store.log("losses/train_mse", loss, i * every)

@@ -10,7 +10,7 @@ import pyarrow as pa
 
 from mbpaac.run import metricstore
 from mbpaac.study.spec import Study, expand, run_dir_of
-from mbpaac.run.status import corrupt_metrics, run_status
+from mbpaac.run.status import corrupt_metrics, no_record, run_status
 
 
 class Metrics:
@@ -84,8 +84,7 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
             try:  # the record read once, checked as run_status checks it
                 table = metricstore.check(run_dir, dictionary=True)
                 if not table.num_rows:  # as run_status: no curve, not done
-                    problem = (f"{run_dir / metricstore.FOLDER}: no metrics record (a "
-                               "COMPLETED run holds its whole curve)")
+                    problem = no_record(run_dir)
             except metricstore.MetricsDamaged as e:
                 problem = str(e)
             if problem:

@@ -39,7 +39,6 @@ SETTINGS.CONFIG.READ_ONLY_CONFIG = False
 SETTINGS.DEFAULT_BEAT_INTERVAL = 0.0
 
 
-
 def experiment(runtime: Runtime, run_dir: Path) -> Experiment:
     """The sacred experiment of one run: its main trains in `run_dir` with `runtime` (sacred
     hands a main its config and _run only, so both are bound here, per run)."""

@@ -145,14 +145,16 @@ def _read(part: Part, dictionary: bool = False) -> pa.Table:
 
 def _load(run_dir: str | os.PathLike, dictionary: bool = False
           ) -> list[tuple[Part, pa.Table | MetricsDamaged]]:
-    """Each live file and its points (or why they cannot be read), in the order written. A
-    live run's merge may delete a file between the listing and its read: then list again."""
+    """Each live file and its points (or why they cannot be read), in the order written;
+    `dictionary`: a lone file (a finished run's record) read with its keys dictionary-coded.
+    A live run's merge may delete a file between the listing and its read: then list again."""
     for _ in range(10):
         loaded = []
         try:
-            for part in parts(run_dir):
+            live = parts(run_dir)
+            for part in live:
                 try:
-                    loaded.append((part, _read(part, dictionary)))
+                    loaded.append((part, _read(part, dictionary and len(live) == 1)))
                 except MetricsDamaged as e:
                     loaded.append((part, e))
             return loaded
@@ -201,7 +203,8 @@ def _record_repeats(part: Part, t: pa.Table) -> tuple[str | None, int | None] | 
 def _repeats(loaded: list[tuple[Part, pa.Table]]) -> tuple[str | None, int | None]:
     """(what holds a point twice, or None; the row of a legacy final episode/count repeat to
     drop, or None). A series outside MANY_A_STEP holds each step once; one in it holds a step
-    in one file only (the files of a copy hold the same steps)."""
+    in one file only (the files of a copy hold the same steps). The legacy repeat is only
+    ever in a merged record, which `_record_repeats` reads."""
     if len(loaded) == 1 and loaded[0][1].num_rows:
         fast = _record_repeats(*loaded[0])
         if fast is not None:
@@ -221,14 +224,6 @@ def _repeats(loaded: list[tuple[Part, pa.Table]]) -> tuple[str | None, int | Non
     bad = g.filter(bad)
     if not bad.num_rows:
         return None, None
-    last = pc.max(t["step"]).as_py()
-    if bad.num_rows == 1 and len(loaded) == 1:  # a record of the final-step count repeat
-        key, step, n = (bad[c][0].as_py() for c in ("key", "step", "file_count"))
-        rows = np.flatnonzero(pc.and_(pc.equal(t["key"], key),
-                                      pc.equal(t["step"], step)).to_numpy(zero_copy_only=False))
-        values = t["value"].take(pa.array(rows)).to_pylist()
-        if key == LEGACY_REPEAT and step == last and n == 2 and values[0] == values[1]:
-            return None, int(rows[-1])
     key, step, n, a, b = (bad[c][0].as_py() for c in
                           ("key", "step", "file_count", "file_min", "file_max"))
     where = (f"{loaded[a][0].path} and {loaded[b][0].path.name} (a copied file?)" if a != b
@@ -241,7 +236,7 @@ def check(run_dir: str | os.PathLike, dictionary: bool = False) -> pa.Table:
     """All points of a run as one table (`read`), after checking the folder's rule: each live
     file readable, of the columns, with good values (`table_problem`), of its own seq, and
     every point once. Raises MetricsDamaged naming the file."""
-    loaded = _load(run_dir, dictionary and len(parts(run_dir)) == 1)
+    loaded = _load(run_dir, dictionary)
     for part, t in loaded:
         why = str(t) if isinstance(t, MetricsDamaged) else table_problem(t, part.path)
         if why:
@@ -353,6 +348,16 @@ def write_record(run_dir: str | os.PathLike, table: pa.Table, seq: int = 0) -> P
     part = Part.named(Path(run_dir) / FOLDER, "r", seq, through)
     _write(part.path, _sorted(table.cast(SCHEMA)), MERGED)
     return part.path
+
+
+def clear(run_dir: str | os.PathLike) -> None:
+    """Drop every point of a run (its metrics files, live or superseded, and temporaries): a
+    run that starts over at step 0 keeps nothing of an earlier start."""
+    folder = Path(run_dir) / FOLDER
+    if folder.is_dir():
+        for p in folder.iterdir():
+            if _NAME.match(p.name) or (p.name.startswith(".") and p.name.endswith(".tmp")):
+                p.unlink(missing_ok=True)
 
 
 def _points(part: Part) -> int:

@@ -43,8 +43,7 @@ def run_status(run_dir: Path, metrics: bool = True, expected: dict | None = None
                            "table; delete the run directory to redo the run")
     why = metricstore.problem(run_dir) if status == "COMPLETED" and metrics else None
     if status == "COMPLETED" and metrics and not why and not metricstore.parts(run_dir):
-        why = (f"{Path(run_dir) / metricstore.FOLDER}: no metrics record (a COMPLETED run "
-               "holds its whole curve)")
+        why = no_record(run_dir)
     if why:
         return "CORRUPT", corrupt_metrics(why)
     info = Path(run_dir, "info.json")
@@ -67,6 +66,12 @@ def run_status(run_dir: Path, metrics: bool = True, expected: dict | None = None
                               f"the study's in {', '.join(diff)} (edited, or another code "
                               "version); not counted: delete the run directory to redo it")
     return status, None
+
+
+def no_record(run_dir: Path) -> str:
+    """Why a COMPLETED run without a single metric point is not done."""
+    return (f"{Path(run_dir) / metricstore.FOLDER}: no metrics record (a COMPLETED run holds "
+            "its whole curve)")
 
 
 def corrupt_metrics(why: str) -> str:

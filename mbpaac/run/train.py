@@ -461,7 +461,8 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
         if logged:
             print(f"warning: {run.run_dir} has no checkpoint; restarting from step 0 (its "
                   f"metrics up to step {logged:,} are dropped)", flush=True)
-        run.store = open_metrics(run.run_dir, 0)
+        metricstore.clear(run.run_dir)  # nothing is kept behind no checkpoint
+        run.store = MetricStore(run.run_dir)
     run.live = LiveScalars(run.run_dir, run.step if run.resumed else None)
     run.log = run.live.wrap(run.store.log)
     if run.bonus is not None:  # TensorBoard's images; a stop cuts a DDM round short
