@@ -89,7 +89,7 @@ def test_the_model_layers_import_neither_sacred_nor_the_study_nor_the_report():
 
 
 def test_every_module_is_in_the_readme_layout():
-    """Each module is named in the README's layout table: by its path, or in the row of its
+    r"""Each module is named in the README's layout table: by its path, or in the row of its
     folder (`| \`mbpaac/run/\` |` ... `\`train.py\``)."""
     text = README.read_text()
     layout = text[text.index("## Layout"):text.index("## Documentation")]

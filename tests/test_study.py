@@ -230,6 +230,40 @@ def test_gpu_slots_place_k_runs_per_gpu():
             gpu_slots(*bad)
 
 
+def test_workers_starting_together_each_draw_a_distinct_gpu_slot():
+    """16 drawers at once on one queue of 16 slots: each gets one, none is refused. (A
+    non-blocking get failed here whenever another drawer held the queue's lock: that broke
+    the pool of `--gpus 0,1` under load.)"""
+    import multiprocessing as mp
+    import threading
+    import time
+
+    from mbpaac.study.launch import _draw_slot
+
+    n = 16
+    slots = mp.get_context("spawn").Queue()
+    for i in range(n):
+        slots.put(str(i))
+    time.sleep(0.2)  # the feeder thread has written them all
+    got, errors = [], []
+    start = threading.Barrier(n)
+
+    def draw():
+        start.wait()
+        try:
+            got.append(_draw_slot(slots))
+        except Exception as e:  # noqa: BLE001 - the test reports what was raised
+            errors.append(repr(e))
+
+    workers = [threading.Thread(target=draw) for _ in range(n)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert errors == []
+    assert sorted(got, key=int) == [str(i) for i in range(n)]
+
+
 @pytest.mark.slow
 def test_each_local_worker_sees_its_own_gpu(tmp_path, capsys):
     """gpus 0,1: two workers, each run records the CUDA_VISIBLE_DEVICES it ran under (on a

@@ -43,10 +43,26 @@ def gpu_slots(gpus: list[str], runs_per_gpu: int) -> list[str]:
     return [g.strip() for g in gpus for _ in range(runs_per_gpu)]
 
 
+SLOT_WAIT_S = 120.0
+
+
+def _draw_slot(slots) -> str:
+    """The next free slot. The pool starts one worker per slot, so one is always there; the
+    wait is for the queue's lock, which a worker starting beside this one may hold (a
+    non-blocking get raised Empty then, and broke the pool)."""
+    import queue
+
+    try:
+        return slots.get(timeout=SLOT_WAIT_S)
+    except queue.Empty:
+        raise RuntimeError(f"pool worker {os.getpid()}: no GPU slot within {SLOT_WAIT_S:.0f} s "
+                           "(more workers than --gpus x --runs-per-gpu slots)") from None
+
+
 def _take_slot(slots) -> None:
     """Pool worker, before torch is imported: see only the GPU of the slot it drew."""
     if slots is not None:
-        os.environ["CUDA_VISIBLE_DEVICES"] = slots.get_nowait()
+        os.environ["CUDA_VISIBLE_DEVICES"] = _draw_slot(slots)
 
 
 def _request_stop(signum, frame=None) -> None:
