@@ -7,7 +7,7 @@ LAUNCHER      ?= local
 PY            := $(VENV)/bin/python
 STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: setup test test-fast bench bench-compare device-check calibrate tensorboard train-smoke clean-venv
+.PHONY: setup test test-studies test-fast bench bench-compare device-check calibrate tensorboard train-smoke clean-venv
 
 setup: $(STAMP)
 
@@ -18,12 +18,18 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $@
 
+# Every test but the shipped studies' real smoke runs (their reports are built from synthetic
+# records here, and `baselines` and `appendix_c` train for real).
 test: setup
-	$(PY) -m pytest -q --durations=15 tests
+	$(PY) -m pytest -q -m "not e2e" --durations=15 tests
+
+# Every shipped study trained end to end at smoke scale, and its report built from those runs.
+test-studies: setup
+	$(PY) -m pytest -q -m e2e --durations=10 tests/test_studies_smoke.py
 
 # Unit tests and the fault tests, no training beyond a few hundred steps (under 2 minutes).
 test-fast: setup
-	$(PY) -m pytest -q -m "not slow" tests
+	$(PY) -m pytest -q -m "not slow and not e2e" tests
 
 # One prepared check of this machine (CUDA when present): every bonus trains, a killed DU run
 # resumes, steps/s and DDM GFLOP/s; the table goes to results/device_check/<device>-<machine>-<steps>steps.json.

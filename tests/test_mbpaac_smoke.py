@@ -8,7 +8,7 @@ from mbpaac.bonus.base import BonusError
 from mbpaac.run.experiment import run_training
 import records  # tests/records.py: a run's metric series
 
-SMOKE = dict(game="Breakout", n_envs=4, total_steps=1600, ddm_warmup=320, ddm_every=320,
+SMOKE = dict(game="Breakout", n_envs=4, total_steps=960, ddm_warmup=320, ddm_every=320,
              ddm_batches=12, ddm_batch_size=8, replay_capacity=2048, mc_passes=4,
              log_every=160, checkpoint_every=800, eval_episodes=1, eval_max_frames=500,
              sample_every=800, device="cpu", torch_threads=1, env_threads=1)

@@ -1,10 +1,16 @@
-"""Every shipped study runs end to end at smoke scale, and its report builds."""
+"""Every shipped study's report builds at smoke scale from synthetic records (tests/synthetic.py),
+and the studies that are trained for real end to end: `baselines` (every bonus on one learner,
+tests/test_mbpaac_smoke.py) and `appendix_c` (its own experiment). `make test-studies` trains
+every shipped study at smoke scale."""
 import json
 
 import pytest
 
 from mbpaac.report import build_report
-from mbpaac.study.spec import list_studies
+from mbpaac.study.spec import expand, list_studies, load_study
+from synthetic import fabricate_study
+
+ATARI = [n for n in list_studies() if load_study(n).experiment == "atari"]
 
 
 def trained_copies(results, key):
@@ -15,15 +21,37 @@ def trained_copies(results, key):
     return [d for d in results.glob(f"*/*/*-{key}") if d.is_dir() and not reused(d)]
 
 
+def assert_report_of_every_run(study, results, reports, n):
+    out = build_report(study, "smoke", results, reports)
+    text = out.read_text()
+    assert f"runs found / expected: {n} / {n}" in text
+    assert "SMOKE SCALE" in text
+    assert list(out.parent.glob("*.png")), "a report without a single figure"
+    return text
+
+
+@pytest.mark.parametrize("name", ATARI)
+def test_every_atari_studys_report_builds_from_a_record_of_each_run(tmp_path, name):
+    st = load_study(name)
+    runs = expand(st, "smoke")
+    fabricate_study(st, "smoke", tmp_path / "results")
+    assert_report_of_every_run(st, tmp_path / "results", tmp_path / "reports", len(runs))
+
+
 @pytest.mark.slow
+def test_the_appendix_c_study_runs_at_smoke_scale_and_reports(tmp_path, smoke_study):
+    s = smoke_study("appendix_c")
+    assert all(v.startswith("COMPLETED") for v in s.statuses.values()), s.statuses
+    assert_report_of_every_run(s.study, s.results, tmp_path / "reports", len(s.runs))
+
+
+@pytest.mark.e2e
 @pytest.mark.parametrize("name", list_studies())
 def test_study_runs_at_smoke_scale_and_reports(tmp_path, smoke_study, name):
+    """`make test-studies`: the shipped study trains every run at smoke scale, and its report
+    builds from them."""
     s = smoke_study(name)
     assert all(v.startswith("COMPLETED") for v in s.statuses.values()), s.statuses
     for spec in s.runs:  # a config an earlier study of the session ran is reused, not retrained
         assert len(trained_copies(s.results, spec.key)) == 1, spec.name
-    out = build_report(s.study, "smoke", s.results, tmp_path / "reports")
-    text = out.read_text()
-    assert f"runs found / expected: {len(s.runs)} / {len(s.runs)}" in text
-    assert "SMOKE SCALE" in text
-    assert list(out.parent.glob("*.png")), "a report without a single figure"
+    assert_report_of_every_run(s.study, s.results, tmp_path / "reports", len(s.runs))
