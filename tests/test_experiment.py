@@ -79,7 +79,7 @@ def test_checkpoint_then_resume_restores_state(tmp_path, tiny):
 def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):
     d = tmp_path / "killed"
     args = [sys.executable, "-m", "mbpaac.cli", "train", "--run-dir", str(d), "with",
-            "n_envs=4", "total_steps=4000", "checkpoint_every=400", "log_every=80",
+            "n_envs=4", "total_steps=2400", "checkpoint_every=400", "log_every=80",
             "eval_episodes=1", "eval_max_frames=1000", "device='cpu'", "torch_threads=1"]
     env = dict(os.environ)
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -91,12 +91,12 @@ def test_sigkill_loses_at_most_the_steps_since_the_checkpoint(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     killed_at = torch.load(d / CHECKPOINT, weights_only=False)["step"]
-    assert 800 <= killed_at < 4000
+    assert 800 <= killed_at < 2400
     out = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "resumed from" in out.stdout + out.stderr
     run = json.loads((d / "run.json").read_text())
-    assert run["status"] == "COMPLETED" and run["result"]["steps"] == 4000
+    assert run["status"] == "COMPLETED" and run["result"]["steps"] == 2400
     steps = records.load(d)["losses/policy_loss"]["steps"]
     assert steps == sorted(steps) and len(steps) == len(set(steps))  # no duplicated window
 

@@ -91,7 +91,7 @@ def test_a_study_run_skips_runs_owned_by_another_process(tmp_path):
 # --- 3. SIGTERM / Ctrl-C -------------------------------------------------------------------------
 def test_sigterm_checkpoints_marks_interrupted_and_a_rerun_resumes(tmp_path, tiny):
     d = tmp_path / "run"
-    cfg = {**tiny, "total_steps": 4000, "checkpoint_every": 100_000, "eval_episodes": 1}
+    cfg = {**tiny, "total_steps": 2000, "checkpoint_every": 100_000, "eval_episodes": 1}
     args = [*CLI, "train", "--run-dir", str(d), *_with(cfg)]
     proc = subprocess.Popen(args, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -99,10 +99,10 @@ def test_sigterm_checkpoints_marks_interrupted_and_a_rerun_resumes(tmp_path, tin
     _sigterm_and_wait(proc, 30, "after two log windows")
     assert run_status(d)[0] == "INTERRUPTED"
     step = torch.load(d / "checkpoint.pt", weights_only=False)["step"]
-    assert 0 < step < 4000  # checkpointed where it stopped, not at a periodic checkpoint
+    assert 0 < step < 2000  # checkpointed where it stopped, not at a periodic checkpoint
     assert max(_metric_steps(d, "losses/policy_loss")) <= step
     run = run_training(cfg, d)
-    assert run.status == "COMPLETED" and run.result["steps"] == 4000
+    assert run.status == "COMPLETED" and run.result["steps"] == 2000
 
 
 # --- 4. metrics flushed with every checkpoint -----------------------------------------------------
