@@ -23,7 +23,8 @@ $(STAMP): pyproject.toml
 test: setup
 	$(PY) -m pytest -q -m "not e2e" --durations=15 tests
 
-# Every shipped study trained end to end at smoke scale, and its report built from those runs.
+# Every shipped study make test does not train, trained end to end at smoke scale, and its
+# report built from those runs.
 test-studies: setup
 	$(PY) -m pytest -q -m e2e --durations=10 tests/test_studies_smoke.py
 

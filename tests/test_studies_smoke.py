@@ -1,16 +1,17 @@
 """Every shipped study's report builds at smoke scale from synthetic records (tests/synthetic.py),
 and the studies that are trained for real end to end: `baselines` (every bonus on one learner,
 tests/test_mbpaac_smoke.py) and `appendix_c` (its own experiment). `make test-studies` trains
-every shipped study at smoke scale."""
+every other shipped study at smoke scale."""
 import json
 
 import pytest
 
 from mbpaac.report import build_report
-from mbpaac.study.spec import expand, list_studies, load_study
+from mbpaac.study.spec import list_studies, load_study
 from synthetic import fabricate_study
 
 ATARI = [n for n in list_studies() if load_study(n).experiment == "atari"]
+REAL_IN_MAKE_TEST = ("baselines", "appendix_c")  # trained for real by `make test` already
 
 
 def trained_copies(results, key):
@@ -27,14 +28,12 @@ def assert_report_of_every_run(study, results, reports, n):
     assert f"runs found / expected: {n} / {n}" in text
     assert "SMOKE SCALE" in text
     assert list(out.parent.glob("*.png")), "a report without a single figure"
-    return text
 
 
 @pytest.mark.parametrize("name", ATARI)
 def test_every_atari_studys_report_builds_from_a_record_of_each_run(tmp_path, name):
     st = load_study(name)
-    runs = expand(st, "smoke")
-    fabricate_study(st, "smoke", tmp_path / "results")
+    runs = fabricate_study(st, "smoke", tmp_path / "results")  # one record per expected run
     assert_report_of_every_run(st, tmp_path / "results", tmp_path / "reports", len(runs))
 
 
@@ -46,7 +45,7 @@ def test_the_appendix_c_study_runs_at_smoke_scale_and_reports(tmp_path, smoke_st
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("name", list_studies())
+@pytest.mark.parametrize("name", [n for n in list_studies() if n not in REAL_IN_MAKE_TEST])
 def test_study_runs_at_smoke_scale_and_reports(tmp_path, smoke_study, name):
     """`make test-studies`: the shipped study trains every run at smoke scale, and its report
     builds from them."""
