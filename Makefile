@@ -7,7 +7,7 @@ LAUNCHER      ?= local
 PY            := $(VENV)/bin/python
 STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: setup test test-studies test-fast bench bench-compare device-check calibrate tensorboard train-smoke clean-venv
+.PHONY: setup test test-slow test-studies test-all bench bench-compare device-check calibrate tensorboard train-smoke clean-venv
 
 setup: $(STAMP)
 
@@ -18,19 +18,25 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $@
 
-# Every test but the shipped studies' real smoke runs (their reports are built from synthetic
-# records here, and `baselines` and `appendix_c` train for real).
+# The quick suite (at most 5 minutes on 2 cores): unit tests of every formula, short runs in
+# this process, the fault tests that need no killed interpreter, every study's report from
+# synthetic records, and one shipped study (baselines: every field bonus) trained for real.
 test: setup
-	$(PY) -m pytest -q -m "not e2e" --durations=15 tests
+	$(PY) -m pytest -q -m "not slow and not e2e" --durations=10 tests
 
-# Every shipped study make test does not train, trained end to end at smoke scale, and its
-# report built from those runs.
+# The rest of the suite: runs beyond a few hundred steps (every DDM bonus, Appendix C, the
+# device check, rehearsal, Ray) and the runs killed, signalled or starved in a fresh
+# interpreter (SIGKILL, SIGTERM, Ctrl-C, a full or read-only disk, a killed study parent).
+test-slow: setup
+	$(PY) -m pytest -q -m "slow and not e2e" --durations=15 tests
+
+# Every other shipped study trained end to end at smoke scale, and its report built from
+# those runs (baselines trains in make test, appendix_c in make test-slow).
 test-studies: setup
 	$(PY) -m pytest -q -m e2e --durations=10 tests/test_studies_smoke.py
 
-# Unit tests and the fault tests, no training beyond a few hundred steps (under 2 minutes).
-test-fast: setup
-	$(PY) -m pytest -q -m "not slow and not e2e" tests
+# Every test there is, in three parts: what CI runs.
+test-all: test test-slow test-studies
 
 # One prepared check of this machine (CUDA when present): every bonus trains, a killed DU run
 # resumes, steps/s and DDM GFLOP/s; the table goes to results/device_check/<device>-<machine>-<steps>steps.json.

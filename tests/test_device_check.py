@@ -1,4 +1,6 @@
-"""The prepared device check, reduced to seconds on the CPU, so `make device-check` cannot rot."""
+"""The prepared device check, reduced to seconds on the CPU, so `make device-check` cannot rot.
+Every setting's training is tested in tests/test_mbpaac_smoke.py and the baselines study; here
+the check's own path: rows against PAAC, the killed DU run resumed, the FLOP rates."""
 import json
 
 import pytest
@@ -7,14 +9,24 @@ from mbpaac.bench.device_check import main
 
 
 @pytest.mark.slow
-def test_reduced_device_check_trains_every_setting_and_resumes_a_killed_run(tmp_path, capsys):
+def test_reduced_device_check_times_the_settings_asked_for_and_resumes_a_killed_run(tmp_path,
+                                                                                    capsys):
     out = tmp_path / "check.json"
-    assert main(["--reduced", "--steps", "320", "--device", "cpu", "--out", str(out)]) == 0
+    assert main(["--reduced", "--steps", "320", "--device", "cpu", "--settings", "BDU",
+                 "--out", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert [r["setting"] for r in report["rows"]] == ["PAAC", "AL", "DL", "DU", "BDU", "ICM",
-                                                           "RND", "Disagreement"]
+    assert [r["setting"] for r in report["rows"]] == ["PAAC", "BDU"]  # PAAC always, first
+    assert report["settings"] == ["PAAC", "BDU"]
     assert all(r["steps"] == 320 and r["steps_per_s"] > 0 for r in report["rows"])
     assert report["rows"][0]["slowdown_vs_paac"] == pytest.approx(1.0)
     assert report["kill_resume"]["ok"]
     assert report["flops"]["matmul_gflops"] > 0 and report["flops"]["ddm_train_gflops"] > 0
     assert "DU SIGKILL after checkpoint + resume: ok" in capsys.readouterr().out
+
+
+def test_an_unknown_device_check_setting_exits_2_naming_the_choices(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--reduced", "--settings", "PAAC,Bogus"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "unknown setting(s) Bogus" in err and "Disagreement" in err

@@ -89,6 +89,7 @@ def test_a_study_run_skips_runs_owned_by_another_process(tmp_path):
 
 
 # --- 3. SIGTERM / Ctrl-C -------------------------------------------------------------------------
+@pytest.mark.slow
 def test_sigterm_checkpoints_marks_interrupted_and_a_rerun_resumes(tmp_path, tiny):
     d = tmp_path / "run"
     cfg = {**tiny, "total_steps": 2000, "checkpoint_every": 100_000, "eval_episodes": 1}
@@ -106,6 +107,7 @@ def test_sigterm_checkpoints_marks_interrupted_and_a_rerun_resumes(tmp_path, tin
 
 
 # --- 4. metrics flushed with every checkpoint -----------------------------------------------------
+@pytest.mark.slow
 def test_sigkill_right_after_a_checkpoint_leaves_no_gap_in_the_metrics(tmp_path, tiny):
     cfg = {**tiny, "total_steps": 1200, "checkpoint_every": 600, "eval_episodes": 1}
     ref = tmp_path / "ref"
@@ -244,6 +246,7 @@ def _assert_stopped_cleanly(dirs, workers):
     _wait(lambda: not alive(), 30, "the worker processes to exit (no orphans)")
 
 
+@pytest.mark.slow
 def test_sigkill_of_the_study_parent_leaves_no_worker_running(tmp_path):
     proc, dirs, workers = _start_pair(tmp_path)
     os.kill(proc.pid, signal.SIGKILL)  # the parent alone; its workers must notice
@@ -253,6 +256,7 @@ def test_sigkill_of_the_study_parent_leaves_no_worker_running(tmp_path):
     assert not dirs[2].exists()
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_runs_in_flight_starts_no_queued_run_and_exits_130(tmp_path):
     proc, dirs, workers = _start_pair(tmp_path)
     t0 = time.time()
@@ -310,7 +314,7 @@ def test_tensorboard_after_a_kill_and_resume_holds_each_step_once(tmp_path, tiny
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     d = tmp_path / "run"
-    cfg = {**tiny, "total_steps": 4000, "checkpoint_every": 1000, "eval_episodes": 0}
+    cfg = {**tiny, "total_steps": 2000, "checkpoint_every": 1000, "eval_episodes": 0}
     proc = subprocess.Popen([*CLI, "train", "--run-dir", str(d), *_with(cfg)], env=ENV,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     # killed after it logged (and flushed) windows beyond its checkpoint at 1000

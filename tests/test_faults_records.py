@@ -78,6 +78,7 @@ def small_disk(tmp_path):
     subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
+@pytest.mark.slow
 def test_a_full_disk_is_one_line_no_temp_file_and_a_rerun_after_freeing_space_resumes(
         small_disk, tiny):
     _mount_tmpfs(small_disk, "300k")  # the JSON records fit, a 3 MB checkpoint does not
@@ -96,6 +97,7 @@ def test_a_full_disk_is_one_line_no_temp_file_and_a_rerun_after_freeing_space_re
     assert _steps(d, "losses/policy_loss") == list(range(40, 401, 40))
 
 
+@pytest.mark.slow
 def test_a_read_only_results_dir_is_one_line_for_train_and_report(small_disk, tiny, tmp_path):
     _mount_tmpfs(small_disk, "1m", ro=True)
     out = subprocess.run([*CLI, "train", "--run-dir", str(small_disk / "run"), *_with(tiny)],
@@ -118,6 +120,7 @@ def _interrupted_copy(src: Path, dst: Path) -> Path:
     return dst
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("loss", ["between_renames", "deleted", "none_at_all"])
 def test_a_lost_checkpoint_resumes_from_the_newest_complete_one_or_says_it_restarts(
         tmp_path, tiny, loss):
@@ -156,6 +159,7 @@ def test_sigterm_during_start_up_ends_interrupted_within_seconds(tmp_path, tiny)
 PAIR = FAULTS_PAIR.replace("seed = [0, 1, 2]", "seed = [0, 1]")  # two runs, two workers
 
 
+@pytest.mark.slow
 def test_ctrl_c_right_after_the_workers_take_their_runs_stops_the_study(tmp_path):
     toml = tmp_path / "pair.toml"
     toml.write_text(PAIR)

@@ -10,7 +10,7 @@ from mbpaac.run.experiment import run_training
 from mbpaac.run.play import play
 
 CLI = [sys.executable, "-m", "mbpaac.cli", "play"]
-pytestmark = pytest.mark.slow  # trains a run first; the fast tier stays under 2 minutes
+pytestmark = pytest.mark.slow  # trains a run first and films it in fresh interpreters
 
 
 @pytest.fixture(scope="module")

@@ -57,10 +57,11 @@ def _old_bootstrap(a, b, seed):
     samples = [a[t] for t in tasks] + ([b[t] for t in tasks] if b else [])
     k = len(tasks)
 
-    def stat(*s):
-        return float(np.mean([s[i].mean() - (s[k + i].mean() if b else 0.0) for i in range(k)]))
+    def stat(*s, axis=-1):  # every resample at once (leading axis)
+        return np.mean([s[i].mean(axis=axis) - (s[k + i].mean(axis=axis) if b else 0.0)
+                        for i in range(k)], axis=0)
 
-    return M._stratified_bootstrap(samples, stat, seed, 500, 0.95)
+    return M._stratified_bootstrap(samples, stat, seed, 500, 0.95, vectorized=True)
 
 
 @pytest.mark.slow

@@ -8,7 +8,8 @@ PAAC, AL, DL, DU and BDU(10) each train on Breakout; one DU run is SIGKILLed rig
 first checkpoint and resumed (its metric steps must match an unbroken run's); then the DDM's
 achieved GFLOP/s against the best matmul measured in this process and the chip's nominal
 peak. Prints one table and writes it as JSON (`--out`, default
-results/device_check/<device>-<machine>-<steps>steps.json; `study show` reads it).
+results/device_check/<device>-<machine>-<steps>steps.json, with the settings' names when
+`--settings` picks some; `study show` reads it).
 """
 from __future__ import annotations
 
@@ -45,7 +46,9 @@ def base_config(steps: int, reduced: bool, device: str) -> dict:
     return cfg
 
 
-def time_settings(cfg: dict, workdir: Path) -> list[dict]:
+def time_settings(cfg: dict, workdir: Path, labels: list[str] | None = None) -> list[dict]:
+    """Train each setting of SETTINGS (those named in `labels`, PAAC always first: the
+    slowdowns are against it) and return one row of rates each."""
     import torch
 
     from mbpaac import config as C
@@ -54,6 +57,8 @@ def time_settings(cfg: dict, workdir: Path) -> list[dict]:
 
     rows = []
     for label, extra in SETTINGS:
+        if labels is not None and label != "PAAC" and label not in labels:
+            continue
         run_cfg = C.resolve({**cfg, **extra})
         if torch.cuda.is_available():
             torch.cuda.reset_peak_memory_stats()
@@ -215,7 +220,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=None, help="agent steps per setting")
     p.add_argument("--device", default="auto")
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--settings", default=None,
+                   help="comma-separated settings to time (default: all of "
+                        + ", ".join(label for label, _ in SETTINGS) + "; PAAC always runs)")
     args = p.parse_args(argv)
+    labels = None if args.settings is None else [x.strip() for x in args.settings.split(",")]
+    unknown = sorted(set(labels or ()) - {label for label, _ in SETTINGS})
+    if unknown:
+        p.error(f"unknown setting(s) {', '.join(unknown)}; choose from "
+                + ", ".join(label for label, _ in SETTINGS))
     import torch
 
     device = args.device
@@ -225,9 +238,10 @@ def main(argv: list[str] | None = None) -> int:
     cfg = base_config(steps, args.reduced, device)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        rows = time_settings(cfg, Path(tmp))
+        rows = time_settings(cfg, Path(tmp), labels)
         kill = kill_and_resume(cfg, Path(tmp))
     report = {"device": device, "reduced": args.reduced, "steps_per_setting": steps,
+              "settings": [r["setting"] for r in rows],
               "device_name": (torch.cuda.get_device_name(0) if device.startswith("cuda")
                               else cpu_model()),
               "cpu_count": os.cpu_count(), "torch": torch.__version__, "rows": rows,
@@ -239,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     print(table(report))
     out = args.out or Path("results") / "device_check" / (
         f"{device.split(':')[0]}{'-reduced' if args.reduced else ''}-{slug(report['machine'])}"
-        f"-{steps}steps.json")
+        f"-{steps}steps{'' if labels is None else '-' + '+'.join(report['settings'])}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))
     print(f"written: {out} ({report['seconds']:.0f} s)")
