@@ -1,6 +1,6 @@
 """Every shipped study's report builds at smoke scale from synthetic records (tests/synthetic.py),
 and the studies that are trained for real end to end: `baselines` (every bonus on one learner,
-tests/test_mbpaac_smoke.py) and `appendix_c` (its own experiment). `make test-studies` trains
+tests/test_mbpaac_smoke.py, in `make test`) and `appendix_c` (its own experiment, `make test-slow`). `make test-studies` trains
 every other shipped study at smoke scale."""
 import json
 
@@ -11,7 +11,7 @@ from mbpaac.study.spec import list_studies, load_study
 from synthetic import fabricate_study
 
 ATARI = [n for n in list_studies() if load_study(n).experiment == "atari"]
-REAL_IN_MAKE_TEST = ("baselines", "appendix_c")  # trained for real by `make test` already
+REAL_IN_MAKE_TEST = ("baselines", "appendix_c")  # trained for real by `make test` / `make test-slow`
 
 
 def trained_copies(results, key):
