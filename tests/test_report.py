@@ -579,3 +579,29 @@ def test_a_completed_run_without_its_metrics_record_is_corrupt_in_status_and_rep
     assert status == "CORRUPT" and "no metrics record" in why
     out = build_report(st, "smoke", res, tmp_path / "reports")
     assert "no metrics record" in out.read_text()
+
+
+def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_path):
+    """The paper grid's first COMPLETED cell (Pong PAAC, seed 0; issue: Table 6.2's 20.4) is
+    one of 60 runs: the report says so and puts its final evaluation beside the thesis's."""
+    import pandas as pd
+
+    from mbpaac.run import metricstore
+    from synthetic import run_points
+
+    st = load_study("bonus_comparison")
+    spec = next(s for s in expand(st, "paper") if s.name == "Pong-PAAC-s0")
+    d = tmp_path / "results" / st.name / "paper" / spec.dirname
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps(spec.config))
+    (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
+        "steps": spec.config["total_steps"], "eval_mean": 19.5, "mean_return_last_100": 19.8}}))
+    (d / "info.json").write_text(json.dumps({"synthetic": True, "provenance": {"cpu_count": 2}}))
+    metricstore.write_record(d, run_points(spec.config, np.random.default_rng(0)))
+    out = build_report(st, "paper", tmp_path / "results", tmp_path / "reports")
+    assert "runs found / expected: 1 / 60" in out.read_text()
+    scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col="game")
+    assert scores.loc["Pong", "PAAC best"] == 19.5 and scores.loc["Pong", "PAAC (thesis)"] == 20.4
+    assert scores.loc["Pong", "PAAC mean [95% CI]"] == "19.5 (1/2 runs)"
+    assert scores.loc["Breakout", "PAAC mean [95% CI]"] == "missing (0/2 runs)"
+    assert (out.parent / "fig_learning_curves.png").exists()
