@@ -63,11 +63,15 @@ def run_points(cfg: dict, rng: np.random.Generator) -> pa.Table:
                      "value": np.concatenate(values)}, schema=metricstore.SCHEMA)
 
 
-def fabricate_study(study, scale: str, results: Path, seed: int = 0) -> list[Path]:
-    """One COMPLETED synthetic run directory per expected run; returns their paths."""
+def fabricate_study(study, scale: str, results: Path, seed: int = 0,
+                    names: set[str] | None = None) -> list[Path]:
+    """One COMPLETED synthetic run directory per expected run (those in `names` only, where
+    given); returns their paths."""
     rng = np.random.default_rng(seed)
     dirs = []
     for spec in expand(study, scale):
+        if names is not None and spec.name not in names:
+            continue
         d = Path(results) / study.name / scale / spec.dirname
         d.mkdir(parents=True)
         points = run_points(spec.config, rng)

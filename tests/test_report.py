@@ -586,22 +586,15 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
     one of 60 runs: the report says so and puts its final evaluation beside the thesis's."""
     import pandas as pd
 
-    from mbpaac.run import metricstore
-    from synthetic import run_points
+    from synthetic import fabricate_study
 
     st = load_study("bonus_comparison")
-    spec = next(s for s in expand(st, "paper") if s.name == "Pong-PAAC-s0")
-    d = tmp_path / "results" / st.name / "paper" / spec.dirname
-    d.mkdir(parents=True)
-    (d / "config.json").write_text(json.dumps(spec.config))
-    (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {
-        "steps": spec.config["total_steps"], "eval_mean": 19.5, "mean_return_last_100": 19.8}}))
-    (d / "info.json").write_text(json.dumps({"synthetic": True, "provenance": {"cpu_count": 2}}))
-    metricstore.write_record(d, run_points(spec.config, np.random.default_rng(0)))
+    (d,) = fabricate_study(st, "paper", tmp_path / "results", names={"Pong-PAAC-s0"})
+    final = round(json.loads((d / "run.json").read_text())["result"]["eval_mean"], 1)
     out = build_report(st, "paper", tmp_path / "results", tmp_path / "reports")
     assert "runs found / expected: 1 / 60" in out.read_text()
     scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col="game")
-    assert scores.loc["Pong", "PAAC best"] == 19.5 and scores.loc["Pong", "PAAC (thesis)"] == 20.4
-    assert scores.loc["Pong", "PAAC mean [95% CI]"] == "19.5 (1/2 runs)"
+    assert scores.loc["Pong", "PAAC best"] == final and scores.loc["Pong", "PAAC (thesis)"] == 20.4
+    assert scores.loc["Pong", "PAAC mean [95% CI]"] == f"{final:g} (1/2 runs)"
     assert scores.loc["Breakout", "PAAC mean [95% CI]"] == "missing (0/2 runs)"
     assert (out.parent / "fig_learning_curves.png").exists()
