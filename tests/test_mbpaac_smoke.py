@@ -81,7 +81,8 @@ def test_nan_bonus_never_reaches_the_policy_update(tmp_path, monkeypatch):
 
 def test_the_baselines_study_runs_every_bonus_at_smoke_scale_and_reports(tmp_path, smoke_study):
     """The five bonuses of studies/baselines.toml train on one learner, and the report sees
-    each: the one shipped study `make test` trains for real (the others: `make test-studies`). The study runs once per test session (`smoke_study`)."""
+    each: the one shipped study `make test` trains for real (the others: `make test-studies`).
+    The study runs once per test session (`smoke_study`)."""
     from mbpaac.report import build_report
 
     s = smoke_study("baselines")

@@ -1,7 +1,7 @@
 """Every shipped study's report builds at smoke scale from synthetic records (tests/synthetic.py),
 and the studies that are trained for real end to end: `baselines` (every bonus on one learner,
-tests/test_mbpaac_smoke.py, in `make test`) and `appendix_c` (its own experiment, `make test-slow`). `make test-studies` trains
-every other shipped study at smoke scale."""
+tests/test_mbpaac_smoke.py, in `make test`) and `appendix_c` (its own experiment, in
+`make test-slow`). `make test-studies` trains every other shipped study at smoke scale."""
 import json
 
 import pytest
@@ -11,7 +11,7 @@ from mbpaac.study.spec import list_studies, load_study
 from synthetic import fabricate_study
 
 ATARI = [n for n in list_studies() if load_study(n).experiment == "atari"]
-REAL_IN_MAKE_TEST = ("baselines", "appendix_c")  # trained for real by `make test` / `make test-slow`
+TRAINED_ELSEWHERE = ("baselines", "appendix_c")  # by `make test` / `make test-slow`
 
 
 def trained_copies(results, key):
@@ -45,7 +45,7 @@ def test_the_appendix_c_study_runs_at_smoke_scale_and_reports(tmp_path, smoke_st
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("name", [n for n in list_studies() if n not in REAL_IN_MAKE_TEST])
+@pytest.mark.parametrize("name", [n for n in list_studies() if n not in TRAINED_ELSEWHERE])
 def test_study_runs_at_smoke_scale_and_reports(tmp_path, smoke_study, name):
     """`make test-studies`: the shipped study trains every run at smoke scale, and its report
     builds from them."""

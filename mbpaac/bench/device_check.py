@@ -33,6 +33,7 @@ SETTINGS = [("PAAC", {"bonus": "none"}), ("AL", {"bonus": "al"}), ("DL", {"bonus
             # the field's baselines (studies/baselines.toml), priced on the same device
             ("ICM", {"bonus": "icm"}), ("RND", {"bonus": "rnd"}),
             ("Disagreement", {"bonus": "disagreement"})]
+LABELS = [label for label, _ in SETTINGS]
 
 
 def base_config(steps: int, reduced: bool, device: str) -> dict:
@@ -221,14 +222,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default="auto")
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--settings", default=None,
-                   help="comma-separated settings to time (default: all of "
-                        + ", ".join(label for label, _ in SETTINGS) + "; PAAC always runs)")
+                   help=f"comma-separated settings to time (default: all of {', '.join(LABELS)}; "
+                        "PAAC always runs)")
     args = p.parse_args(argv)
     labels = None if args.settings is None else [x.strip() for x in args.settings.split(",")]
-    unknown = sorted(set(labels or ()) - {label for label, _ in SETTINGS})
+    unknown = sorted(set(labels or ()) - set(LABELS))
     if unknown:
-        p.error(f"unknown setting(s) {', '.join(unknown)}; choose from "
-                + ", ".join(label for label, _ in SETTINGS))
+        p.error(f"unknown setting(s) {', '.join(unknown)}; choose from {', '.join(LABELS)}")
     import torch
 
     device = args.device
