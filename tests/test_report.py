@@ -229,14 +229,22 @@ def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
     other = next((res / st.name / "cpu").glob("Breakout-DU-s1-*"))
     cfg = json.loads((other / "config.json").read_text())
     (other / "config.json").write_text(json.dumps({**cfg, "lr": 0.5}))  # another config
+    paused = next((res / st.name / "cpu").glob("Pong-PAAC-s1-*"))
+    run = json.loads((paused / "run.json").read_text())
+    (paused / "run.json").write_text(json.dumps({**run, "status": "INTERRUPTED"}))
+    shutil.rmtree(paused / "metrics")  # its record ends at the window it stopped in
+    records.write(paused, {"perf/sps": {"values": [900.0] * 6, "steps": [100, 200, 300, 400,
+                                                                         500, 600]}})
     out = build_report(st, "cpu", res, tmp_path / "reports")
     text = out.read_text()
     assert "runs found / expected: 7 / 8" not in text  # the mismatched one is not counted
+    # a run stopped part-way says how far it got (its last log window) and is not counted
+    assert f"{paused}: status INTERRUPTED at 600 of 1,000 steps, not counted" in text
     assert "Pong-DU-s0" in text and "missing" in text
     assert "stored config differs" in text and str(other) in text
     # a COMPLETED run whose metrics are unreadable is CORRUPT: listed, not counted
     assert f"{record}: unreadable" in text
-    assert "runs found / expected: 4 / 8" in text  # 2 missing, 1 mismatched, 1 corrupt
+    assert "runs found / expected: 3 / 8" in text  # 2 missing, 1 mismatched, 1 corrupt, 1 stopped
     import pandas as pd
     scores = pd.read_csv(out.parent / "table_6_2_scores.csv", index_col=0)
     assert pd.isna(scores.loc["Pong", "DU best"])           # a gap, not a zero

@@ -10,7 +10,7 @@ import pyarrow as pa
 
 from mbpaac.run import metricstore
 from mbpaac.study.spec import Study, expand, run_dir_of
-from mbpaac.run.status import corrupt_metrics, no_record, run_status
+from mbpaac.run.status import corrupt_metrics, no_record, run_progress, run_status
 
 
 class Metrics:
@@ -94,7 +94,9 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
         elif status == "MISSING":
             problems.append(f"{run_dir}: missing (run the study to fill this cell)")
         elif status != "COMPLETED":
-            problems.append(f"{run_dir}: status {status}, not counted")
+            reached, _ = run_progress(run_dir)
+            problems.append(f"{run_dir}: status {status} at {reached:,} of "
+                            f"{spec.config['total_steps']:,} steps, not counted")
         else:
             tables[str(run_dir)] = table
             result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
