@@ -301,16 +301,44 @@ def test_ball_earlier_with_attention_over_seeds(att, mse, verdict):
     assert row["verdict"] == (C.UNTESTABLE if verdict == C.UNTESTABLE else C.UNTESTABLE + ONE_SIDE)
 
 
-def test_sharper_with_attention_compares_the_sample_nearest_205k_over_seeds():
-    objects = _objects({r: [(50_000, 0.0, 0.0), (200_000, (0.8 if r.startswith("att") else 0.6)
-                                                 + 0.01 * int(r[-1]), 0.4)] for r in ATT3})
+def test_sharper_with_attention_is_decided_over_the_whole_run_not_at_205k():
+    # attention ahead at 200k but behind afterwards: the whole run, not Fig. 6.2's 205k,
+    # decides. attention-s0's mean contrast (paddle+ball)/2 at 50k, 200k, 400k, 600k is
+    # 0, 0.6, 0.3, 0.3: trapezoid (0.3 * 150k + 0.45 * 200k + 0.3 * 200k) / 550k = 0.355
+    # (its paddle 0, 0.8, 0.2, 0.2: (60k + 100k + 40k) / 550k = 0.364; ball (30k + 160k) / 550k
+    # = 0.345); mse-s0's 0, 0.5, 0.65, 0.65: (37.5k + 115k + 130k) / 550k = 0.514
+    def pts(p200, p_late, seed):
+        return [(50_000, 0.0, 0.0), (200_000, p200 + 0.01 * seed, 0.4),
+                (400_000, p_late + 0.02 * seed, 0.4), (600_000, p_late + 0.02 * seed, 0.4)]
+
+    objects = _objects({r: pts(0.8, 0.2, int(r[-1])) if r.startswith("att")
+                        else pts(0.6, 0.9, int(r[-1])) for r in ATT3})
     row = C.check(["sharper_with_attention"],
                   C.Evidence(_attention_done(ATT3), objects=objects)).iloc[0]
-    assert row["verdict"] == C.SUPPORTED and "attention 0.60 (at 200,000)" in row["evidence"]
-    one = _objects({"attention-s0": [(200_000, 1.0, -0.005)], "mse-s0": [(200_000, 0.99, -0.006)]})
+    assert row["verdict"] == C.NOT_SUPPORTED
+    ev = row["evidence"]
+    assert "to 600,000 steps: attention 0.35 (paddle 0.36, ball 0.35)" in ev
+    assert "MSE 0.51 (paddle" in ev and "over the run attention - MSE = -0.16" in ev
+    assert "nearest ~205k: attention 0.60 (at 200,000)" in ev and "~2M" not in ev
+    # the same runs the other way round: supported
+    flipped = _objects({r: pts(0.6, 0.9, int(r[-1])) if r.startswith("att")
+                        else pts(0.8, 0.2, int(r[-1])) for r in ATT3})
+    row = C.check(["sharper_with_attention"],
+                  C.Evidence(_attention_done(ATT3), objects=flipped)).iloc[0]
+    assert row["verdict"] == C.SUPPORTED
+    # the runs compare over the span they share; the ball out of view at a sample is skipped
+    one = _objects({"attention-s0": [(200_000, 1.0, float("nan")), (300_000, 1.0, 0.2),
+                                     (2_500_000, 0.0, 0.0)],
+                    "mse-s0": [(200_000, 0.99, -0.006), (400_000, 0.9, 0.0)]})
     row = C.check(["sharper_with_attention"],
                   C.Evidence(_attention_done(["attention-s0", "mse-s0"]), objects=one)).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
+    assert "to 400,000 steps: attention 0.80 (paddle 1.00, ball 0.20)" in row["evidence"]
+    assert "~2M" not in row["evidence"]  # the shared span ends at 400k
+    short = _objects({"attention-s0": [(100_000, 1.0, 0.0)], "mse-s0": [(100_000, 1.0, 0.0)]})
+    row = C.check(["sharper_with_attention"],
+                  C.Evidence(_attention_done(["attention-s0", "mse-s0"]), objects=short)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE and "before ~205k" in row["evidence"]
 
 
 def test_verdict_counts_keep_qualified_verdicts_apart():

@@ -414,25 +414,55 @@ def ball_earlier_with_attention(ev: Evidence) -> list[dict]:
     return [row]
 
 
+FIG_6_2_STEPS = {205_000: "~205k", 2_000_000: "~2M"}  # Fig. 6.2's reconstructions: ~205k, ~2M steps
+
+
+def _contrast_over_run(ev: Evidence, run: str, upto: int) -> dict[str, float]:
+    """The run's contrast of 'paddle', 'ball' and their 'mean', each averaged over its
+    samples up to `upto` (trapezoid over the sample steps, so each sample weighs as the steps
+    it stands for; a sample with the object out of view is skipped)."""
+    s = ev.objects.loc[run]
+    s = s[s.index <= upto][["paddle", "ball"]].astype(float)
+    s = s.assign(mean=s.mean(axis=1))
+
+    def average(x: pd.Series) -> float:
+        x = x.dropna()
+        if len(x) < 2:
+            return float(x.iloc[0]) if len(x) else float("nan")
+        steps = x.index.to_numpy(float)
+        return float(np.trapezoid(x.to_numpy(), steps) / (steps[-1] - steps[0]))
+
+    return {k: average(s[k]) for k in s}
+
+
 def sharper_with_attention(ev: Evidence) -> list[dict]:
-    """6.2: the attention loss gives sharper reconstructions at ~205k steps (Fig. 6.2): the
-    mean paddle/ball contrast at the sample nearest 205k, attention minus MSE, over seeds."""
-    claim = "6.2: sharper reconstructions with the attention loss at ~205k steps"
+    """6.2: the attention loss gives sharper reconstructions (Fig. 6.2, at ~205k and ~2M
+    steps). Decided on each run's objects' contrast over the whole run: the mean of paddle
+    and ball contrast averaged over its samples up to the last step every run has,
+    attention minus MSE over seeds; the evidence adds the samples nearest Fig. 6.2's steps."""
+    claim = "6.2: sharper reconstructions with the attention loss (objects' contrast over the run)"
     sides = _attention_sides(ev)
     if sides is None:
         return [_row(claim, UNTESTABLE, "needs an attention and a plain-MSE run")]
-    at = [[_contrast_at(ev, r, 205_000) for r in runs] for runs in sides]
-    if any(a is None for side in at for a in side):
+    runs = [r for side in sides for r in side]
+    if ev.objects is None or any(r not in ev.objects.index.get_level_values("run") for r in runs):
         return [_row(claim, UNTESTABLE, "no reconstruction samples")]
-    first_step = min(s for side in at for _, s in side)
-    if first_step < 150_000:
-        return [_row(claim, UNTESTABLE, f"samples end at {first_step:,}, before ~205k")]
-    c = [np.asarray([a for a, _ in side]) for side in at]
-    text = "mean paddle/ball contrast: attention " + ", ".join(
-        f"{a:.2f} (at {s:,})" for a, s in at[0]) + "; MSE " + ", ".join(
-        f"{a:.2f} (at {s:,})" for a, s in at[1])
+    upto = min(int(ev.objects.loc[r].index.max()) for r in runs)
+    if upto < 150_000:
+        return [_row(claim, UNTESTABLE, f"samples end at {upto:,}, before ~205k")]
+    over = [[_contrast_over_run(ev, r, upto) for r in side] for side in sides]
+    label = lambda o: f"{o['mean']:.2f} (paddle {o['paddle']:.2f}, ball {o['ball']:.2f})"  # noqa: E731
+    text = (f"mean paddle/ball contrast over the samples to {upto:,} steps: attention "
+            + ", ".join(label(o) for o in over[0]) + "; MSE "
+            + ", ".join(label(o) for o in over[1]))
+    for step, name in ((s, n) for s, n in FIG_6_2_STEPS.items() if s <= upto * 1.05):
+        at = [[_contrast_at(ev, r, step) for r in side] for side in sides]
+        text += (f"; nearest {name}: attention "
+                 + ", ".join(f"{a:.2f} (at {s:,})" for a, s in at[0]) + ", MSE "
+                 + ", ".join(f"{a:.2f} (at {s:,})" for a, s in at[1]))
+    c = [np.asarray([o["mean"] for o in side]) for side in over]
     d, lo, hi, n = M.difference_with_ci({"Breakout": c[0]}, {"Breakout": c[1]})
-    row = _by_interval(claim, d, lo, hi, n, text + f"; attention - MSE = {d:+.2f}")
+    row = _by_interval(claim, d, lo, hi, n, text + f"; over the run attention - MSE = {d:+.2f}")
     row["evidence"] += _so_far(ev)
     return [row]
 
