@@ -411,7 +411,8 @@ def test_a_report_has_the_sections_its_study_asks_for_and_no_others(tmp_path):
 
 @pytest.mark.parametrize("extra,key", [("[report]\nfigures = ['6.1']", "report.figures"),
                                        ("[report]\nsections = ['tables']", "report.sections"),
-                                       ("[thesis]\nclaims = ['x']", "thesis.claims")])
+                                       ("[thesis]\nclaims = ['x']", "thesis.claims"),
+                                       ("[report]\nsample_steps = ['2M']", "report.sample_steps")])
 def test_unknown_report_and_thesis_keys_are_refused(tmp_path, extra, key):
     from mbpaac.study.spec import StudyError
 
@@ -423,6 +424,22 @@ def test_unknown_report_and_thesis_keys_are_refused(tmp_path, extra, key):
     with pytest.raises(StudyError) as e:
         check_study(st)
     assert e.value.key == key
+
+
+def test_reconstruction_figure_shows_the_samples_nearest_the_thesis_steps():
+    from mbpaac.report.atari.figures import _pick_samples
+
+    paper = [160] + list(range(100_000, 2_500_001, 100_000))  # attention_loss at paper scale
+    # without figure steps: 4 evenly spaced (160, 800k, 1.6M, 2.5M)
+    assert [paper[i] for i in _pick_samples(paper)] == [160, 800_000, 1_600_000, 2_500_000]
+    # Fig. 6.2's 205k and ~2M, then the last and the first sample
+    assert ([paper[i] for i in _pick_samples(paper, at=[205_000, 2_000_000])]
+            == [160, 200_000, 2_000_000, 2_500_000])
+    # a run that stops at 600k shows 200k, then the last, the first and an even one
+    cpu = [160] + list(range(50_000, 600_001, 50_000))
+    assert ([cpu[i] for i in _pick_samples(cpu, at=[205_000, 2_000_000])]
+            == [160, 200_000, 400_000, 600_000])
+    assert _pick_samples([960], at=[205_000]) == [0]
 
 
 def test_probability_of_improvement_of_two_runs_a_side_has_no_interval(tmp_path):

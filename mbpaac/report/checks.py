@@ -10,7 +10,7 @@ REPORT_SECTIONS = {
               "timing", "agent", "claims"),
     "appendix_c": ("uncertainty", "claims", "figures"),
 }
-REPORT_KEYS = {"sections", "smoothing_episodes", "claims"}
+REPORT_KEYS = {"sections", "smoothing_episodes", "claims", "sample_steps"}
 THESIS_KEYS = {"atari": {"auc_ratio", "final_score", "slowdown_mean", "du_vs_dl"},
                "appendix_c": set()}
 
@@ -38,6 +38,10 @@ def check_study(study) -> None:
         if name not in ATARI_CLAIMS:
             raise StudyError(path, "report.claims", f"unknown claim {name!r}; allowed: "
                              f"{', '.join(ATARI_CLAIMS)}")
+    steps = report.get("sample_steps", [])
+    if not (isinstance(steps, list) and all(isinstance(x, int) and x > 0 for x in steps)):
+        raise StudyError(path, "report.sample_steps", "a list of agent steps (positive "
+                         "integers) whose reconstruction samples the figure shows")
     for key in thesis:
         if key not in THESIS_KEYS[study.experiment]:
             raise StudyError(path, f"thesis.{key}", "unknown key; allowed: "

@@ -126,13 +126,36 @@ def ddm_losses(points, done, out) -> str | None:
     return "fig_ddm_losses.png"
 
 
-def samples(done, out, max_runs=6, max_steps=4) -> tuple[str | None, str | None]:
+def _pick_samples(steps: list[int], at=(), max_steps=4) -> list[int]:
+    """Indices of the samples (at agent `steps`, ascending) a figure shows: the one nearest
+    each step of `at` that the run reaches (a thesis figure's own steps), then its last and
+    first sample, then evenly spaced ones, up to `max_steps`, in step order. Without `at`:
+    `max_steps` evenly spaced samples, first and last among them."""
+    n = len(steps)
+    even = [int(i) for i in np.unique(np.linspace(0, n - 1, min(max_steps, n)).astype(int))]
+    if not at:
+        return even
+    pick: list[int] = []
+    for want in at:
+        if want <= steps[-1] * 1.05:
+            pick.append(int(np.argmin(np.abs(np.asarray(steps) - want))))
+    for i in [n - 1, 0, *even]:
+        if len(set(pick)) >= max_steps:
+            break
+        pick.append(i)
+    return sorted(set(pick))[:max_steps]
+
+
+def samples(done, out, at=(), max_runs=6, max_steps=4) -> tuple[str | None, str | None]:
+    """Figs. 6.1-6.5 from the runs' saved samples: frames and reconstructions at up to
+    `max_steps` sample steps a run (those nearest the steps of `at` first), and each run's
+    newest predictions."""
     runs = []
     for _, r in done.iterrows():
         files = sorted((Path(r["dir"]) / "samples").glob("step_*.npz"))
         if files:
-            idx = np.unique(np.linspace(0, len(files) - 1, min(max_steps, len(files))).astype(int))
-            runs.append((r["name"], [files[i] for i in idx]))
+            steps = [int(f.stem.split("_")[1]) for f in files]
+            runs.append((r["name"], [files[i] for i in _pick_samples(steps, at, max_steps)]))
     runs = runs[:max_runs]
     if not runs:
         return None, None

@@ -463,6 +463,7 @@ class AtariTables:
         self.window = int(cfg.get("smoothing_episodes", 50))  # learning curves [episodes]
         self.thesis = study.data.get("thesis", {})
         self.claims: list[str] = cfg.get("claims", [])
+        self.sample_steps: list[int] = cfg.get("sample_steps", [])  # a figure's own steps
 
     @cached_property
     def listing(self) -> pd.DataFrame:

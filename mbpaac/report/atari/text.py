@@ -152,7 +152,7 @@ def _ddm_section(t: AtariTables, out: Path) -> list[str]:
 def _reconstructions_section(t: AtariTables, out: Path) -> list[str]:
     """Figs. 6.1-6.5: reconstructions, Breakout's objects, predictions."""
     text: list[str] = []
-    rec, pred = F.samples(t.done, out)
+    rec, pred = F.samples(t.done, out, at=t.sample_steps)
     if rec:
         text += ["## Reconstructions (Figs. 6.1, 6.2)", "", f"![reconstructions]({rec})", ""]
         objects = t.objects
