@@ -451,7 +451,10 @@ def sharper_with_attention(ev: Evidence) -> list[dict]:
     if upto < 150_000:
         return [_row(claim, UNTESTABLE, f"samples end at {upto:,}, before ~205k")]
     over = [[_contrast_over_run(ev, r, upto) for r in side] for side in sides]
-    label = lambda o: f"{o['mean']:.2f} (paddle {o['paddle']:.2f}, ball {o['ball']:.2f})"  # noqa: E731
+
+    def label(o: dict[str, float]) -> str:
+        return f"{o['mean']:.2f} (paddle {o['paddle']:.2f}, ball {o['ball']:.2f})"
+
     text = (f"mean paddle/ball contrast over the samples to {upto:,} steps: attention "
             + ", ".join(label(o) for o in over[0]) + "; MSE "
             + ", ".join(label(o) for o in over[1]))
