@@ -95,11 +95,13 @@ def test_kill_and_resume_leaves_the_steps_of_an_unbroken_run(tmp_path):
     late = MetricStore(run)
     late.log("ddm/ae_loss", 2.0, 14 * LOG_EVERY)
     late.flush(17 * LOG_EVERY + 1)
+    assert metricstore.reached(run) == 17 * LOG_EVERY + 1  # the late flush's step, by name
     resumed = MetricStore(run)
     resumed.truncate(ckpts[-1])
-    assert metricstore.last_step(run) == 15 * LOG_EVERY
+    assert metricstore.last_step(run) == metricstore.reached(run) == 15 * LOG_EVERY
     _train(resumed, range(16, 31), ckpts)
     resumed.finish(30 * LOG_EVERY)
+    assert metricstore.reached(run) == 30 * LOG_EVERY and metricstore.reached(tmp_path / "no") == 0
     assert metricstore.read(run).equals(metricstore.read(tmp_path / "ref"))
 
 
@@ -228,6 +230,7 @@ def test_a_superseded_record_beside_the_final_merge_is_never_read(tmp_path):
         {"key": ["a", "a", "a"], "step": [10, 20, 30], "value": [1.0, 2.0, 3.0]}), seq=7)
     assert metricstore.series(tmp_path, "a")[0] == [10, 20, 30]
     assert [p.path for p in metricstore.parts(tmp_path)] == [newer]
+    assert metricstore.reached(tmp_path) == 30
     MetricStore(tmp_path).truncate(30)            # a resume's sweep removes the superseded one
     assert not older.exists() and newer.exists()
     # two records of one seq: the cut one (shorter) is live, its uncut original superseded

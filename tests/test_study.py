@@ -637,6 +637,23 @@ def test_one_worker_shows_the_agent_steps_of_its_runs(tmp_path, tiny_regression_
     assert bar.n == 0 and bar.total == total
 
 
+def test_the_steps_bar_of_a_resumed_run_starts_where_it_stopped(tmp_path, tiny_regression_study):
+    """A run resumed at 20.6M of 40M once showed '318kstep/s' a minute in: the bar started at 0
+    and took the resumed steps as this launch's. It starts at the steps done, so its rate and
+    time left count only the steps trained since."""
+    from mbpaac.run import metricstore
+    from mbpaac.study import launch
+
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")[:1]
+    d = run_dir_of(runs[0], tmp_path)
+    records.write(d, {"perf/sps": {"steps": [300], "values": [9.0]}})
+    with launch.steps_bar(runs, tmp_path, every=3600) as bar:
+        assert bar.format_dict["initial"] == 300 and bar.n == 300
+        metricstore.clear(d)  # the run trains on: its record now reaches 500
+        records.write(d, {"perf/sps": {"steps": [300, 500], "values": [9.0, 9.0]}})
+    assert bar.n == 500 and bar.format_dict["initial"] == 300
+
+
 def test_timed_takes_only_true_or_false(tmp_path, tiny_regression_study):
     path = tmp_path / "t.toml"
     path.write_text('timed = "yes"\n' + tiny_regression_study.read_text())

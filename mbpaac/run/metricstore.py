@@ -98,6 +98,13 @@ def parts(run_dir: str | os.PathLike) -> list[Part]:
     return _scan(run_dir)[0]
 
 
+def reached(run_dir: str | os.PathLike) -> int:
+    """The step the run's live files are closed through, read from their names (0 when there
+    are none): how far a run has logged, without opening a file. Each flush closes its window
+    at the run's step, so a live run reaches the step of its last log window."""
+    return max((p.through for p in parts(run_dir)), default=0)
+
+
 def _write(path: Path, table: pa.Table, options: dict) -> int:
     """Write `table` to `path` whole (temporary file, fsync, rename); returns its bytes."""
     tmp = path.with_name(f".{path.name}.tmp")

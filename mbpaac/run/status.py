@@ -78,6 +78,13 @@ def corrupt_metrics(why: str) -> str:
     return f"{why}; the run's curves cannot be trusted: delete the run directory to redo it"
 
 
+def steps_reached(run_dir: Path) -> int:
+    """The step a run has logged through, from its metrics files' names alone (0 if none):
+    what a progress bar polls. `run_progress` reads and checks the record (1.3 s for a 20M-step
+    Pong run's 68 files) and gives the rate as well."""
+    return metricstore.reached(run_dir)
+
+
 def run_progress(run_dir: Path) -> tuple[int, float | None]:
     """(step reached, recent agent steps/s) from a run's metrics record (0, None if none)."""
     try:

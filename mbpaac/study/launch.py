@@ -24,7 +24,7 @@ from tqdm import tqdm
 from mbpaac.run.rundir import RunDirError, RunLock
 from mbpaac.run.runtime import Runtime, StopRequest
 from mbpaac.study.spec import RunSpec, experiments, run_dir_of
-from mbpaac.run.status import run_progress
+from mbpaac.run.status import steps_reached
 from mbpaac.study.plan import SKIPPED, TRAIN, plan, to_train
 
 RESULTS = Path("results")
@@ -195,18 +195,20 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
 
 @contextmanager
 def steps_bar(todo: list[RunSpec], results: Path, every: float = 5.0):
-    """The agent steps of every run to do, as one bar under the runs bar, read from the runs'
-    metrics records every `every` s and once more at the end (inline runs and pool workers
-    alike: a run's own bar is off under a study)."""
+    """The agent steps of every run to do, as one bar under the runs bar, read from the names
+    of the runs' metrics files every `every` s and once more at the end (inline runs and pool
+    workers alike: a run's own bar is off under a study). The bar starts at the steps already
+    done by runs it resumes, so its rate and time left count only the steps this launch
+    trains."""
     dirs = [run_dir_of(s, results) for s in todo]
     total = sum(s.config.get("total_steps", s.config.get("steps", 0)) for s in todo)
-    bar = tqdm(total=total, unit="step", unit_scale=True, desc="agent steps",
-               dynamic_ncols=True, position=1, leave=False)
+    bar = tqdm(total=total, initial=sum(map(steps_reached, dirs)), unit="step",
+               unit_scale=True, desc="agent steps", dynamic_ncols=True, position=1, leave=False)
     done = threading.Event()
 
     def update():
-        bar.n = sum(run_progress(d)[0] for d in dirs)
-        bar.refresh()
+        bar.update(sum(map(steps_reached, dirs)) - bar.n)  # the rate counts these
+        bar.refresh()  # drawn each time (update draws only past its mininterval)
 
     def watch():
         while not done.wait(every):
