@@ -637,6 +637,22 @@ def test_one_worker_shows_the_agent_steps_of_its_runs(tmp_path, tiny_regression_
     assert bar.n == 0 and bar.total == total
 
 
+def test_the_runs_bar_does_not_count_a_stopped_run_as_done(tmp_path, tiny_regression_study,
+                                                          monkeypatch, capsys):
+    """A SIGTERM'd one-run study once ended its log on 'study: 100% 1/1' above 'interrupted':
+    an INTERRUPTED run is not done, so the bar stays at the runs that ended."""
+    from mbpaac.study import launch
+
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    assert len(runs) == 2
+    monkeypatch.setattr(launch, "execute", lambda exp, spec, *a, **k:
+                        (spec.name, "INTERRUPTED", 0.0))
+    out = launch.launch_local("appendix_c", runs, tmp_path / "r", workers=1)
+    err = capsys.readouterr().err
+    assert list(out.values()) == ["INTERRUPTED", launch.NOT_STARTED], out
+    assert "0/2" in err and "1/2" not in err and "2/2" not in err, err
+
+
 def test_the_steps_bar_of_a_resumed_run_starts_where_it_stopped(tmp_path, tiny_regression_study):
     """A run resumed at 20.6M of 40M once showed '318kstep/s' a minute in: the bar started at 0
     and took the resumed steps as this launch's. It starts at the steps done, so its rate and

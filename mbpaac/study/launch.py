@@ -233,7 +233,7 @@ def _run_inline(experiment, todo, results, threads, out, bar, shared=None) -> No
             name, status, _ = execute(experiment, spec, str(run_dir_of(spec, results)), threads,
                                       shared)
             out[name] = status
-            bar.update(1)
+            bar.update(status != "INTERRUPTED")  # a stopped run is not one of the runs done
             if status == "INTERRUPTED" or _stopping.is_set():
                 break
     finally:
@@ -277,7 +277,7 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None,
                 continue
             name, status, _ = fut.result()
             out[name] = status
-            bar.update(1)
+            bar.update(status != "INTERRUPTED")
     finally:
         for s, h in old.items():
             signal.signal(s, h)
