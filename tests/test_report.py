@@ -234,12 +234,16 @@ def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
     (paused / "run.json").write_text(json.dumps({**run, "status": "INTERRUPTED"}))
     shutil.rmtree(paused / "metrics")  # its record ends at the window it stopped in
     records.write(paused, {"perf/sps": {"values": [900.0] * 6, "steps": [100, 200, 300, 400,
-                                                                         500, 600]}})
+                                                                         500, 600]},
+                           "episode/return": {"values": list(range(150)),  # last 100: 50..149
+                                              "steps": [4 * k for k in range(150)]}})
     out = build_report(st, "cpu", res, tmp_path / "reports")
     text = out.read_text()
     assert "runs found / expected: 7 / 8" not in text  # the mismatched one is not counted
-    # a run stopped part-way says how far it got (its last log window) and is not counted
-    assert f"{paused}: status INTERRUPTED at 600 of 1,000 steps, not counted" in text
+    # a run stopped part-way says how far it got (its last log window, its last 100 episodes'
+    # mean return) and is not counted
+    assert (f"{paused}: status INTERRUPTED at 600 of 1,000 steps (last-100 return +99.5 over "
+            "150 episodes so far), not counted") in text
     assert "Pong-DU-s0" in text and "missing" in text
     assert "stored config differs" in text and str(other) in text
     # a COMPLETED run whose metrics are unreadable is CORRUPT: listed, not counted

@@ -94,9 +94,8 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
         elif status == "MISSING":
             problems.append(f"{run_dir}: missing (run the study to fill this cell)")
         elif status != "COMPLETED":
-            reached, _ = run_progress(run_dir)
-            problems.append(f"{run_dir}: status {status} at {reached:,} of "
-                            f"{spec.config['total_steps']:,} steps, not counted")
+            problems.append(f"{run_dir}: status {status} at "
+                            f"{_so_far(run_dir, spec.config['total_steps'])}, not counted")
         else:
             tables[str(run_dir)] = table
             result = json.loads((run_dir / "run.json").read_text()).get("result") or {}
@@ -105,6 +104,20 @@ def load_runs(study: Study, scale: str, results: Path) -> tuple[pd.DataFrame, li
             row["info"] = str(run_dir / "info.json")
         rows.append(row)
     return pd.DataFrame(rows), problems, Metrics(tables)
+
+
+def _so_far(run_dir: Path, total: int) -> str:
+    """How far a run that is not done has got: its last log window's step of `total` and,
+    where episodes ended, the mean return of the last 100 (run.json's mean_return_last_100
+    when it is done)."""
+    reached, _ = run_progress(run_dir)
+    try:
+        _, returns = metricstore.series(run_dir, "episode/return")
+    except metricstore.MetricsDamaged:
+        returns = []
+    last = (f" (last-100 return {np.mean(returns[-100:]):+.1f} over {len(returns):,} "
+            "episodes so far)" if returns else "")
+    return f"{reached:,} of {total:,} steps{last}"
 
 
 def study_metrics(study: str | Study, scale: str, results: str | Path = "results"
