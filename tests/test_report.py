@@ -610,13 +610,24 @@ def test_a_completed_run_without_its_metrics_record_is_corrupt_in_status_and_rep
     assert "no metrics record" in out.read_text()
 
 
-def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_path):
+def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_path,
+                                                                         monkeypatch):
     """The paper grid's first COMPLETED cell (Pong PAAC, seed 0; issue: Table 6.2's 20.4) is
-    one of 60 runs: the report says so and puts its final evaluation beside the thesis's."""
+    one of 60 runs: the report says so and puts its final evaluation beside the thesis's. The
+    learning-curve panels of the games with no run yet say so instead of an empty frame."""
     import pandas as pd
 
+    from mbpaac.report.atari import figures
     from synthetic import fabricate_study
 
+    said, save = {}, figures._save
+
+    def spy(fig, path):  # the text on each panel of the learning curves, by game
+        if path.name == "fig_learning_curves.png":
+            said.update({ax.get_title(): [t.get_text() for t in ax.texts] for ax in fig.axes})
+        save(fig, path)
+
+    monkeypatch.setattr(figures, "_save", spy)
     st = load_study("bonus_comparison")
     (d,) = fabricate_study(st, "paper", tmp_path / "results", names={"Pong-PAAC-s0"})
     final = round(json.loads((d / "run.json").read_text())["result"]["eval_mean"], 1)
@@ -627,3 +638,5 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
     assert scores.loc["Pong", "PAAC mean [95% CI]"] == f"{final:g} (1/2 runs)"
     assert scores.loc["Breakout", "PAAC mean [95% CI]"] == "missing (0/2 runs)"
     assert (out.parent / "fig_learning_curves.png").exists()
+    assert said == {"Pong": [], **{g: ["no COMPLETED run yet"] for g in
+                                   ("Breakout", "Seaquest", "Qbert", "MontezumaRevenge")}}

@@ -27,11 +27,13 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
         return None
     fig, axes = plt.subplots(1, len(games), figsize=(max(6.0, 4.2 * len(games)), 3.6), squeeze=False)
     for ax, game in zip(axes[0], games):
+        drawn = 0
         for v in variants:
             rows = done[(done["game"] == game) & (done["variant"] == v)]
             curves = [c for c in (curve(points, d, window) for d in rows["dir"]) if c is not None]
             if not curves:
                 continue
+            drawn += 1
             hi = min(c[0].max() for c in curves)
             grid = np.linspace(0, hi, 200)
             ys = np.stack([M.on_grid(s, y, grid) for s, y in curves])
@@ -41,6 +43,9 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
                             if len(ys) > 1 else f"{v} (1 seed)", lw=1.3)
             if len(ys) > 1:
                 ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
+        if not drawn:  # a game of the grid with no curve yet: said, not an empty frame
+            ax.text(0.5, 0.5, "no COMPLETED run yet", transform=ax.transAxes, ha="center",
+                    va="center", color="grey")
         if game in RANDOM_SCORES:
             ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1, label="random (thesis)")
         ax.set_title(game)
