@@ -207,7 +207,7 @@ def steps_bar(todo: list[RunSpec], results: Path, every: float = 5.0):
     done = threading.Event()
 
     def update():
-        bar.update(sum(map(steps_reached, dirs)) - bar.n)  # the rate counts these
+        bar.update(sum(map(steps_reached, dirs)) - bar.n)  # not bar.n = : the rate sees these
         bar.refresh()  # drawn each time (update draws only past its mininterval)
 
     def watch():
@@ -233,7 +233,7 @@ def _run_inline(experiment, todo, results, threads, out, bar, shared=None) -> No
             name, status, _ = execute(experiment, spec, str(run_dir_of(spec, results)), threads,
                                       shared)
             out[name] = status
-            bar.update(status != "INTERRUPTED")  # a stopped run is not one of the runs done
+            bar.update(int(status != "INTERRUPTED"))  # a stopped run is not one of the runs done
             if status == "INTERRUPTED" or _stopping.is_set():
                 break
     finally:
@@ -277,7 +277,7 @@ def _run_pool(experiment, todo, results, workers, threads, out, bar, slots=None,
                 continue
             name, status, _ = fut.result()
             out[name] = status
-            bar.update(status != "INTERRUPTED")
+            bar.update(int(status != "INTERRUPTED"))
     finally:
         for s, h in old.items():
             signal.signal(s, h)

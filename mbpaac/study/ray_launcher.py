@@ -120,7 +120,7 @@ def _collect(refs: dict, sink, results: Path, bar) -> dict[str, str]:
             if blob:  # keep the last checkpoint that reached us, for a later resume
                 unpack(blob, run_dir_of(spec, results))
         out[spec.name] = status
-        bar.update(status != "INTERRUPTED")  # a stopped run is not one of the runs done
+        bar.update(int(status != "INTERRUPTED"))  # a stopped run is not one of the runs done
     return out
 
 
