@@ -617,7 +617,11 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
     learning-curve panels of the games with no run yet say so instead of an empty frame."""
     import pandas as pd
 
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
     from mbpaac.report.atari import figures
+    from mbpaac.run import metricstore
     from synthetic import fabricate_study
 
     said, save = {}, figures._save
@@ -640,3 +644,11 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
     assert (out.parent / "fig_learning_curves.png").exists()
     assert said == {"Pong": [], **{g: ["no COMPLETED run yet"] for g in
                                    ("Breakout", "Seaquest", "Qbert", "MontezumaRevenge")}}
+    # a COMPLETED run in which no episode ended (a 960-step smoke run of Pong) has no curve
+    (b,) = fabricate_study(st, "paper", tmp_path / "results", names={"Breakout-PAAC-s0"})
+    table = metricstore.read(b)
+    shutil.rmtree(b / "metrics")
+    metricstore.write_record(b, table.filter(pc.invert(pc.is_in(
+        table["key"], pa.array(["episode/return", "episode/length"])))))
+    build_report(st, "paper", tmp_path / "results", tmp_path / "reports")
+    assert said["Breakout"] == ["no episode ended in its runs"] and said["Pong"] == []

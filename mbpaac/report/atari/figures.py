@@ -43,9 +43,11 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
                             if len(ys) > 1 else f"{v} (1 seed)", lw=1.3)
             if len(ys) > 1:
                 ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
-        if not drawn:  # a game of the grid with no curve yet: said, not an empty frame
-            ax.text(0.5, 0.5, "no COMPLETED run yet", transform=ax.transAxes, ha="center",
-                    va="center", color="grey")
+        if not drawn:  # a game of the grid with no curve: said why, not an empty frame
+            why = ("no episode ended in its runs" if (done["game"] == game).any()
+                   else "no COMPLETED run yet")
+            ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center", va="center",
+                    color="grey")
         if game in RANDOM_SCORES:
             ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1, label="random (thesis)")
         ax.set_title(game)
