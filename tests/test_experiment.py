@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -53,6 +54,31 @@ def test_run_directory_is_a_sacred_run(tmp_path, tiny):
     # the machine's other load beside the run, per window, in the units of its own CPU use
     assert len(m["perf/others_cpu_percent"]["values"]) == len(m["perf/cpu_percent"]["values"])
     assert all(v >= 0 for v in m["perf/others_cpu_percent"]["values"])
+    assert len(m["perf/steal_percent"]["values"]) == len(m["perf/cpu_percent"]["values"])
+
+
+@pytest.mark.parametrize("times, steal", [(SimpleNamespace(steal=12.5), 50.0),
+                                          (SimpleNamespace(), 0.0)])  # no steal field
+def test_a_log_window_gives_the_hosts_steal_in_percent_of_one_core(monkeypatch, times, steal):
+    """A VM's host can take CPU time from the run (steal); psutil counts it as busy, so it
+    sits inside perf/others_cpu_percent, and perf/steal_percent says how much of that it is,
+    in the same units (100 = one core; psutil gives % of all cores)."""
+    import psutil
+    from mbpaac.run.train import Window
+
+    monkeypatch.setattr(psutil, "cpu_count", lambda *a, **k: 4)
+    monkeypatch.setattr(psutil, "cpu_percent", lambda *a, **k: 50.0)  # 2 of 4 cores busy
+    monkeypatch.setattr(psutil, "cpu_times_percent", lambda *a, **k: times)
+    window = Window(step=0)
+    monkeypatch.setattr(window.proc, "cpu_percent", lambda *a, **k: 80.0)
+    logged: dict[str, float] = {}
+    run = SimpleNamespace(step=100, device=torch.device("cpu"),
+                          log=lambda k, v, step: logged.__setitem__(k, v),
+                          episodes=SimpleNamespace(flush=lambda log, step: None))
+    stats = dict.fromkeys(("policy_loss", "value_loss", "entropy", "lr", "grad_norm"), 0.0)
+    window.log(run, stats, SimpleNamespace(flush=lambda *a: None))
+    assert logged["perf/others_cpu_percent"] == pytest.approx(120.0)  # 200 busy - the run's 80
+    assert logged["perf/steal_percent"] == pytest.approx(steal)       # 12.5% of 4 cores
 
 
 @pytest.mark.slow

@@ -536,13 +536,14 @@ class Schedule:
 
 
 class Window:
-    """The scalars of one log window: losses, steps/s, CPU use (this run's and everyone
-    else's), GPU memory, the phases' shares and the window's episodes."""
+    """The scalars of one log window: losses, steps/s, CPU use (this run's, everyone else's
+    and, on a VM, the host's steal), GPU memory, the phases' shares and the window's episodes."""
 
     def __init__(self, step: int):
         self.t, self.step = time.perf_counter(), step
         self.proc = psutil.Process()
-        self.proc.cpu_percent(), psutil.cpu_percent()  # prime both: each measures since the last
+        # prime all three: each measures since its last call
+        self.proc.cpu_percent(), psutil.cpu_percent(), psutil.cpu_times_percent()
         self.all_cores = 100.0 * (psutil.cpu_count() or 1)
 
     def log(self, run: Run, stats: dict[str, float], clock: PhaseClock) -> float:
@@ -559,6 +560,10 @@ class Window:
         # everything else on the machine in the same window (same units): > 0 = not quiet
         others = psutil.cpu_percent() / 100 * self.all_cores - own
         log("perf/others_cpu_percent", max(0.0, others), step)
+        # of which the VM's host took (steal: its vCPUs ready but not run); psutil counts it
+        # as busy, so it is inside `others` too; 0 on bare metal and where the kernel has none
+        steal = getattr(psutil.cpu_times_percent(), "steal", 0.0)
+        log("perf/steal_percent", steal / 100 * self.all_cores, step)
         for k, v in _gpu_stats(run.device).items():
             log(k, v, step)
         run.episodes.flush(log, step)
