@@ -342,6 +342,40 @@ def test_replay_stores_each_frame_once_and_aligns_actions():
     assert t.min() >= 1 and t.max() <= 8  # t-1 and t+1 exist, x_0 has no predecessor
 
 
+def _filled_replay(rows=12, n=3):
+    rb = FrameReplay(capacity=rows * n, n_envs=n)
+    for t in range(rows + 5):  # wraps
+        row = rb.add(torch.stack([_frame((7 * t + e) % 256) for e in range(n)]),
+                     torch.tensor([t % 6 == 0] * n))
+        rb.set_action(row, torch.tensor([t % 4] * n))
+    rb.update_priority(torch.tensor([4, 5]), torch.tensor([2.0, 3.0]))
+    return rb
+
+
+def test_a_replay_checkpoint_holds_its_frames_compressed_and_restores_them_exactly(tmp_path):
+    rb = _filled_replay()
+    torch.save(rb.state_dict(), tmp_path / "r.pt")
+    state = torch.load(tmp_path / "r.pt", weights_only=False)
+    assert "frames" not in state and len(state["frames_zlib"]) < rb.frames.numel() / 10
+    back = FrameReplay(capacity=36, n_envs=3)
+    back.load_state_dict(state)
+    for k in ("frames", "actions", "first", "has_action", "priority"):
+        assert torch.equal(getattr(back, k), getattr(rb, k)), k
+    assert (back.head, back.count, back.max_priority) == (rb.head, rb.count, rb.max_priority)
+    g = lambda: torch.Generator().manual_seed(3)  # noqa: E731
+    for a, b in zip(rb.sample(64, g(), alpha=0.6), back.sample(64, g(), alpha=0.6)):
+        assert torch.equal(a, b)
+
+
+def test_a_replay_loads_the_raw_frames_of_an_older_checkpoint():
+    rb = _filled_replay()
+    old = {k: getattr(rb, k) for k in ("frames", "actions", "first", "has_action", "priority",
+                                       "max_priority", "head", "count")}
+    back = FrameReplay(capacity=36, n_envs=3)
+    back.load_state_dict(old)
+    assert torch.equal(back.frames, rb.frames) and back.head == rb.head
+
+
 class _ValueAE(AutoEncoder):
     """An 'autoencoder' whose latent is the frame's pixel value, to trace alignment."""
 

@@ -11,6 +11,9 @@ new frames at the current maximum priority, importance weights (len * P(i))^-b /
 """
 from __future__ import annotations
 
+import zlib
+
+import numpy as np
 import torch
 
 
@@ -89,9 +92,23 @@ class FrameReplay:
         self.max_priority = max(self.max_priority, float(p.max()))
 
     def state_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("frames", "actions", "first", "has_action",
-                                              "priority", "max_priority", "head", "count")}
+        """The ring for a checkpoint, its frames zlib-compressed (lossless): Atari frames shrink
+        ~40x (a 16k Breakout replay, 108 MB raw, is ~3 MB), so a DDM run's checkpoint is its
+        networks and optimisers, small enough to carry to another machine."""
+        state = {k: getattr(self, k) for k in ("actions", "first", "has_action", "priority",
+                                               "max_priority", "head", "count")}
+        frames = self.frames.cpu().numpy()
+        state["frames_zlib"] = zlib.compress(frames.tobytes(), 1)
+        state["frames_shape"] = frames.shape
+        return state
 
     def load_state_dict(self, state: dict) -> None:
+        """Either form: compressed frames, or the raw `frames` tensor of older checkpoints."""
+        state = dict(state)
+        if "frames_zlib" in state:
+            raw = zlib.decompress(state.pop("frames_zlib"))
+            shape = state.pop("frames_shape")
+            state["frames"] = torch.from_numpy(np.frombuffer(raw, np.uint8).reshape(shape).copy())
+        device = self.frames.device
         for k, v in state.items():
-            setattr(self, k, v.to(self.frames.device) if torch.is_tensor(v) else v)
+            setattr(self, k, v.to(device) if torch.is_tensor(v) else v)
