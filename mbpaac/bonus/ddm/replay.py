@@ -93,8 +93,8 @@ class FrameReplay:
 
     def state_dict(self) -> dict:
         """The ring for a checkpoint, its frames zlib-compressed (lossless): Atari frames shrink
-        ~40x (a 16k Breakout replay, 108 MB raw, is ~3 MB), so a DDM run's checkpoint is its
-        networks and optimisers, small enough to carry to another machine."""
+        ~25x (a full 16k Breakout replay, 108 MB raw, took 4.4 MB in a paper run), so a DDM
+        run's checkpoint is mostly its networks and optimisers (docs/scaling.md)."""
         state = {k: getattr(self, k) for k in ("actions", "first", "has_action", "priority",
                                                "max_priority", "head", "count")}
         frames = self.frames.cpu().numpy()
