@@ -369,8 +369,8 @@ def test_a_replay_checkpoint_holds_its_frames_compressed_and_restores_them_exact
 
 def test_a_replay_loads_the_raw_frames_of_an_older_checkpoint():
     rb = _filled_replay()
-    old = {k: getattr(rb, k) for k in ("frames", "actions", "first", "has_action", "priority",
-                                       "max_priority", "head", "count")}
+    old = {**rb.state_dict(), "frames": rb.frames}  # the raw form, as before compression
+    del old["frames_zlib"]
     back = FrameReplay(capacity=36, n_envs=3)
     back.load_state_dict(old)
     assert torch.equal(back.frames, rb.frames) and back.head == rb.head

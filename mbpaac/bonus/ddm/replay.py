@@ -97,18 +97,17 @@ class FrameReplay:
         run's checkpoint is mostly its networks and optimisers (docs/scaling.md)."""
         state = {k: getattr(self, k) for k in ("actions", "first", "has_action", "priority",
                                                "max_priority", "head", "count")}
-        frames = self.frames.cpu().numpy()
-        state["frames_zlib"] = zlib.compress(frames.tobytes(), 1)
-        state["frames_shape"] = frames.shape
+        state["frames_zlib"] = zlib.compress(self.frames.cpu().numpy().tobytes(), 1)
         return state
 
     def load_state_dict(self, state: dict) -> None:
-        """Either form: compressed frames, or the raw `frames` tensor of older checkpoints."""
+        """Either form: compressed frames (the ring's own shape: capacity and n_envs are part of
+        the run's config), or the raw `frames` tensor of older checkpoints."""
         state = dict(state)
+        state.pop("frames_shape", None)  # written by the first compressed checkpoints, derivable
         if "frames_zlib" in state:
-            raw = zlib.decompress(state.pop("frames_zlib"))
-            shape = state.pop("frames_shape")
-            state["frames"] = torch.from_numpy(np.frombuffer(raw, np.uint8).reshape(shape).copy())
+            raw = np.frombuffer(zlib.decompress(state.pop("frames_zlib")), np.uint8)
+            state["frames"] = torch.from_numpy(raw.reshape(self.frames.shape).copy())
         device = self.frames.device
         for k, v in state.items():
             setattr(self, k, v.to(device) if torch.is_tensor(v) else v)
