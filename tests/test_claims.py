@@ -1,31 +1,88 @@
-"""The thesis's Atari claims as checks, on fabricated tables small enough to read."""
+"""The thesis's Atari claims as checks, on fabricated tables small enough to read: each
+check's verdicts in the register's vocabulary, and the intervals they rest on, by hand."""
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from mbpaac.report import claims as C
 from mbpaac.report import metrics as M
-from mbpaac.report.claims import ATARI_CLAIMS
 
 
-def test_every_claim_name_the_study_layer_allows_has_a_check():
-    assert tuple(C.CLAIMS) == ATARI_CLAIMS
+def spec(check, **settings):
+    return {"id": "x", "check": check, "source": "s", "quote": "q", "quantity": "m", **settings}
 
 
-def _auc(rows):
-    return pd.DataFrame(rows, columns=["game", "variant", "seed", "auc_ratio_random_shifted"])
+FINAL = spec("best_final", leader="du")
+PADDLE, CD = spec("paddle_by", step=200_000), spec("cd_best")
+BALL, SHARP = spec("ball_earlier_with_attention"), spec("sharper_with_attention")
+WITHOUT = spec("raises_average", comparator="without_montezuma", bonuses=["du", "dl", "al"])
+ALL5 = spec("raises_average", comparator="all_games", bonuses=["du"])
+LEADS = spec("leads_on_auc", comparator="without_montezuma", leaders=["du"],
+             rivals=["al", "dl"])
+MIXED = spec("mixed_per_game", bonuses=["du", "dl"])
+THESIS = {"auc_ratio": {"all_games": {"DU": 1.111, "DL": 1.032, "AL": 1.021},
+                        "without_montezuma": {"DU": 1.14, "DL": 1.074, "AL": 1.018}}}
+ONE_SIDE = " (one run a side)"
+
+
+def test_every_registered_check_has_its_function():
+    assert set(C.FUNCTIONS) == set(C.CHECKS)
+    assert all(callable(f) for f in C.FUNCTIONS.values())
+
+
+def _ev(aucs: dict, undefined=(), pending=None, paired=False, thesis=THESIS):
+    """aucs: (variant, game) -> each seed's AUC above random; PAAC's label is PAAC (bonus
+    none), the others' bonus their label in lower case; `undefined` games have PAAC at
+    random level."""
+    rows = [(g, v, s, x) for (v, g), xs in aucs.items() for s, x in enumerate(xs)]
+    run_auc = pd.DataFrame(rows, columns=["game", "variant", "seed", "auc"])
+    run_auc["defined"] = ~run_auc["game"].isin(list(undefined))
+    done = run_auc.assign(name=[f"{g}-{v}-s{s}" for g, v, s, _ in rows],
+                          **{"cfg.bonus": [{"PAAC": "none"}.get(v, v.lower())
+                                           for _, v, _, _ in rows]})
+    return C.Evidence(done, run_auc, pending=pending, thesis=thesis, paired=paired)
 
 
 def _verdicts(df):
     return dict(zip(df["claim"], df["verdict"]))
 
 
-def _done(auc, bonus=None):
-    """A done table with one run per AUC row's variant, its cfg.bonus from `bonus` (label
-    -> bonus; by default the label in lower case): the claims find DU and PAAC by config."""
-    bonus = bonus or {}
-    v = sorted(set(auc["variant"]))
-    return pd.DataFrame({"variant": v, "cfg.bonus": [bonus.get(x, x.lower()) for x in v]})
+GAMES4 = ["Pong", "Breakout", "Seaquest", "Qbert"]
+
+
+def test_ratio_gap_with_ci_by_hand():
+    # two games, b None: ratios 3 / 1.5 = 2 and 2 / 1 = 2, d = 1; squared CVs a 2/9, 1/2,
+    # PAAC 1/4.5, 0, each weighted by its game's ratio over k = 1: terms (2/9)/2, (1/2)/2,
+    # (2/9)/2, 0 -> V = 0.472222, df = V^2 / sum(term^2 / 1) = 2.557522
+    a = {"x": np.array([2.0, 4.0]), "y": np.array([1.0, 3.0])}
+    base = {"x": np.array([1.0, 2.0]), "y": np.array([1.0, 1.0])}
+    d, lo, hi, n = M.ratio_gap_with_ci(a, base)
+    v, df = 0.472222, 0.472222 ** 2 / ((1 / 9) ** 2 + 0.25 ** 2 + (1 / 9) ** 2)
+    half = stats.t.ppf(0.975, df) * v ** 0.5
+    assert (d, n) == (1.0, 2) and (lo, hi) == pytest.approx((1 - half, 1 + half), rel=1e-5)
+    # one game: Welch on the runs' logs (1, 2, 3 against 0, 1, 2: a gap of 1, each variance
+    # 1): V = 2/3, df = 4, exp(1 +- 2.776445 * 0.816497); the point is the ratio of means, e
+    a = {"g": np.exp([1.0, 2.0, 3.0])}
+    base = {"g": np.exp([0.0, 1.0, 2.0])}
+    d, lo, hi, n = M.ratio_gap_with_ci(a, base)
+    assert d == pytest.approx(np.e - 1) and n == 3
+    assert (lo, hi) == pytest.approx((np.exp(1 - 2.267) - 1, np.exp(1 + 2.267) - 1), rel=1e-3)
+    # the gap of two sides over one baseline: (4 - 2) / 2 = 1 with the baseline's CV weighted
+    # by the gap between the ratios (2 - 1)
+    d, lo, hi, n = M.ratio_gap_with_ci({"g": np.array([3.0, 5.0])}, {"g": np.array([2.0, 2.0])},
+                                       {"g": np.array([1.0, 3.0])})
+    terms = np.array([2 ** 2 * (2 / 16) / 2, 0.0, 1 ** 2 * (2 / 4) / 2])
+    v = terms.sum()
+    half = stats.t.ppf(0.975, v ** 2 / (terms ** 2).sum()) * v ** 0.5
+    assert d == 1.0 and (lo, hi) == pytest.approx((1 - half, 1 + half))
+    # a side at or below random on average: no ratio; one run: no interval
+    assert np.isnan(M.ratio_gap_with_ci({"g": np.array([-1.0, 0.5])}, base)[0])
+    d, lo, hi, n = M.ratio_gap_with_ci({"g": np.array([2.0])}, {"g": np.array([1.0])})
+    assert (d, n) == (1.0, 1) and np.isnan(lo)
+    # seed-paired: every seed's ratio is e, so the paired interval has zero width at e - 1
+    d, lo, hi, n = M.paired_log_ratio_with_ci(a, base)
+    assert d == lo == hi == pytest.approx(np.e - 1) and n == 3
 
 
 def test_difference_with_ci_by_hand():
@@ -73,113 +130,129 @@ def test_difference_interval_does_not_hang_on_the_order_of_the_games():
     assert M.difference_with_ci(a) == M.difference_with_ci(dict(reversed(a.items())))
 
 
-ONE_SIDE = " (one run a side)"
+
+def test_a_row_is_held_to_its_own_thesis_number_over_all_its_games():
+    aucs = {("PAAC", g): [1.0, 1.1, 0.9] for g in GAMES4}
+    aucs.update({("DU", g): [1.5, 1.6, 1.4] for g in GAMES4})         # 1.5x on every game
+    aucs.update({("DL", g): [0.5, 0.55, 0.45] for g in GAMES4})       # half on every game
+    aucs.update({("AL", g): [1.2, 0.6, 1.3] for g in GAMES4})         # ~1.03, wide
+    rows = C.check([WITHOUT], _ev(aucs)).set_index("claim")
+    name = "x: {} raises the AUC ratio averaged over All, except Montezuma's Revenge"
+    assert rows.loc[name.format("DU"), "verdict"] == C.SUPPORTED
+    assert rows.loc[name.format("DL"), "verdict"] == C.CONTRADICTED
+    assert rows.loc[name.format("AL"), "verdict"] == C.UNTESTABLE + " (the interval spans 0)"
+    du = rows.loc[name.format("DU")]
+    assert du["comparator"] == "Table 6.1 'All, except Montezuma's Revenge': DU 1.14"
+    assert du["test"] == C.T_RATIO and du["n"] == "3"
+    assert "ratio 1.500 over 4 games (thesis 1.14)" in du["evidence"]
+    # the five-game row averages Montezuma too: its PAAC at random level leaves it untestable,
+    # however clear the other four games are, and never held to the four-game number
+    aucs.update({("PAAC", "MontezumaRevenge"): [0.0, 0.0, 0.0],
+                 ("DU", "MontezumaRevenge"): [0.0, 0.0, 0.0]})
+    ev = _ev(aucs, undefined=["MontezumaRevenge"])
+    row = C.check([ALL5], ev).iloc[0]
+    assert row["verdict"] == (C.UNTESTABLE + " (ratio undefined on MontezumaRevenge: PAAC at "
+                              "random level)")
+    assert row["comparator"] == "Table 6.1 'All 5 games': DU 1.111"
+    assert C.check([WITHOUT], ev).set_index("claim").loc[name.format("DU"), "verdict"] == C.SUPPORTED
 
 
-def test_bonus_ratios_decide_matches_paac_and_du_best_by_intervals_over_seeds():
-    auc = _auc([("Breakout", "DU", s, r) for s, r in enumerate([1.3, 1.2, 1.25])]
-               + [("Breakout", "DL", s, r) for s, r in enumerate([0.8, 0.7, 0.75])]
-               + [("Breakout", "AL", s, r) for s, r in enumerate([0.9, 1.1, 1.0])])
-    v = _verdicts(C.check(["bonus_matches_paac", "du_best"], C.Evidence(_done(auc), auc)))
-    matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
-    assert v[matches.format("DU")] == C.SUPPORTED                   # interval above 1
-    assert v[matches.format("DL")] == C.NOT_SUPPORTED               # interval below 1
-    assert v[matches.format("AL")] == C.UNTESTABLE                  # interval spans 1
-    assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.SUPPORTED
-    pending = pd.DataFrame({"name": ["Breakout-DL-s3"], "variant": ["DL"]})
-    rows = C.check(["bonus_matches_paac", "du_best"],
-                   C.Evidence(_done(auc), auc, pending=pending)).set_index("claim")
-    assert "provisional: Breakout-DL-s3" in rows.loc[matches.format("DL"), "evidence"]
-    assert "provisional" not in rows.loc[matches.format("DU"), "evidence"]  # DL's run: not DU's
-    assert "[95% CI" in rows.loc[matches.format("AL"), "evidence"]
-    auc.loc[0, "auc_ratio_random_shifted"] = np.nan                  # PAAC at random level
-    v = _verdicts(C.check(["du_best"], C.Evidence(_done(auc), auc)))
-    assert v["6.4: DU has the best AUC ratio of the bonuses"] == C.UNTESTABLE
+def test_an_interval_that_spans_0_below_the_thesis_effect_excludes_its_size_not_parity():
+    aucs = {("PAAC", g): [1.0, 1.02, 0.98] for g in GAMES4}
+    aucs.update({("DU", g): [0.99, 1.0, 1.03] for g in GAMES4})   # seeds in no shared order
+    row = C.check([spec("raises_average", comparator="without_montezuma", bonuses=["du"])],
+                  _ev(aucs)).iloc[0]
+    assert row["verdict"] == C.SIZE_EXCLUDED
+    assert "lies below the thesis's +0.140" in row["evidence"]
+
+
+def test_one_run_a_side_is_not_testable_and_pairing_is_printed_beside():
+    aucs = {("PAAC", g): [1.0, 1.1, 0.9] for g in GAMES4}
+    aucs.update({("DL", g): [3.0] for g in GAMES4})
+    row = C.check([spec("raises_average", comparator="without_montezuma", bonuses=["dl"])],
+                  _ev(aucs)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + ONE_SIDE and "no interval from so few runs" in row["evidence"]
+    aucs.update({("DU", g): [1.5, 1.6, 1.4] for g in GAMES4})
+    row = C.check([spec("raises_average", comparator="without_montezuma", bonuses=["du"])],
+                  _ev(aucs)).iloc[0]
+    assert "unpaired (primary)" in row["evidence"]
+    assert "paired (t on seed-paired log AUC ratios)" in row["evidence"]
+    assert C.check([spec("raises_average", comparator="without_montezuma", bonuses=["du"])],
+                   _ev(aucs, paired=True)).iloc[0]["evidence"].count("paired (primary)") == 1
+
+
+def test_paired_and_unpaired_intervals_that_disagree_decide_nothing():
+    # seed k of DU sits just above seed k of PAAC, but the seeds spread widely: the paired
+    # interval lies above 0, the unpaired one spans it
+    aucs = {("PAAC", g): [1.0, 2.0, 4.0] for g in GAMES4}
+    aucs.update({("DU", g): [1.1, 2.2, 4.4] for g in GAMES4})
+    spec_du = spec("raises_average", comparator="without_montezuma", bonuses=["du"])
+    for paired in (False, True):
+        row = C.check([spec_du], _ev(aucs, paired=paired)).iloc[0]
+        assert row["verdict"] == C.UNTESTABLE + " (the paired and unpaired intervals disagree)"
+    assert "supported paired" in row["evidence"]
+
+
+def test_leads_on_auc_needs_every_gap_and_a_rival_clearly_ahead_contradicts():
+    aucs = {("PAAC", g): [1.0, 1.1, 0.9] for g in GAMES4}
+    aucs.update({("DU", g): [1.5, 1.6, 1.4] for g in GAMES4})
+    aucs.update({("DL", g): [1.0, 1.05, 0.95] for g in GAMES4})
+    aucs.update({("AL", g): [0.8, 0.85, 0.75] for g in GAMES4})
+    claim = "x: DU has a higher AUC ratio than AL, DL (All, except Montezuma's Revenge)"
+    row = C.check([LEADS], _ev(aucs)).set_index("claim").loc[claim]
+    assert row["verdict"] == C.SUPPORTED and "DU - DL = +0.5" in row["evidence"]
+    aucs.update({("DL", g): [2.0, 2.1, 1.9] for g in GAMES4})
+    row = C.check([LEADS], _ev(aucs)).iloc[0]
+    assert row["verdict"] == C.CONTRADICTED + " (DL clearly ahead)"
+    # a rival with no run yet: not testable, naming it
+    del aucs[("AL", "Pong")], aucs[("AL", "Breakout")], aucs[("AL", "Seaquest")], aucs[("AL", "Qbert")]
+    aucs.update({("DL", g): [1.0, 1.05, 0.95] for g in GAMES4})
+    row = C.check([LEADS], _ev(aucs)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (AL not run yet)"
 
 
 def test_claims_find_du_by_its_config_not_its_label():
-    auc = _auc([("Breakout", "MC dropout", s, r) for s, r in enumerate([1.3, 1.2, 1.25])]
-               + [("Breakout", "DL", s, r) for s, r in enumerate([0.8, 0.7, 0.75])])
-    best = "6.4: DU has the best AUC ratio of the bonuses"
-    renamed = C.Evidence(_done(auc, {"MC dropout": "du"}), auc)
-    row = C.check(["du_best"], renamed).set_index("claim").loc[best]
-    assert row["verdict"] == C.SUPPORTED and "MC dropout - DL = +0.500" in row["evidence"]
-    # no run with bonus = "du" (or two variants of it): no DU to compare, whatever the labels
-    for bonus in ({"MC dropout": "al"}, {"MC dropout": "du", "DL": "du"}):
-        row = C.check(["du_best"], C.Evidence(_done(auc, bonus), auc)).iloc[0]
-        assert row["verdict"] == C.UNTESTABLE and "needs DU" in row["evidence"]
+    aucs = {("PAAC", g): [1.0, 1.1, 0.9] for g in GAMES4}
+    aucs.update({("MC dropout", g): [1.5, 1.6, 1.4] for g in GAMES4})
+    ev = _ev(aucs)
+    ev.done.loc[ev.done["variant"] == "MC dropout", "cfg.bonus"] = "du"
+    row = C.check([spec("raises_average", comparator="without_montezuma", bonuses=["du"])], ev).iloc[0]
+    assert row["claim"].startswith("x: MC dropout raises") and row["verdict"] == C.SUPPORTED
+    ev.done.loc[ev.done["variant"] == "MC dropout", "cfg.bonus"] = "al"
+    row = C.check([spec("raises_average", comparator="without_montezuma", bonuses=["du"])], ev).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (DU not run yet)"
 
 
-def test_auc_claims_on_one_or_two_runs_a_side_say_so_in_the_verdict():
-    auc = _auc([("Breakout", "DU", 0, 0.87), ("Breakout", "DU", 1, 0.9),
-                ("Breakout", "AL", 0, 0.5), ("Breakout", "DL", 0, 1.5)])
-    rows = C.check(["bonus_matches_paac", "du_best"],
-                   C.Evidence(_done(auc), auc)).set_index("claim")
-    matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
-    # far from 1 either way, and still no verdict from one run: never plain "supported"
-    assert rows.loc[matches.format("AL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
-    assert rows.loc[matches.format("DL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
-    # two runs give a t interval on one degree of freedom: -0.115 +- 12.71 * 0.015
-    du = rows.loc[matches.format("DU")]
-    assert du["verdict"] == C.UNTESTABLE and "(SE 0.015)" in du["evidence"]
-    assert "[95% CI -0.306, +0.076]: the interval spans 0" in du["evidence"]
-    best = rows.loc["6.4: DU has the best AUC ratio of the bonuses"]
-    # DU has two runs, AL and DL one each: the verdict says which side is that thin
-    assert best["verdict"] == C.UNTESTABLE + " (one run of AL, DL)"
-    assert "DU - DL = -0.615" in best["evidence"]
+def test_per_game_ratios_are_measurements_and_the_mixed_claim_is_bonferroni_corrected():
+    aucs = {("PAAC", g): [1.0, 1.1, 0.9] for g in GAMES4}
+    aucs.update({("DU", "Pong"): [2.0, 2.1, 1.9], ("DU", "Breakout"): [0.5, 0.55, 0.45],
+                 ("DU", "Seaquest"): [1.0, 1.1, 0.9], ("DU", "Qbert"): [1.0, 1.1, 0.9]})
+    ev = _ev(aucs)
+    m = C.measurements(ev, ["du"]).set_index("game")
+    assert m.loc["Pong", "ratio"] == pytest.approx(2.0) and m.loc["Pong", "unpaired_low"] > 1
+    assert m.loc["Breakout", "unpaired_high"] < 1 and m.loc["Qbert", "runs_a_side"] == 3
+    row = C.check([spec("mixed_per_game", bonuses=["du"])], ev).iloc[0]
+    assert row["verdict"] == C.SUPPORTED and "Bonferroni over 4" in row["evidence"]
+    assert "above 1: DU on Pong" in row["evidence"] and "below 1: DU on Breakout" in row["evidence"]
+    # no per-game verdict: the thesis gives no per-game number
+    assert not any("on Pong" in c for c in C.check([WITHOUT], ev)["claim"])
+    aucs.update({("DU", "Breakout"): [1.0, 1.1, 0.9]})
+    assert C.check([spec("mixed_per_game", bonuses=["du"])], _ev(aucs)).iloc[0]["verdict"].startswith(
+        C.UNTESTABLE)
 
 
-def test_five_games_of_one_seed_are_still_one_run_a_side_and_three_seeds_give_an_interval():
-    games = ["Pong", "Breakout", "Seaquest", "Qbert", "Montezuma"]
-    one = _auc([(g, "DU", 0, 1.2) for g in games])
-    row = C.check(["bonus_matches_paac"], C.Evidence(pd.DataFrame(), one)).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE + ONE_SIDE and "5 games" in row["evidence"]
-    three = _auc([(g, "DU", s, 1.2 + 0.01 * s) for g in games for s in range(3)])
-    row = C.check(["bonus_matches_paac"], C.Evidence(pd.DataFrame(), three)).iloc[0]
-    assert row["verdict"] == C.SUPPORTED and "[95% CI +0.2" in row["evidence"]
-
-
-def test_the_verdict_names_the_games_with_one_run_a_side_when_others_have_more():
-    auc = _auc([("Breakout", "DU", s, 1.0 + 0.1 * s) for s in range(3)]
-               + [("Qbert", "DU", 0, 0.9), ("Seaquest", "DU", 0, 1.1)]
-               + [("Breakout", "AL", 0, 0.8), ("Qbert", "AL", 0, 0.7)])
-    rows = C.check(["bonus_matches_paac", "du_best"],
-                   C.Evidence(_done(auc), auc)).set_index("claim")
-    matches = "6.4: {}'s AUC at least matches PAAC's (ratio >= 1)"
-    # DU: three seeds on Breakout, one on Qbert and Seaquest
-    assert rows.loc[matches.format("DU"), "verdict"] == (
-        C.UNTESTABLE + " (one run a side on Qbert, Seaquest)")
-    # AL: one run on every game it has: nothing to single out
-    assert rows.loc[matches.format("AL"), "verdict"] == C.UNTESTABLE + ONE_SIDE
-    # DU against AL: one AL run on each game both have
-    best = rows.loc["6.4: DU has the best AUC ratio of the bonuses", "verdict"]
-    assert best == C.UNTESTABLE + ONE_SIDE
-
-
-def test_a_gap_over_other_games_than_the_means_names_its_games():
-    # DU and DL on Breakout and Qbert, AL on Breakout only: the means are over Breakout (the
-    # one game every method has), DU - DL over both games the pair has: (0.1 - 0.05) / 2
-    auc = _auc([("Breakout", "DU", 0, 1.2), ("Qbert", "DU", 0, 1.0),
-                ("Breakout", "DL", 0, 1.1), ("Qbert", "DL", 0, 1.05),
-                ("Breakout", "AL", 0, 0.5)])
-    row = C.check(["du_best"], C.Evidence(_done(auc), auc)).iloc[0]
-    assert "(means on Breakout, the games every method has run)" in row["evidence"]
-    assert "DU - DL = +0.025 (on Breakout, Qbert)" in row["evidence"]
-    # once every method has every game, the gap's games are the means' and go unsaid
-    auc = pd.concat([auc, _auc([("Qbert", "AL", 0, 0.6)])], ignore_index=True)
-    row = C.check(["du_best"], C.Evidence(_done(auc), auc)).iloc[0]
-    assert "DU - DL = +0.025: no interval" in row["evidence"]
-    assert "(on " not in row["evidence"] and "(means on" not in row["evidence"]
-
-
-def test_beats_random_needs_the_interval_above_the_random_score_and_says_one_run():
-    done = pd.DataFrame({"name": ["a", "b", "c"], "variant": ["DU", "DL", "DU"],
-                         "game": ["Breakout"] * 3})
-    returns = {"a": [3.0, 4.0, 5.0, 4.0], "b": [0.0, 4.0, 1.0, 3.0], "c": [9.0]}
-    rows = C.check(["beats_random"], C.Evidence(done, eval_returns=returns))
-    assert rows["verdict"].tolist() == [C.SUPPORTED + " (one run)", C.NOT_SUPPORTED + " (one run)",
-                                        C.UNTESTABLE + " (one run)"]
-    assert "random 1.7" in rows["evidence"][0]
+def test_beats_random_rests_on_runs_not_on_one_runs_episodes():
+    done = pd.DataFrame({"name": ["a", "b", "c"], "variant": ["DU", "DL", "DL"],
+                         "game": ["Breakout"] * 3, "seed": [0, 0, 1]})
+    returns = {"a": [30.0, 40.0, 50.0, 40.0], "b": [5.0, 6.0], "c": [7.0, 8.0]}
+    rows = C.check([spec("beats_random")], C.Evidence(done, eval_returns=returns)).set_index("claim")
+    # one run far above random is still one run
+    du = rows.loc["x: DU without game reward beats random on Breakout"]
+    assert du["verdict"] == C.UNTESTABLE + " (one run)"
+    assert "its episodes' 95% CI" in du["evidence"] and du["comparator"] == "random 1.7 (the thesis's)"
+    # two runs: their means 5.5 and 7.5, a one-sample t over runs: 6.5 - 1.7 = 4.8 +- 12.71
+    dl = rows.loc["x: DL without game reward beats random on Breakout"]
+    assert dl["verdict"] == C.UNTESTABLE + " (the interval spans 0)" and "= +4.80" in dl["evidence"]
 
 
 def _finals(means: dict[str, list[float]]):
@@ -193,53 +266,54 @@ def _finals(means: dict[str, list[float]]):
 
 
 def test_du_best_final_compares_the_methods_over_seeds():
-    claim = "6.4: DU's final score is the best of all methods on Breakout (Table 6.2)"
-    row = C.check(["du_best_final"], _finals({"DU": [10, 11, 12], "PAAC": [5, 6, 5.5],
+    claim = "x: DU's final score is the best of all methods on Breakout"
+    row = C.check([FINAL], _finals({"DU": [10, 11, 12], "PAAC": [5, 6, 5.5],
                                               "AL": [3, 4, 3.5]})).iloc[0]
     assert (row["claim"], row["verdict"]) == (claim, C.SUPPORTED)
     assert "best runs: DU 12.00, PAAC 6.00, AL 4.00" in row["evidence"]
     assert "DU - PAAC = +5.500" in row["evidence"]
-    row = C.check(["du_best_final"], _finals({"DU": [4, 8, 6], "PAAC": [5, 7, 6]})).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE and "spans 0" in row["evidence"]
-    row = C.check(["du_best_final"], _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11]})).iloc[0]
-    assert row["verdict"] == C.NOT_SUPPORTED and "PAAC clearly ahead" in row["evidence"]
-    row = C.check(["du_best_final"], _finals({"DU": [10, 11], "AL": [3]})).iloc[0]
+    row = C.check([FINAL], _finals({"DU": [4, 8, 6], "PAAC": [5, 7, 6]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (an interval spans 0)"
+    row = C.check([FINAL], _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11]})).iloc[0]
+    assert row["verdict"] == C.CONTRADICTED and "PAAC clearly ahead" in row["evidence"]
+    row = C.check([FINAL], _finals({"DU": [10, 11], "AL": [3]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + " (one run of AL)"         # DU has two
     # a rival with no game in common with DU (possible midway through a grid): no verdict,
     # no crash
-    row = C._lead("c", "DU", {"DU": {"Pong": np.ones(3)}, "AL": {"Qbert": np.ones(1)}},
+    row = C._lead({}, "c", "DU", {"DU": {"Pong": np.ones(3)}, "AL": {"Qbert": np.ones(1)}},
                   "{:.2f}", "")
     assert row["verdict"].startswith(C.UNTESTABLE)
     # midway through a grid: DU has two games, DL one; the means listed are over the game
     # both have (Pong: DU 1.5, DL 3.0), as the gap is, not DU's over its own two (2.5)
-    row = C._lead("c", "DU", {"DU": {"Pong": np.array([1.0, 2.0]), "Qbert": np.array([3.5])},
+    row = C._lead({}, "c", "DU", {"DU": {"Pong": np.array([1.0, 2.0]), "Qbert": np.array([3.5])},
                               "DL": {"Pong": np.array([3.0])}}, "{:.2f}", "")
     assert row["evidence"].startswith("DL 3.00, DU 1.50 (means on Pong, the games every "
                                       "method has run); DU - DL = -1.500")
-    row = C.check(["du_best_final"], _finals({"DU": [3], "AL": [4]})).iloc[0]
+    row = C.check([FINAL], _finals({"DU": [3], "AL": [4]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
     # PAAC clearly ahead over three seeds a side refutes "best of all", though AL has one run
-    row = C.check(["du_best_final"], _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11],
+    row = C.check([FINAL], _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11],
                                               "AL": [3]})).iloc[0]
-    assert row["verdict"] == C.NOT_SUPPORTED and "PAAC clearly ahead" in row["evidence"]
+    assert row["verdict"] == C.CONTRADICTED and "PAAC clearly ahead" in row["evidence"]
     assert "DU - PAAC = -8.500 [95% CI" in row["evidence"]
     # the closest rival has three seeds, DL one: the gap to PAAC keeps its interval (the DL run
     # hides nothing about PAAC), and the verdict still names the thin side
-    row = C.check(["du_best_final"], _finals({"DU": [4, 8, 6], "PAAC": [5, 8, 7],
+    row = C.check([FINAL], _finals({"DU": [4, 8, 6], "PAAC": [5, 8, 7],
                                               "DL": [1]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + " (one run of DL)"
     assert "DU - PAAC = -0.667 [95% CI" in row["evidence"]
     assert row["evidence"].endswith("the interval spans 0; no interval against DL from so few "
                                     "runs")
-    row = C.check(["du_best_final"], _finals({"DU": [10, 11]})).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE and "needs DU and another" in row["evidence"]
+    row = C.check([FINAL], _finals({"DU": [10, 11]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (no rival run yet)"
+    assert "needs DU and another" in row["evidence"]
     # every run of every method scores 0 (Montezuma at 1M): the zero-width interval at 0 is
     # not an interval that "spans 0"; the evidence says what it is
-    row = C.check(["du_best_final"], _finals({"DU": [0, 0, 0], "PAAC": [0, 0, 0]})).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE
+    row = C.check([FINAL], _finals({"DU": [0, 0, 0], "PAAC": [0, 0, 0]})).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (all tie)"
     assert "every run of every method scores 0.00, nothing tells them apart" in row["evidence"]
     assert "spans 0" not in row["evidence"]
-    row = C.check(["du_best_final"], _finals({"DU": [0, 0, 0], "AL": [0]})).iloc[0]
+    row = C.check([FINAL], _finals({"DU": [0, 0, 0], "AL": [0]})).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + " (one run of AL)"
     assert "nothing tells them apart" in row["evidence"]
 
@@ -253,24 +327,33 @@ def test_paddle_by_200k_is_per_run_and_cd_best_needs_seeds():
     done = pd.DataFrame({"name": ["cd-s0", "fc-s0"], "cfg.ae_arch": ["cd", "fc"]})
     objects = _objects({"cd-s0": [(100_000, 0.2, 0.0), (200_000, 0.7, 0.1), (300_000, 0.8, 0.3)],
                         "fc-s0": [(100_000, 0.1, 0.0), (200_000, 0.2, 0.0), (300_000, 0.3, 0.1)]})
-    v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=objects))
-    assert v["verdict"].tolist() == [C.SUPPORTED + " (one run)", C.UNTESTABLE + ONE_SIDE]
+    v = C.check([PADDLE, CD], C.Evidence(done, objects=objects))
+    # one run shows what it shows, and is one run: never a verdict
+    assert v["verdict"].tolist() == [C.UNTESTABLE + " (one run)", C.UNTESTABLE + ONE_SIDE]
     assert "first at 200,000" in v["evidence"][0] and "cd 0.55" in v["evidence"][1]
     late = _objects({"cd-s0": [(100_000, 0.2, 0.0), (250_000, 0.6, 0.0)],
                      "fc-s0": [(100_000, 0.1, 0.0), (250_000, 0.9, 0.9)]})
-    v = C.check(["paddle_by_200k"], C.Evidence(done, objects=late))
-    assert v["verdict"].tolist() == [C.NOT_SUPPORTED + " (one run)"]
+    v = C.check([PADDLE], C.Evidence(done, objects=late))
+    assert v["verdict"].tolist() == [C.UNTESTABLE + " (one run)"]
+    assert "first at 250,000" in v["evidence"][0]
+    # three CD runs: the first step over seeds, before 200k or after it
+    cds = pd.DataFrame({"name": ["cd-s0", "cd-s1", "cd-s2"], "cfg.ae_arch": ["cd"] * 3})
+    for first, verdict in ((100_000, C.SUPPORTED), (300_000, C.CONTRADICTED)):
+        pts = {f"cd-s{s}": [(first + 10_000 * s - 50_000, 0.1, 0.0), (first + 10_000 * s, 0.8, 0.0),
+                            (600_000, 0.9, 0.0)] for s in range(3)}
+        row = C.check([PADDLE], C.Evidence(cds, objects=_objects(pts))).iloc[0]
+        assert row["verdict"] == verdict and row["test"] == C.T_ONE and row["n"] == "3"
     short = _objects({"cd-s0": [(960, 0.0, 0.0)], "fc-s0": [(960, 0.0, 0.0)]})
-    v = C.check(["paddle_by_200k", "cd_best"], C.Evidence(done, objects=short))
-    assert v["verdict"].tolist() == [C.UNTESTABLE + " (one run)", C.UNTESTABLE]
+    v = C.check([PADDLE, CD], C.Evidence(done, objects=short))
+    assert v["verdict"].tolist() == [C.UNTESTABLE + " (one run)", C.UNTESTABLE + " (too short)"]
     # three seeds an architecture: CD clearly ahead, then behind
     runs = [f"{a}-s{s}" for a in ("cd", "fc") for s in range(3)]
     done = pd.DataFrame({"name": runs, "cfg.ae_arch": [r[:2] for r in runs]})
-    for cd, fc, verdict in ((0.8, 0.3, C.SUPPORTED), (0.3, 0.8, C.NOT_SUPPORTED)):
+    for cd, fc, verdict in ((0.8, 0.3, C.SUPPORTED), (0.3, 0.8, C.CONTRADICTED)):
         objects = _objects({r: [(300_000, (cd if r[:2] == "cd" else fc) + 0.01 * int(r[-1]),
                                  0.0)] for r in runs})
         pending = pd.DataFrame({"name": ["vcd-s0"], "variant": ["vcd"]})
-        row = C.check(["cd_best"], C.Evidence(done, objects=objects, pending=pending)).iloc[0]
+        row = C.check([CD], C.Evidence(done, objects=objects, pending=pending)).iloc[0]
         assert row["verdict"] == verdict
         assert row["evidence"].endswith("provisional: vcd-s0 not COMPLETED yet")
 
@@ -284,7 +367,7 @@ def _attention_done(names):
 
 @pytest.mark.parametrize("att,mse,verdict", [
     (200_000, None, C.SUPPORTED),          # attention shows the ball, MSE never (to 400k)
-    (400_000, 200_000, C.NOT_SUPPORTED),   # MSE first
+    (400_000, 200_000, C.CONTRADICTED),   # MSE first
     (None, None, C.UNTESTABLE),            # neither yet
 ])
 def test_ball_earlier_with_attention_over_seeds(att, mse, verdict):
@@ -293,12 +376,13 @@ def test_ball_earlier_with_attention_over_seeds(att, mse, verdict):
                 for s in (200_000, 400_000)]
 
     objects = _objects({r: pts(att if r.startswith("att") else mse) for r in ATT3})
-    assert C.check(["ball_earlier_with_attention"],
-                   C.Evidence(_attention_done(ATT3), objects=objects))["verdict"][0] == verdict
+    assert C.check([BALL],
+                   C.Evidence(_attention_done(ATT3), objects=objects))["verdict"][0].startswith(verdict)
     one = _objects({"attention-s0": pts(att), "mse-s0": pts(mse)})
-    row = C.check(["ball_earlier_with_attention"],
+    row = C.check([BALL],
                   C.Evidence(_attention_done(["attention-s0", "mse-s0"]), objects=one)).iloc[0]
-    assert row["verdict"] == (C.UNTESTABLE if verdict == C.UNTESTABLE else C.UNTESTABLE + ONE_SIDE)
+    assert row["verdict"] == (C.UNTESTABLE + " (one run a side, no ball yet)"
+                              if verdict == C.UNTESTABLE else C.UNTESTABLE + ONE_SIDE)
 
 
 def test_sharper_with_attention_is_decided_over_the_whole_run_not_at_205k():
@@ -313,9 +397,9 @@ def test_sharper_with_attention_is_decided_over_the_whole_run_not_at_205k():
 
     objects = _objects({r: pts(0.8, 0.2, int(r[-1])) if r.startswith("att")
                         else pts(0.6, 0.9, int(r[-1])) for r in ATT3})
-    row = C.check(["sharper_with_attention"],
+    row = C.check([SHARP],
                   C.Evidence(_attention_done(ATT3), objects=objects)).iloc[0]
-    assert row["verdict"] == C.NOT_SUPPORTED
+    assert row["verdict"] == C.CONTRADICTED
     ev = row["evidence"]
     assert "to 600,000 steps: attention 0.35 (paddle 0.36, ball 0.35)" in ev
     assert "MSE 0.51 (paddle" in ev and "over the run attention - MSE = -0.16" in ev
@@ -323,42 +407,88 @@ def test_sharper_with_attention_is_decided_over_the_whole_run_not_at_205k():
     # the same runs the other way round: supported
     flipped = _objects({r: pts(0.6, 0.9, int(r[-1])) if r.startswith("att")
                         else pts(0.8, 0.2, int(r[-1])) for r in ATT3})
-    row = C.check(["sharper_with_attention"],
+    row = C.check([SHARP],
                   C.Evidence(_attention_done(ATT3), objects=flipped)).iloc[0]
     assert row["verdict"] == C.SUPPORTED
     # the runs compare over the span they share; the ball out of view at a sample is skipped
     one = _objects({"attention-s0": [(200_000, 1.0, float("nan")), (300_000, 1.0, 0.2),
                                      (2_500_000, 0.0, 0.0)],
                     "mse-s0": [(200_000, 0.99, -0.006), (400_000, 0.9, 0.0)]})
-    row = C.check(["sharper_with_attention"],
+    row = C.check([SHARP],
                   C.Evidence(_attention_done(["attention-s0", "mse-s0"]), objects=one)).iloc[0]
     assert row["verdict"] == C.UNTESTABLE + ONE_SIDE
     assert "to 400,000 steps: attention 0.80 (paddle 1.00, ball 0.20)" in row["evidence"]
     assert "~2M" not in row["evidence"]  # the shared span ends at 400k
     short = _objects({"attention-s0": [(100_000, 1.0, 0.0)], "mse-s0": [(100_000, 1.0, 0.0)]})
-    row = C.check(["sharper_with_attention"],
+    row = C.check([SHARP],
                   C.Evidence(_attention_done(["attention-s0", "mse-s0"]), objects=short)).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE and "before ~205k" in row["evidence"]
+    assert row["verdict"] == C.UNTESTABLE + " (too short)" and "before ~205k" in row["evidence"]
+
 
 
 def test_verdict_counts_keep_qualified_verdicts_apart():
     table = pd.DataFrame({"verdict": [C.UNTESTABLE + ONE_SIDE, C.SUPPORTED, C.UNTESTABLE,
-                                      C.UNTESTABLE + ONE_SIDE, C.NOT_SUPPORTED + " (one run)"]})
-    assert C.verdict_counts(table) == ("1 supported, 1 not supported (one run), 1 not testable "
-                                       "at this scale, 2 not testable at this scale (one run a "
+                                      C.UNTESTABLE + ONE_SIDE, C.CONTRADICTED, C.SIZE_EXCLUDED]})
+    assert C.verdict_counts(table) == ("1 supported, 1 contradicted, 1 the thesis's size "
+                                       "excluded, 1 not testable, 2 not testable (one run a "
                                        "side)")
 
 
-def test_an_unknown_claim_in_a_study_file_names_the_key(tmp_path):
+@pytest.mark.parametrize("entry,match", [
+    ('id = "a"\ncheck = "paddle_by_100k"\nsource = "s"\nquote = "q"\nquantity = "m"',
+     "claims\\[0\\].check.*unknown check 'paddle_by_100k'"),
+    ('id = "a"\ncheck = "cd_best"\nsource = "s"\nquantity = "m"', "claims\\[0\\].quote"),
+    ('id = "a"\ncheck = "raises_average"\nsource = "s"\nquote = "q"\nquantity = "m"\n'
+     'bonuses = ["du"]', "claims\\[0\\].comparator.*needs it"),
+    ('id = "a"\ncheck = "raises_average"\nsource = "s"\nquote = "q"\nquantity = "m"\n'
+     'bonuses = ["du"]\ncomparator = "per_game"', "claims\\[0\\].comparator.*a row of Table 6.1"),
+    ('id = "a"\ncheck = "cd_best"\nsource = "s"\nquote = "q"\nquantity = "m"\nlevel = 1',
+     "claims\\[0\\].level.*unknown key"),
+])
+def test_a_bad_register_entry_names_its_key(tmp_path, entry, match):
+    from mbpaac.report.checks import check_study
     from mbpaac.study.spec import StudyError, load_study
 
     p = tmp_path / "s.toml"
     p.write_text('title = "t"\nexperiment = "atari"\n[grid]\nseed = [0]\n[scales.smoke]\n'
-                 '[report]\nsections = ["claims"]\nclaims = ["paddle_by_100k"]\n')
-    from mbpaac.report.checks import check_study
-
-    with pytest.raises(StudyError, match="report.claims.*unknown claim 'paddle_by_100k'"):
+                 f'[report]\nsections = ["claims"]\n[[claims]]\n{entry}\n')
+    with pytest.raises(StudyError, match=match):
         check_study(load_study(str(p)))
+
+
+def test_the_old_claims_list_and_a_design_without_its_reason_are_refused(tmp_path):
+    from mbpaac.report.checks import check_study
+    from mbpaac.study.spec import StudyError, load_study
+
+    p = tmp_path / "s.toml"
+    base = 'title = "t"\nexperiment = "atari"\n[grid]\nseed = [0]\n[scales.smoke]\n'
+    p.write_text(base + '[report]\nclaims = ["cd_best"]\n')
+    with pytest.raises(StudyError, match="report.claims.*registered as"):
+        check_study(load_study(str(p)))
+    p.write_text(base + '[design]\npaired = true\n')
+    with pytest.raises(StudyError, match="design.*the reason"):
+        check_study(load_study(str(p)))
+
+
+def test_every_shipped_claim_quotes_the_thesis_word_for_word():
+    from pathlib import Path
+
+    from mbpaac.report.checks import check_study
+    from mbpaac.study.spec import load_study
+
+    thesis = Path(__file__).resolve().parents[2] / "shared" / "seed" / "thesis.txt"
+    if not thesis.exists():
+        pytest.skip("the thesis text is not beside this checkout")
+    text = thesis.read_text().replace("\u2019", "'")
+    text = " ".join(text.translate({ord(c): None for c in "⁰¹²³⁴⁵⁶⁷⁸⁹"}).split())  # footnotes
+    for name in ("bonus_comparison", "no_extrinsic", "ae_architectures", "attention_loss",
+                 "appendix_c"):
+        st = load_study(name)
+        check_study(st)
+        assert st.data["claims"], name
+        for c in st.data["claims"]:
+            for piece in c["quote"].split("[...]"):
+                assert " ".join(piece.split()) in text, (name, c["id"], piece)
 
 
 def test_of_two_du_variants_the_one_otherwise_like_the_baseline_is_du():
@@ -380,51 +510,23 @@ def test_a_per_game_claim_lists_only_that_games_pending_runs():
     ev = _finals({"DU": [10, 11, 12], "PAAC": [5, 6, 5.5]})
     ev.pending = pd.DataFrame({"name": ["Breakout-AL-s0", "Pong-DU-s0"], "variant": ["AL", "DU"],
                                "game": ["Breakout", "Pong"]})
-    row = C.check(["du_best_final"], ev).iloc[0]
+    row = C.check([FINAL], ev).iloc[0]
     assert "provisional: Breakout-AL-s0 not COMPLETED yet" in row["evidence"]
     assert "Pong-DU-s0" not in row["evidence"]
 
 
-def test_a_game_whose_ratio_is_undefined_is_left_out_and_named_not_the_whole_claim():
-    # four games of three DU seeds at 1.2; Montezuma's PAAC is at random level (NaN ratios)
-    games = ["Pong", "Breakout", "Seaquest", "Qbert"]
-    rows = [(g, "DU", s, 1.2) for g in games for s in range(3)]
-    rows += [("MontezumaRevenge", "DU", s, np.nan) for s in range(3)]
-    rows += [(g, "AL", s, 0.8) for g in games for s in range(3)]
-    auc = _auc(rows)
-    got = C.check(["bonus_matches_paac", "du_best"], C.Evidence(_done(auc), auc)).set_index("claim")
-    du = got.loc["6.4: DU's AUC at least matches PAAC's (ratio >= 1)"]
-    assert du["verdict"] == C.SUPPORTED and "over 4 games" in du["evidence"]
-    assert "MontezumaRevenge left out (ratio undefined" in du["evidence"]
-    best = got.loc["6.4: DU has the best AUC ratio of the bonuses"]
-    assert best["verdict"] == C.SUPPORTED and "DU - AL = +0.400" in best["evidence"]
-    assert "MontezumaRevenge left out" in best["evidence"]
-    # every game undefined: no ratio to speak of
-    nan = _auc([("MontezumaRevenge", "DU", s, np.nan) for s in range(3)])
-    row = C.check(["bonus_matches_paac"], C.Evidence(_done(nan), nan)).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE and "undefined" in row["evidence"]
-
-
 def test_best_of_all_methods_waits_for_the_rivals_not_run_yet_but_a_clear_loss_does_not():
-    claim = "6.4: DU's final score is the best of all methods on Breakout (Table 6.2)"
+    claim = "x: DU's final score is the best of all methods on Breakout"
     ev = _finals({"DU": [10, 11, 12], "PAAC": [5, 6, 5.5]})
     ev.pending = pd.DataFrame({"name": ["Breakout-AL-s0", "Breakout-BDU-s0", "Pong-DL-s0"],
                                "variant": ["AL", "BDU", "DL"],
                                "game": ["Breakout", "Breakout", "Pong"]})
-    row = C.check(["du_best_final"], ev).iloc[0]
+    row = C.check([FINAL], ev).iloc[0]
     assert (row["claim"], row["verdict"]) == (claim, C.UNTESTABLE + " (AL, BDU not run yet)")
     assert "ahead of PAAC, the rivals run so far" in row["evidence"]
     ev.pending = ev.pending[ev.pending["game"] == "Pong"]          # only another game's run
-    assert C.check(["du_best_final"], ev).iloc[0]["verdict"] == C.SUPPORTED
+    assert C.check([FINAL], ev).iloc[0]["verdict"] == C.SUPPORTED
     behind = _finals({"DU": [1, 2, 1.5], "PAAC": [9, 10, 11]})
     behind.pending = pd.DataFrame({"name": ["Breakout-AL-s0"], "variant": ["AL"],
                                    "game": ["Breakout"]})
-    assert C.check(["du_best_final"], behind).iloc[0]["verdict"] == C.NOT_SUPPORTED
-    # the AUC claim: DU ahead of DL, AL's runs all pending
-    auc = _auc([("Breakout", "DU", s, 1.3) for s in range(3)]
-               + [("Breakout", "DL", s, 0.8 + 0.01 * s) for s in range(3)])
-    pending = pd.DataFrame({"name": ["Breakout-AL-s0", "Breakout-PAAC-s3"],
-                            "variant": ["AL", "PAAC"], "game": ["Breakout"] * 2})
-    done = _done(pd.concat([auc, _auc([("Breakout", "PAAC", 0, 1.0)])]), {"PAAC": "none"})
-    row = C.check(["du_best"], C.Evidence(done, auc, pending=pending)).iloc[0]
-    assert row["verdict"] == C.UNTESTABLE + " (AL not run yet)"     # PAAC is no rival here
+    assert C.check([FINAL], behind).iloc[0]["verdict"] == C.CONTRADICTED

@@ -187,31 +187,44 @@ def test_an_average_over_fewer_games_than_the_thesis_says_how_many(tmp_path):
     out = build_report(st, "cpu", res, tmp_path / "reports")
     import pandas as pd
     summary = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0)
-    pong = ((2 + 20.7) / (1 + 20.7) + (4 + 20.7) / (2 + 20.7)) / 2
-    mr = 2.0  # DU's level over PAAC's, each seed
-    # two seeds a game: a t interval on Pong's one degree of freedom (Montezuma's spread is
-    # 0), SE = s_pong / (2 sqrt 2), half-width t(0.975, 1) = 12.706 SEs
-    r = np.array([(2 + 20.7) / (1 + 20.7), (4 + 20.7) / (2 + 20.7)])
-    se = r.std(ddof=1) / np.sqrt(2) / 2
-    d = (pong + mr) / 2
-    assert summary.loc["all games", "DU (ours)"] == (
-        f"{d:.3g} [{d - 12.7062 * se:.3g}, {d + 12.7062 * se:.3g}] (SE {se:.2g}; 2 of 3 games)")
+    # per game the ratio of the mean AUCs: Pong (DU 22.7, 24.7 over PAAC 21.7, 22.7 above
+    # random -20.7), Montezuma 3 / 1.5 = 2; the delta method's terms (r / k)^2 s^2 / (n m^2)
+    d, lo, hi = _delta_by_hand({"Pong": ([22.7, 24.7], [21.7, 22.7]), "MR": ([2, 4], [1, 2])})
+    assert summary.loc["all games", "DU (ours)"] == f"{d:.3g} [{lo:.3g}, {hi:.3g}] (2 of 3 games)"
     assert summary.loc["without MontezumaRevenge", "DU (ours)"] == "n/a (1 game)"
-    assert "(SE 0.011; 2 of 3 games)" in out.read_text()
+    assert f"{d:.3g} [{lo:.3g}, {hi:.3g}] (2 of 3 games)" in out.read_text()
+
+
+def _delta_by_hand(games: dict) -> tuple[float, float, float]:
+    """The average over games of mean(DU) / mean(PAAC), and its delta-method t interval, from
+    the formula: V = sum over games and sides of (r_g / k)^2 s^2 / (n m^2), Satterthwaite df."""
+    from scipy import stats
+
+    k, terms, ratios = len(games), [], []
+    for du, paac in games.values():
+        du, paac = np.asarray(du, float), np.asarray(paac, float)
+        r = du.mean() / paac.mean()
+        ratios.append(r)
+        for x in (du, paac):
+            terms.append(((r / k) ** 2 * x.var(ddof=1) / (len(x) * x.mean() ** 2), len(x)))
+    v = sum(t for t, _ in terms)
+    df = v ** 2 / sum(t ** 2 / (n - 1) for t, n in terms)
+    d, half = float(np.mean(ratios)), stats.t.ppf(0.975, df) * v ** 0.5
+    return d, d - half, d + half
 
 
 def test_an_average_row_has_a_t_interval_over_seeds(tmp_path):
     # Pong's DU/PAAC ratio differs by seed, Montezuma's (random 0) is 2 on every seed: the
-    # interval of the mean over the two games is Pong's t interval of its mean (df 2),
-    # halved and shifted by 1
+    # average row's interval is the delta method's over both games' runs
     (tmp_path / "s").mkdir()
     st, res = fabricate(tmp_path / "s", games=["Pong", "MontezumaRevenge"], seeds=[0, 1, 2])
     out = build_report(st, "cpu", res, tmp_path / "reports")
     import pandas as pd
     cell = pd.read_csv(out.parent / "table_6_1_auc.csv", index_col=0).loc["all games", "DU (ours)"]
-    pong = np.array([(2 * k + 20.7) / (k + 20.7) for k in (1, 2, 3)])  # levels 1, 2, 3 a seed
-    d, se = (pong.mean() + 2) / 2, pong.std(ddof=1) / np.sqrt(3) / 2
-    assert cell == f"{d:.3g} [{d - 4.302653 * se:.3g}, {d + 4.302653 * se:.3g}] (SE {se:.2g})"
+    levels = np.array([1.0, 2.0, 3.0])                                 # a seed's level
+    d, lo, hi = _delta_by_hand({"Pong": (2 * levels + 20.7, levels + 20.7),
+                                "MR": (2 * levels, levels)})
+    assert cell == f"{d:.3g} [{lo:.3g}, {hi:.3g}]"
     # one game down to one seed: the row names it and gives no interval
     (tmp_path / "t").mkdir()
     st, res = fabricate(tmp_path / "t", games=["Pong", "MontezumaRevenge"], seeds=[0, 1, 2],

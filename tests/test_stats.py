@@ -121,3 +121,128 @@ def test_a_spread_from_three_runs_is_uncertain_by_0_66_to_3_08():
     lo, hi = M.sd_factors(3)
     assert (lo, hi) == pytest.approx((0.659, 3.081), abs=1e-3)
     assert M.sd_factors(30)[1] < 1.3
+
+
+# --- skewed runs: the AUC-ratio intervals cover on the shapes this project's runs take -------
+PROJECT_AUCS = __import__("pathlib").Path(__file__).resolve().parents[1] / \
+    "reports/bonus_comparison/cpu/auc_runs.csv"
+
+
+@__import__("functools").cache
+def _project_pool() -> np.ndarray:
+    """The committed cpu runs' AUCs, each over the mean of its (game, variant): the relative
+    spread of this project's runs, skew and all (from the groups with 3 runs or more)."""
+    import pandas as pd
+
+    runs = pd.read_csv(PROJECT_AUCS)
+    runs = runs[runs["defined"] & (runs["auc"] > 0)]
+    rel = runs.groupby(["game", "variant"])["auc"].transform(lambda x: x / x.mean())
+    big = runs.groupby(["game", "variant"])["auc"].transform("size") >= 3
+    return rel[big].to_numpy(float)
+
+
+def _shape(rng, name: str, size) -> np.ndarray:
+    """Positive runs of mean 1 (the scale of each side is its own): normal (sd 0.3),
+    lognormal (sigma 1), exponential, or resampled from the project's runs."""
+    if name == "normal":
+        return np.abs(rng.normal(1.0, 0.3, size))
+    if name == "lognormal":
+        return rng.lognormal(-0.5, 1.0, size)
+    if name == "exponential":
+        return rng.exponential(1.0, size)
+    return rng.choice(_project_pool(), size)
+
+
+RATIOS = (0.8, 1.0, 1.3, 2.0)     # per-game true ratios of the means (Table 6.1's range and more)
+
+
+def _ratio_coverage(shape: str, n: int, k: int, method: str, seed: int = 0) -> float:
+    """Coverage of the true ratio - 1 (averaged over k games; for 'gap' the true gap to a
+    second bonus at 1.1x PAAC) by ratio_gap_with_ci, or paired_log_ratio_with_ci on runs whose
+    ratio is a scale (the paired method's quantity, the geometric mean, is then the ratio)."""
+    rng = np.random.default_rng(seed)
+    hits = 0
+    ratios = RATIOS[:k] if k > 1 else (1.3,)
+    for _ in range(DRAWS):
+        games = [f"g{t}" for t in range(k)]
+        base = {g: _shape(rng, shape, n) for g in games}
+        a = {g: r * _shape(rng, shape, n) for g, r in zip(games, ratios)}
+        if method == "gap":
+            b = {g: 1.1 * _shape(rng, shape, n) for g in games}
+            truth = float(np.mean(ratios)) - 1.1
+            _, lo, hi, _ = M.ratio_gap_with_ci(a, base, b)
+        elif method == "paired":
+            a = {g: r * base[g] * _shape(rng, shape, n) / _shape(rng, shape, n)
+                 for g, r in zip(games, ratios)}
+            truth = float(np.exp(np.mean(np.log(ratios)))) - 1   # the geometric mean over games
+            _, lo, hi, _ = M.paired_log_ratio_with_ci(a, base)
+        else:
+            truth = float(np.mean(ratios)) - 1
+            _, lo, hi, _ = M.ratio_gap_with_ci(a, base)
+        hits += lo <= truth <= hi
+    return hits / DRAWS
+
+
+@pytest.mark.parametrize("shape", ["normal", "lognormal", "exponential", "project"])
+@pytest.mark.parametrize("k,method", [(1, "ratio"), (4, "ratio"), (4, "gap"), (1, "paired")])
+def test_the_auc_ratio_intervals_cover_on_skewed_runs_at_three_a_side(shape, k, method):
+    """The claims' AUC intervals: one game (Welch on log AUCs), four games (delta method), a
+    gap between two bonuses over four games (delta method, PAAC shared), and the seed-paired
+    log ratio; at 3 runs a side on normal, lognormal, exponential and resampled project runs."""
+    assert 0.93 <= _ratio_coverage(shape, 3, k, method) <= 0.995
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shape", ["normal", "lognormal", "exponential", "project"])
+@pytest.mark.parametrize("n", [2, 4, 5])
+@pytest.mark.parametrize("k,method", [(1, "ratio"), (4, "ratio"), (4, "gap")])
+def test_the_auc_ratio_intervals_cover_on_skewed_runs_at_two_to_five_a_side(shape, n, k, method):
+    assert 0.93 <= _ratio_coverage(shape, n, k, method) <= 0.995
+
+
+def _mean_coverage(shape: str, n: int, two: bool, scale: float, seed: int = 0) -> float:
+    """Student (two False) or Welch (two True: the second side `scale` times the first) on
+    skewed runs: the final-score gaps, beats-random over runs, a first-visible step."""
+    rng = np.random.default_rng(seed)
+    hits = 0
+    for _ in range(DRAWS):
+        a = {"g": scale * _shape(rng, shape, n)}
+        b = {"g": _shape(rng, shape, n)} if two else None
+        _, lo, hi, _ = M.difference_with_ci(a, b)
+        hits += lo <= (scale - 1 if two else scale) <= hi
+    return hits / DRAWS
+
+
+def test_welch_covers_skewed_runs_of_one_scale_but_not_of_3x_or_student_on_one_side():
+    """What docs/statistics.md and the reports state for the raw-scale t intervals: Welch on
+    two skewed sides of similar scale covers; with a 3x scale gap (lognormal) it falls short,
+    and Student on one skewed side falls shorter: such verdicts are weaker than 95%."""
+    assert _mean_coverage("lognormal", 3, True, 1.3) >= 0.93
+    assert _mean_coverage("exponential", 3, True, 1.3) >= 0.93
+    assert 0.85 <= _mean_coverage("lognormal", 3, True, 3.0) < 0.93
+    assert 0.80 <= _mean_coverage("exponential", 3, False, 1.0) < 0.93
+    assert 0.80 <= _mean_coverage("lognormal", 3, False, 1.0) < 0.93
+
+
+def test_power_fails_loudly_and_holds_where_scipys_noncentral_t_does_not():
+    from scipy import stats
+
+    # Qbert's inputs in the cpu plan before: a one-sample test of +0.111 (1.111 - 1 in
+    # floating point) at n = 2, one degree of freedom, noncentrality ~8: scipy's nct gives nan
+    # there, which was read as power 1.0; the true power is about a half
+    delta = 1.111 - 1
+    sd = delta / 8 * 2 ** 0.5
+    crit = stats.t.ppf(0.975, 1)
+    p = M.welch_power(2, delta, [sd])      # (scipy 1.17's nct: nan at lam 7.72, 7.78, ...)
+    assert 0.4 < p < 0.6 and p == pytest.approx(M._power_by_integration(crit, 1, 8.0))
+    # the integral agrees with the noncentral t where scipy computes it
+    for df, lam in ((1, 3.0), (3, 4.5), (20, 2.0), (200, 1.0)):
+        c = stats.t.ppf(0.975, df)
+        assert M._power_by_integration(c, df, lam) == pytest.approx(
+            stats.nct.sf(c, df, lam) + stats.nct.cdf(-c, df, lam), abs=1e-7)
+    # power grows with n where scipy's nct fell to ~0 (n = 95 read 8e-12)
+    sds = ([0.3, 0.1, 0.05, 0.08], [0.2, 0.1, 0.04, 0.07])
+    powers = [M.welch_power(n, 0.14, *sds) for n in (2, 5, 11, 85, 95, 1000)]
+    assert powers == sorted(powers) and powers[-1] == 1.0
+    with pytest.raises(M.PowerError, match="sd_a=\\[nan\\]"):
+        M.welch_power(3, 0.1, [float("nan")])

@@ -53,57 +53,85 @@ def _figure(runs: pd.DataFrame, models: list[str], title: str, path: Path) -> bo
     return True
 
 
-def _claims(per_seed: pd.DataFrame) -> list[str]:
-    """Each thesis claim -> a line saying whether the numbers support it, and how often."""
-    def val(model, col):
-        return per_seed[per_seed["cfg.name"] == model].set_index("cfg.seed")[f"res.{col}"]
+# Each check: the settings its register entry must give and those it may (report.checks)
+CHECKS = {"relu_vs_tanh": ((), ()), "more_heads": (("region",), ()),
+          "combined_widest": ((), ()), "mc_faster": ((), ())}
+SIGN_ALPHA = 0.05
 
-    lines = []
-    try:
-        relu = val("relu_mc", "std_outside") / val("relu_mc", "std_inside")
-        tanh = val("tanh_mc", "std_outside") / val("tanh_mc", "std_inside")
-        relu, tanh = relu.align(tanh, join="inner")  # seeds both have (one may be missing)
-        if not len(relu):
-            raise KeyError("no common seed")
-        n = int((relu > tanh).sum())
-        lines.append(f"ReLU's uncertainty grows away from the data, Tanh's does not: outside/inside "
-                     f"std ratio ReLU {relu.mean():.2f} vs Tanh {tanh.mean():.2f} (mean over "
-                     f"seeds); ReLU's is larger in {n}/{len(relu)} seeds -> "
-                     f"{'supported' if n > len(relu) / 2 else 'not supported'}.")
-    except (KeyError, ZeroDivisionError):
-        lines.append("ReLU vs Tanh: runs missing, not checked.")
-    for a, b, text in (("boot4", "boot2", "4 heads give more uncertainty than 2"),):
-        try:
-            for region in ("gap", "outside"):
-                va, vb = val(a, f"std_{region}").align(val(b, f"std_{region}"), join="inner")
-                if not len(va):
-                    raise KeyError("no common seed")
-                n = int((va > vb).sum())
-                more_seeds, more_mean = n > len(va) / 2, va.mean() > vb.mean()
-                verdict = ("supported" if more_seeds and more_mean else
-                           "not supported" if not (more_seeds or more_mean) else "mixed")
-                lines.append(f"{text} ({region}): mean {va.mean():.3f} vs {vb.mean():.3f}; larger "
-                             f"in {n}/{len(va)} seeds -> {verdict}.")
-        except KeyError:
-            lines.append(f"{text}: runs missing, not checked.")
-    try:
-        combo = val("boot4_mc", "std_outside")
-        others = {m: val(m, "std_outside") for m in ("relu_mc", "boot4", "boot2", "tanh_mc")}
-        widest = all(combo.mean() > o.mean() for o in others.values())
-        lines.append("4 heads + MC dropout widest (outside the data): "
-                     + ", ".join(f"{m} {o.mean():.3f}" for m, o in others.items())
-                     + f" vs boot4_mc {combo.mean():.3f} -> {'supported' if widest else 'not supported'}.")
-    except KeyError:
-        lines.append("heads + dropout: runs missing, not checked.")
-    try:
-        mc, bs = val("relu_mc", "predict_ms"), val("boot4", "predict_ms")
-        lines.append(f"MC dropout faster than 4-head bootstrap per prediction: {mc.mean():.2f} ms "
-                     f"(T=100 passes) vs {bs.mean():.2f} ms (one pass, 4 fused heads) -> "
-                     f"{'supported' if mc.mean() < bs.mean() else 'not supported'} here; the thesis "
-                     "code ran one session call per head.")
-    except KeyError:
-        lines.append("timing: runs missing, not checked.")
-    return lines
+
+def _val(per_seed: pd.DataFrame, model: str, col: str) -> pd.Series:
+    return per_seed[per_seed["cfg.name"] == model].set_index("cfg.seed")[f"res.{col}"]
+
+
+def _by_sign(spec: dict, claim: str, wins: pd.Series, text: str) -> dict:
+    """A claim decided over seeds (the unit: each seed draws the data set both models
+    fit) by a one-sided sign test at SIGN_ALPHA: supported when the seeds where it holds are
+    too many for chance, contradicted when the seeds where it fails are, else not testable."""
+    from mbpaac.report import claims as C
+
+    n, k = len(wins), int(wins.sum())
+    if n < 2:
+        return C._row(spec, claim, C.UNTESTABLE, text, "one run" if n else "no run",
+                      C.T_SIGN, n, spec["source"])
+    p_for, p_against = C.sign_test(k, n), C.sign_test(n - k, n)
+    text += f"; holds in {k}/{n} seeds (one-sided sign test p = {p_for:.3f})"
+    if p_for < SIGN_ALPHA:
+        verdict, why = C.SUPPORTED, None
+    elif p_against < SIGN_ALPHA:
+        verdict, why = C.CONTRADICTED, None
+    else:
+        verdict, why = C.UNTESTABLE, f"sign test p = {p_for:.2f}"
+    return C._row(spec, claim, verdict, text, why, C.T_SIGN, n, spec["source"])
+
+
+def relu_vs_tanh(per_seed: pd.DataFrame, spec: dict) -> list[dict]:
+    claim = f"{spec['id']}: ReLU's MC-dropout uncertainty grows away from the data more than Tanh's"
+    relu = _val(per_seed, "relu_mc", "std_outside") / _val(per_seed, "relu_mc", "std_inside")
+    tanh = _val(per_seed, "tanh_mc", "std_outside") / _val(per_seed, "tanh_mc", "std_inside")
+    relu, tanh = relu.align(tanh, join="inner")  # seeds both have (one may be missing)
+    text = (f"outside/inside std ratio ReLU {relu.mean():.2f} vs Tanh {tanh.mean():.2f} (mean "
+            "over seeds)" if len(relu) else "runs missing")
+    return [_by_sign(spec, claim, relu > tanh, text)]
+
+
+def more_heads(per_seed: pd.DataFrame, spec: dict) -> list[dict]:
+    region = spec["region"]
+    claim = f"{spec['id']}: 4 bootstrap heads give more uncertainty than 2 ({region})"
+    a, b = _val(per_seed, "boot4", f"std_{region}").align(_val(per_seed, "boot2",
+                                                               f"std_{region}"), join="inner")
+    text = f"mean std {a.mean():.3f} vs {b.mean():.3f}" if len(a) else "runs missing"
+    return [_by_sign(spec, claim, a > b, text)]
+
+
+def combined_widest(per_seed: pd.DataFrame, spec: dict) -> list[dict]:
+    claim = f"{spec['id']}: 4 heads + MC dropout give the widest uncertainty (outside the data)"
+    combo = _val(per_seed, "boot4_mc", "std_outside")
+    others = {m: _val(per_seed, m, "std_outside") for m in ("relu_mc", "boot4", "boot2", "tanh_mc")}
+    frame = pd.concat({"combo": combo, **others}, axis=1, join="inner")
+    wins = frame["combo"] > frame[list(others)].max(axis=1)
+    text = (", ".join(f"{m} {o.mean():.3f}" for m, o in others.items())
+            + f" vs boot4_mc {combo.mean():.3f} (means over seeds)") if len(frame) else "runs missing"
+    return [_by_sign(spec, claim, wins, text)]
+
+
+def mc_faster(per_seed: pd.DataFrame, spec: dict) -> list[dict]:
+    claim = f"{spec['id']}: MC dropout predicts faster than 4-head bootstrap"
+    mc, bs = _val(per_seed, "relu_mc", "predict_ms").align(_val(per_seed, "boot4", "predict_ms"),
+                                                          join="inner")
+    text = (f"{mc.mean():.2f} ms (T=100 passes) vs {bs.mean():.2f} ms (one pass, 4 fused heads) "
+            "per prediction; the thesis code ran one session call per head" if len(mc)
+            else "runs missing")
+    return [_by_sign(spec, claim, mc < bs, text)]
+
+
+def _claims(per_seed: pd.DataFrame, register: list[dict]) -> pd.DataFrame:
+    """The registered claims checked over seeds: one row each (claims.COLUMNS)."""
+    from mbpaac.report import claims as C
+
+    checks = {"relu_vs_tanh": relu_vs_tanh, "more_heads": more_heads,
+              "combined_widest": combined_widest, "mc_faster": mc_faster}
+    rows = [row for spec in register for row in checks[spec["check"]](per_seed, spec)]
+    return pd.DataFrame(rows, columns=C.COLUMNS)
 
 
 def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path,
@@ -130,9 +158,22 @@ def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path,
                      "from the data intervals (NLL adds the training residual as aleatoric "
                      "noise).", "", md_table(means), ""]
         if "claims" in sections:
-            text += ["## The thesis's claims, checked", ""]
-            text += [f"- {line}" for line in _claims(done)]
-            text.append("")
+            from mbpaac.report import claims as C
+
+            register = study.data.get("claims", [])
+            table = _claims(done, register)
+            write_table(table.set_index("claim"), out / "claims.csv")
+            text += ["## The thesis's claims, checked", "",
+                     "Each claim of the study's register, decided over seeds (each seed draws "
+                     "the data set every model fits, so a seed pairs the models): a one-sided "
+                     f"sign test at {SIGN_ALPHA} over the seeds where the claim holds "
+                     f"({C.SUPPORTED}; {C.CONTRADICTED} where the seeds where it fails are too "
+                     f"many for chance; else {C.UNTESTABLE}, with its p). At 5 seeds only 5/5 "
+                     "(p = 0.031) decides.", "", "The register:", ""]
+            text += [f"- **{c['id']}** ({c['source']}): \"{c['quote']}\" Quantity: "
+                     f"{c['quantity']}." for c in register]
+            text += ["", md_table(table.drop(columns=["id", "comparator"]).set_index("claim")),
+                     "", "Verdicts: " + (C.verdict_counts(table) or "none") + ".", ""]
     for fig, (models, title) in FIGURES.items() if "figures" in sections else ():
         name = f"fig_{fig.replace('.', '_')}.png"
         if _figure(runs, models, f"Fig. {fig}: {title}", out / name):

@@ -1,29 +1,31 @@
-"""The thesis's Atari claims as checks: each a plain function of the report's tables that
-returns rows (claim, verdict, evidence), verdict one of VERDICTS. No plotting, no I/O.
+"""The thesis's Atari claims as checks, each a plain function of the report's tables and of its
+entry in the study's claims register; it returns rows (claim, verdict, test, n, comparator,
+evidence). No plotting, no I/O.
 
-A claim about a difference (a bonus against PAAC, DU against the rest, attention against
-MSE, CD against the other architectures) is supported or not supported only when a 95%
-interval over seeds (Welch's t; over several games t with Satterthwaite's degrees of freedom,
-metrics.difference_with_ci) lies on one side of 0; otherwise it is not testable at this scale,
-with the interval and its standard error in the evidence.
-Under RUNS_FOR_INTERVAL runs a side there is no interval, and the verdict itself says how
-few ("not testable at this scale (one run a side)", "... (one run a side on Qbert)" where
-only some games are that thin, "... (one run of AL, DL)" where only some sides are); a claim
-about single runs says so too ("supported (one run)"). A claim that one method beats all
-the others is not supported while a rival has no COMPLETED run ("not testable at this scale
-(AL not run yet)"), and refuted by one rival clearly ahead, however thin the others; a claim
-over AUC ratios leaves out, and names, a game whose PAAC is at random level.
+The register (`[[claims]]` in a study file) states each claim as the thesis does: an `id`, the
+`check` below that tests it, its `source` (section, table or figure), the thesis's sentence
+(`quote`), the `quantity` as the thesis computes it, and the check's own settings (CHECKS
+names them: the comparator row, the methods). A report checks the registered claims only, and
+every verdict names its claim; a per-game AUC ratio, for which the thesis gives no number, is
+a measurement (`measurements`), never a verdict.
 
-A study lists the claims its report checks in `[report] claims = [...]`: names from
-ATARI_CLAIMS below, each the name of its function here (CLAIMS); report.check_study refuses
-any other.
+Verdicts (VERDICTS; docs/statistics.md defines them once):
+- supported: the 95% interval over seeds lies on the thesis's side of parity;
+- contradicted: it lies on the other side (it excludes the thesis's direction);
+- the thesis's size excluded: it spans parity but lies below the thesis's own effect;
+- not testable: anything else, with the reason in the verdict: "(one run a side)", "(the
+  interval spans 0)", "(the paired and unpaired intervals disagree)", "(AL not run yet)".
+Seeds are the unit: a claim rests on runs, never on one run's episodes or samples, and one
+run gives "not testable (one run)" whatever its episodes say (they stay in the evidence).
+The study's `[design] paired` decides which interval of an AUC comparison is the primary one
+(seed k of a bonus against seed k of PAAC, or the two sides' runs unpaired); the other is
+printed beside it, and where the two give different verdicts the claim is not decided.
 
 Inputs (`Evidence`): `done` one row per COMPLETED run (variant, game, seed, name, cfg.*,
-res.*, dir); `pending` the same for the study's other runs (not COMPLETED yet: a verdict
-over part of the grid says so); `auc` one row per (game, variant, seed) with
-`auc_ratio_random_shifted` and `paac_above_random` (NaN ratio = undefined); `objects` the
-Breakout object contrast per (run, step) with columns paddle, ball; `eval_returns` run name ->
-final evaluation returns.
+res.*, dir); `pending` the study's other runs; `run_auc` one row per run (game, variant, seed,
+auc: its mean return above random over its game's common span, the trapezoid AUC per step)
+with `defined` (PAAC clearly above random on that game); `objects` the Breakout object
+contrast per (run, step); `eval_returns` run name -> final evaluation returns.
 """
 from __future__ import annotations
 
@@ -31,25 +33,39 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from mbpaac.config import RANDOM_SCORES
 from mbpaac.report import metrics as M
 from mbpaac.report.common import variant_with
 
-SUPPORTED, NOT_SUPPORTED, UNTESTABLE = "supported", "not supported", "not testable at this scale"
-VERDICTS = (SUPPORTED, NOT_SUPPORTED, UNTESTABLE)
+SUPPORTED, CONTRADICTED = "supported", "contradicted"
+SIZE_EXCLUDED, UNTESTABLE = "the thesis's size excluded", "not testable"
+VERDICTS = (SUPPORTED, CONTRADICTED, SIZE_EXCLUDED, UNTESTABLE)
 VISIBLE = 0.5  # an object counts as reconstructed once its contrast exceeds this
 RUNS_TEXT = {1: "one run", 2: "two runs"}
+MONTEZUMA = "MontezumaRevenge"
+COLUMNS = ["id", "claim", "verdict", "test", "n", "comparator", "evidence"]
+
+# The tests, named as a verdict names them
+T_RATIO = "ratio of mean AUCs, delta-method t (Satterthwaite df)"
+T_RATIO_ONE = "Welch t on the runs' log AUCs"
+T_PAIRED = "t on seed-paired log AUC ratios"
+T_PAIRED_GAP = "t on seed-paired ratio gaps"
+T_WELCH = "Welch t over seeds"
+T_ONE = "one-sample t over seeds"
+T_SIGN = "one-sided sign test over seeds"
 
 
 @dataclass
 class Evidence:
     done: pd.DataFrame
-    auc: pd.DataFrame | None = None
+    run_auc: pd.DataFrame | None = None
     objects: pd.DataFrame | None = None
     eval_returns: dict = field(default_factory=dict)
     pending: pd.DataFrame | None = None
     thesis: dict = field(default_factory=dict)   # the study's [thesis] table (its effects)
+    paired: bool = False                         # the study's [design] paired
 
 
 def _pending(ev: Evidence, variants=None, game: str | None = None) -> pd.DataFrame | None:
@@ -71,11 +87,13 @@ def _so_far(ev: Evidence, variants=None, game: str | None = None) -> str:
     return f"; provisional: {', '.join(p['name'])} not COMPLETED yet"
 
 
-def _row(claim: str, verdict: str, evidence: str, runs: str | None = None) -> dict:
-    """runs: how little a verdict rests on ("one run a side"), said in the verdict itself."""
+def _row(spec: dict, claim: str, verdict: str, evidence: str, why: str | None = None,
+         test: str = "-", n="-", comparator: str = "-") -> dict:
+    """why: what a verdict rests on or lacks ("one run a side"), said in the verdict itself."""
     assert verdict in VERDICTS
-    return {"claim": claim, "verdict": verdict + (f" ({runs})" if runs else ""),
-            "evidence": evidence}
+    return {"id": spec.get("id", "-"), "claim": claim,
+            "verdict": verdict + (f" ({why})" if why else ""), "test": test, "n": str(n),
+            "comparator": comparator, "evidence": evidence}
 
 
 def _few(n: int, pairs, names=None) -> str:
@@ -100,109 +118,322 @@ def _few(n: int, pairs, names=None) -> str:
     return f"{RUNS_TEXT.get(n, f'{n} runs')}{who}{where}"
 
 
-def _by_interval(claim: str, d: float, lo: float, hi: float, n: int, text: str,
-                 pairs=(), effect: float | None = None) -> dict:
-    """A claim that a difference d is > 0 (95% interval over seeds, over games with
-    Satterthwaite's degrees of freedom): supported when the interval lies above 0, not
-    supported when below, or when it spans 0 but lies below the thesis's own `effect` (the
-    effect the thesis reports is refuted: "not supported (the thesis's +0.111 excluded)"), else
-    not testable; under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict
-    says how many (and on which games, of the `pairs` compared, where only some are thin)."""
-    if n < M.RUNS_FOR_INTERVAL:
-        return _row(claim, UNTESTABLE, text + ": no interval from so few runs", _few(n, pairs))
-    text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
+def _judge(lo: float, hi: float, effect: float | None = None) -> tuple[str, str | None]:
+    """(verdict, why) of a difference whose thesis direction is > 0, from its interval."""
     if lo > 0:
-        return _row(claim, SUPPORTED, text)
+        return SUPPORTED, None
     if hi < 0:
-        return _row(claim, NOT_SUPPORTED, text)
+        return CONTRADICTED, None
     if effect is not None and effect > 0 and hi < effect:
-        return _row(claim, NOT_SUPPORTED, text + f": the interval spans 0 and lies below the "
-                    f"thesis's {effect:+.3f}", f"the thesis's {effect:+.3f} excluded")
-    return _row(claim, UNTESTABLE, text + ": the interval spans 0")
+        return SIZE_EXCLUDED, None
+    return UNTESTABLE, "the interval spans 0"
 
 
-def thesis_gain(ev: Evidence, variant: str, over: str = "all_games") -> float | None:
-    """The thesis's Table 6.1 AUC gain of `variant` (ratio - 1), or None where it has none."""
-    ratio = ev.thesis.get("auc_ratio", {}).get(over, {}).get(variant)
-    return None if ratio is None else float(ratio) - 1
+def _by_interval(spec: dict, claim: str, d: float, lo: float, hi: float, n: int, text: str,
+                 pairs=(), effect: float | None = None, test: str = T_WELCH,
+                 comparator: str = "-") -> dict:
+    """A claim that a difference d is > 0, decided by its 95% interval over seeds (_judge);
+    under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict says how many
+    (and on which games, of the `pairs` compared, where only some are thin)."""
+    if n < M.RUNS_FOR_INTERVAL:
+        return _row(spec, claim, UNTESTABLE, text + ": no interval from so few runs",
+                    _few(n, pairs) if pairs else RUNS_TEXT.get(n, f"{n} runs"), test, n,
+                    comparator)
+    text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
+    verdict, why = _judge(lo, hi, effect)
+    if verdict == SIZE_EXCLUDED:
+        text += f": the interval spans 0 and lies below the thesis's {effect:+.3f}"
+    elif why:
+        text += ": " + why
+    return _row(spec, claim, verdict, text, why, test, n, comparator)
 
 
-def _ratios(ev: Evidence) -> dict[str, dict[str, np.ndarray]]:
-    """variant -> game -> per-seed random-shifted AUC ratios (NaN = undefined)."""
-    if ev.auc is None or ev.auc.empty:
-        return {}
-    a = ev.auc.reset_index() if "variant" not in ev.auc else ev.auc
-    return {v: {game: gg["auc_ratio_random_shifted"].to_numpy(float)
-                for game, gg in g.groupby("game")} for v, g in a.groupby("variant")}
-
-
-def _defined(by_game: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], list[str]]:
-    """The games whose ratio is defined (no PAAC seed at random level), and the others: a
-    claim over games leaves those out, as Table 6.1's average rows do, and says which."""
-    kept = {g: r for g, r in by_game.items() if len(r) and not np.isnan(r).any()}
-    return kept, sorted(set(by_game) - set(kept))
-
-
-def _left_out(games: list[str]) -> str:
-    return (f"; {', '.join(games)} left out (ratio undefined: PAAC at random level)"
-            if games else "")
-
-
-def _unrun(ev: Evidence, have, game: str | None = None, exclude=()) -> list[str]:
-    """The study's variants (on `game`) with no COMPLETED run yet among `have`: rivals a
-    claim that one method beats all the others has not met yet."""
-    p = _pending(ev, game=game)
-    if p is None or "variant" not in p:
-        return []
-    return sorted(set(p["variant"]) - set(have) - set(exclude))
-
-
-def _games(by_game: dict) -> str:
-    return f"{len(by_game)} game{'s' if len(by_game) > 1 else ''}"
-
-
-def bonus_matches_paac(ev: Evidence) -> list[dict]:
-    """6.4: every bonus at least matches PAAC's AUC (Table 6.1: all ratios >= 1), read as
-    ratio - 1 > 0 with a 95% interval over seeds (stratified over games)."""
-    claim = "6.4: {v}'s AUC at least matches PAAC's (ratio >= 1)"
-    per_game = "6.4: {v}'s AUC at least matches PAAC's on {g} (ratio >= 1)"
-    rows = []
-    for v, by_game in _ratios(ev).items():
-        by_game, dropped = _defined(by_game)
-        if not by_game:
-            rows.append(_row(claim.format(v=v), UNTESTABLE, "AUC ratio undefined: PAAC's "
-                             "returns are not clearly above random over the span"))
-            continue
-        so_far = _so_far(ev, [v, variant_with(ev.done, "none")])
-        rows.append(_ratio_row(claim.format(v=v), by_game, dropped, thesis_gain(ev, v), so_far))
-        # each game on its own, where it has seeds enough for an interval: the thesis gives
-        # only the average, so its average gain is the effect a game is held to
-        if len(by_game) > 1:
-            rows += [_ratio_row(per_game.format(v=v, g=g), {g: x}, [], thesis_gain(ev, v),
-                                so_far) for g, x in by_game.items()
-                     if len(x) >= M.RUNS_FOR_INTERVAL]
-    return rows
-
-
-def _ratio_row(claim: str, by_game: dict, dropped: list, effect: float | None,
-               so_far: str) -> dict:
-    r = np.concatenate(list(by_game.values()))
-    minus_one = {g: x - 1 for g, x in by_game.items()}
-    d, lo, hi, n = M.difference_with_ci(minus_one)
-    spread = f" (runs {r.min():.3f}..{r.max():.3f})" if len(r) > 1 else ""
-    se = M.standard_error(minus_one)
-    text = (f"ratio {1 + d:.3f} over {_games(by_game)}{spread}{_left_out(dropped)}; "
-            f"ratio - 1 = {d:+.3f}" + (f" (SE {se:.3f})" if np.isfinite(se) else ""))
-    row = _by_interval(claim, d, lo, hi, n, text, [(by_game, None)], effect)
-    row["evidence"] += so_far
+def _both(spec: dict, claim: str, primary: tuple, other: tuple | None, text: str,
+          effect: float | None, comparator: str, pairs, paired: bool,
+          tests: tuple[str, str]) -> dict:
+    """A comparison decided by the design's primary interval (paired or unpaired), the other
+    printed beside it; where both have intervals and their verdicts differ, not decided."""
+    d, lo, hi, n = primary
+    test_primary, test_other = tests if not paired else tests[::-1]
+    text += f" = {d:+.3f}, {'paired' if paired else 'unpaired'} (primary)"
+    row = _by_interval(spec, claim, d, lo, hi, n, text, pairs, effect, test_primary,
+                       comparator)
+    if other is None or not np.isfinite(other[1]):
+        row["evidence"] += (f"; {'unpaired' if paired else 'paired'}: none"
+                            + (" (the sides' seeds differ)" if other is None else
+                               " (too few pairs, or a run at or below random)"))
+        return row
+    od, olo, ohi, on = other
+    row["evidence"] += (f"; {'unpaired' if paired else 'paired'} ({test_other}) "
+                        f"{od:+.3f} [95% CI {olo:+.3f}, {ohi:+.3f}] over {on} a side")
+    if n >= M.RUNS_FOR_INTERVAL:
+        mine, theirs = _judge(lo, hi, effect)[0], _judge(olo, ohi, effect)[0]
+        if mine != theirs:
+            row["verdict"] = f"{UNTESTABLE} (the paired and unpaired intervals disagree)"
+            first, second = ("paired", "unpaired") if paired else ("unpaired", "paired")
+            row["evidence"] += f": {mine} {first}, {theirs} {second}"
     return row
 
 
-def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: str,
-          so_far: str, unrun: list[str] = ()) -> dict:
+# --- the AUC claims of 6.4.1 ------------------------------------------------------------------
+def _label(ev: Evidence, bonus: str) -> str | None:
+    return variant_with(ev.done, bonus)
+
+
+def _aucs(ev: Evidence, variant: str | None, games) -> dict[str, pd.Series]:
+    """game -> the variant's runs' AUCs (index: seed), on the defined `games` it has run."""
+    if variant is None or ev.run_auc is None or ev.run_auc.empty:
+        return {}
+    a = ev.run_auc[(ev.run_auc["variant"] == variant) & ev.run_auc["game"].isin(list(games))]
+    return {g: x.set_index("seed")["auc"].sort_index() for g, x in a.groupby("game")}
+
+
+def _study_games(ev: Evidence) -> list[str]:
+    frames = [f for f in (ev.done, ev.pending) if f is not None and "game" in f]
+    return list(dict.fromkeys(g for f in frames for g in f["game"]))
+
+
+def _undefined(ev: Evidence, games) -> list[str]:
+    """The games (of those run) whose ratio is undefined: PAAC not clearly above random."""
+    if ev.run_auc is None or ev.run_auc.empty:
+        return sorted(games)
+    d = ev.run_auc.groupby("game")["defined"].all()
+    return sorted(g for g in games if g in d.index and not d[g])
+
+
+def _arrays(by_game: dict[str, pd.Series]) -> dict[str, np.ndarray]:
+    return {g: s.to_numpy(float) for g, s in by_game.items()}
+
+
+def _paired(a: dict[str, pd.Series], base: dict[str, pd.Series], b=None):
+    """The seeds every side has, per game: (a, base[, b]) game -> arrays aligned by seed
+    (games where a side lacks the seeds are left out), or None where no game has a seed that
+    every side ran (no pairing without the same seeds)."""
+    sides_of = (a, base) + ((b,) if b is not None else ())
+    out = [{} for _ in sides_of]
+    for g in a:
+        sides = [s.get(g) for s in sides_of]
+        if any(s is None for s in sides):
+            continue
+        seeds = sorted(set.intersection(*[set(s.index) for s in sides]))
+        if not seeds:
+            continue
+        for o, s in zip(out, sides):
+            o[g] = s.loc[seeds].to_numpy(float)
+    return out if out[0] else None
+
+
+def _thesis_ratio(ev: Evidence, row: str, bonus: str) -> float | None:
+    r = ev.thesis.get("auc_ratio", {}).get(row, {}).get(bonus.upper())
+    return None if r is None else float(r)
+
+
+ROW_NAMES = {"all_games": "All 5 games", "without_montezuma": "All, except Montezuma's Revenge"}
+
+
+def _games_of(ev: Evidence, row: str) -> list[str]:
+    games = _study_games(ev)
+    return [g for g in games if g != MONTEZUMA] if row == "without_montezuma" else games
+
+
+def _missing_games(ev: Evidence, row: str, variants) -> tuple[list[str], list[str]]:
+    """(games of the row no run of `variants` or PAAC has completed, games whose ratio is
+    undefined): a claim over the row's games waits for the first, and cannot be tested over
+    the second (the thesis's row averages them all)."""
+    games = _games_of(ev, row)
+    paac = _label(ev, "none")
+    have = set(ev.done["game"]) if "game" in ev.done else set()
+    missing = [g for g in games
+               if g not in have or any(not len(_aucs(ev, v, [g])) for v in [paac, *variants])]
+    return missing, _undefined(ev, [g for g in games if g not in missing])
+
+
+def raises_average(ev: Evidence, spec: dict) -> list[dict]:
+    """Table 6.1: each bonus raises the average over the row's games of its AUC ratio to PAAC
+    (ratio > 1), held to the thesis's ratio in that row. The row's every game must have a
+    defined ratio: the thesis's row averages them all."""
+    row, rows = spec["comparator"], []
+    paac = _label(ev, "none")
+    for bonus in spec["bonuses"]:
+        v = _label(ev, bonus)
+        name = v or bonus.upper()
+        claim = f"{spec['id']}: {name} raises the AUC ratio averaged over {ROW_NAMES[row]}"
+        ref = _thesis_ratio(ev, row, bonus)
+        comparator = f"Table 6.1 '{ROW_NAMES[row]}': {bonus.upper()} {ref}"
+        if v is None or paac is None:
+            rows.append(_row(spec, claim, UNTESTABLE, "no COMPLETED run of it or of PAAC"
+                             + _so_far(ev), f"{name} not run yet", comparator=comparator))
+            continue
+        missing, undefined = _missing_games(ev, row, [v])
+        if missing or undefined:
+            why = (f"{', '.join(missing)} not run yet" if missing else
+                   f"ratio undefined on {', '.join(undefined)}: PAAC at random level")
+            rows.append(_row(spec, claim, UNTESTABLE, "the thesis's row averages "
+                             f"{len(_games_of(ev, row))} games" + _so_far(ev, [v, paac]),
+                             why, comparator=comparator))
+            continue
+        games = _games_of(ev, row)
+        a, base = _aucs(ev, v, games), _aucs(ev, paac, games)
+        unpaired = M.ratio_gap_with_ci(_arrays(a), _arrays(base))
+        pairs = _paired(a, base)
+        paired = M.paired_log_ratio_with_ci(*pairs) if pairs else None
+        text = f"ratio {1 + unpaired[0]:.3f} over {len(games)} games (thesis {ref})"
+        effect = None if ref is None else ref - 1
+        primary, other = (paired, unpaired) if ev.paired else (unpaired, paired)
+        if primary is None:
+            primary, other = unpaired, None
+        rows.append(_both(spec, claim, primary, other, text + "; ratio - 1", effect,
+                          comparator, [(_arrays(a), _arrays(base))], ev.paired,
+                          (T_RATIO, T_PAIRED)))
+        rows[-1]["evidence"] += _so_far(ev, [v, paac])
+    return rows
+
+
+def leads_on_auc(ev: Evidence, spec: dict) -> list[dict]:
+    """Table 6.1: each of `leaders` has a higher AUC ratio, averaged over the row's games,
+    than each of `rivals` (one row per leader): supported when every gap's interval lies above
+    0, contradicted when one lies below (a rival clearly ahead), else not testable."""
+    row, rows = spec["comparator"], []
+    paac = _label(ev, "none")
+    rivals = spec["rivals"]
+    for bonus in spec["leaders"]:
+        mine = _label(ev, bonus)
+        name = mine or bonus.upper()
+        others = [r for r in rivals if r != bonus]
+        claim = (f"{spec['id']}: {name} has a higher AUC ratio than "
+                 f"{', '.join(r.upper() for r in others)} ({ROW_NAMES[row]})")
+        ref = {b: _thesis_ratio(ev, row, b) for b in [bonus, *others]}
+        comparator = f"Table 6.1 '{ROW_NAMES[row]}': " + ", ".join(
+            f"{b.upper()} {r}" for b, r in ref.items())
+        unrun = [r.upper() for r in others if _label(ev, r) is None]
+        labels = [_label(ev, r) for r in others if _label(ev, r) is not None]
+        if mine is None or paac is None or not labels:
+            rows.append(_row(spec, claim, UNTESTABLE, "needs it, a rival and PAAC"
+                             + _so_far(ev), f"{', '.join(unrun) or name} not run yet",
+                             comparator=comparator))
+            continue
+        missing, undefined = _missing_games(ev, row, [mine, *labels])
+        if missing or undefined:
+            why = (f"{', '.join(missing)} not run yet" if missing else
+                   f"ratio undefined on {', '.join(undefined)}: PAAC at random level")
+            rows.append(_row(spec, claim, UNTESTABLE, "the thesis's row averages "
+                             f"{len(_games_of(ev, row))} games" + _so_far(ev), why,
+                             comparator=comparator))
+            continue
+        games = _games_of(ev, row)
+        base, a = _aucs(ev, paac, games), _aucs(ev, mine, games)
+        gaps, lines = {}, []
+        for label, rival in zip(labels, [r for r in others if _label(ev, r) is not None]):
+            b = _aucs(ev, label, games)
+            unpaired = M.ratio_gap_with_ci(_arrays(a), _arrays(base), _arrays(b))
+            pairs = _paired(a, base, b)
+            paired = None
+            if pairs:
+                gap = {g: pairs[0][g] / pairs[1][g] - pairs[2][g] / pairs[1][g] for g in pairs[0]}
+                paired = M.difference_with_ci(gap)
+            primary, other = (paired, unpaired) if ev.paired and paired else (unpaired, paired)
+            effect = (None if ref[bonus] is None or ref[rival] is None
+                      else ref[bonus] - ref[rival])
+            gaps[label] = _both(spec, "", primary, other, f"{name} - {label}", effect,
+                                comparator,
+                                [(_arrays(a), _arrays(b))], ev.paired and bool(paired),
+                                (T_RATIO, T_PAIRED_GAP))
+            gaps[label]["d"], gaps[label]["n_"] = primary[0], primary[3]
+            lines.append(gaps[label]["evidence"])
+        verdicts = {lab: g["verdict"] for lab, g in gaps.items()}
+        n = min(g["n_"] for g in gaps.values())
+        text = "; ".join(lines)
+        behind = [lab for lab, v in verdicts.items() if v.startswith(CONTRADICTED)]
+        if behind:
+            verdict, why = CONTRADICTED, f"{', '.join(behind)} clearly ahead"
+        elif unrun:
+            verdict, why = UNTESTABLE, f"{', '.join(unrun)} not run yet"
+        elif all(v == SUPPORTED for v in verdicts.values()):
+            verdict, why = SUPPORTED, None
+        elif any(v.startswith(SIZE_EXCLUDED) for v in verdicts.values()) and not any(
+                v == UNTESTABLE + " (the paired and unpaired intervals disagree)"
+                for v in verdicts.values()):
+            verdict, why = SIZE_EXCLUDED, None
+        elif n < M.RUNS_FOR_INTERVAL:
+            verdict, why = UNTESTABLE, _few(n, [(_arrays(a), _arrays(_aucs(ev, lab, games)))
+                                                for lab in labels],
+                                            [(name, lab) for lab in labels])
+        else:
+            verdict, why = UNTESTABLE, "a gap's interval spans 0 or its two intervals disagree"
+        rows.append(_row(spec, claim, verdict, text + _so_far(ev), why,
+                         gaps[labels[0]]["test"], n, comparator))
+    return rows
+
+
+def measurements(ev: Evidence, bonuses=("al", "dl", "du", "bdu"),
+                 confidence: float = 0.95) -> pd.DataFrame:
+    """Per game and bonus, the AUC ratio to PAAC with both intervals: a measurement, not a
+    verdict (the thesis gives no per-game ratio; Fig. 6.7 draws bars without numbers)."""
+    rows, paac = [], _label(ev, "none")
+    games = [g for g in _study_games(ev) if g not in _undefined(ev, _study_games(ev))]
+    for bonus in bonuses:
+        v = _label(ev, bonus)
+        for g in games:
+            a, base = _aucs(ev, v, [g]), _aucs(ev, paac, [g])
+            if not a or not base:
+                continue
+            d, lo, hi, n = M.ratio_gap_with_ci(_arrays(a), _arrays(base), confidence=confidence)
+            pairs = _paired(a, base)
+            p = M.paired_log_ratio_with_ci(*pairs, confidence=confidence) if pairs else (
+                np.nan, np.nan, np.nan, 0)
+            rows.append({"game": g, "variant": v, "runs_a_side": n, "ratio": 1 + d,
+                         "unpaired_low": 1 + lo, "unpaired_high": 1 + hi,
+                         "paired_low": 1 + p[1], "paired_high": 1 + p[2]})
+    cols = ["game", "variant", "runs_a_side", "ratio", "unpaired_low", "unpaired_high",
+            "paired_low", "paired_high"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def mixed_per_game(ev: Evidence, spec: dict) -> list[dict]:
+    """6.4.1: the bonuses improve data efficiency on some games and impair it on others:
+    supported when at least one (bonus, game) ratio interval lies above 1 and one below, each
+    at the Bonferroni level over the cells that have intervals (the claim picks from many);
+    contradicted when every cell has one and all lie on the same side."""
+    claim = f"{spec['id']}: the bonuses improve the AUC on some games and impair it on others"
+    paac = _label(ev, "none")
+    cells = measurements(ev, spec["bonuses"])
+    ready = cells[cells["runs_a_side"] >= M.RUNS_FOR_INTERVAL]
+    comparator = "Fig. 6.7 (bars without numbers)"
+    if ready.empty:
+        return [_row(spec, claim, UNTESTABLE, f"{len(cells)} (bonus, game) cells, none with "
+                     f"{M.RUNS_FOR_INTERVAL} runs a side" + _so_far(ev), "one run a side",
+                     T_RATIO_ONE, 1 if len(cells) else 0, comparator)]
+    m = len(ready)
+    level = 1 - 0.05 / m
+    adj = measurements(ev, spec["bonuses"], confidence=level)
+    adj = adj[adj["runs_a_side"] >= M.RUNS_FOR_INTERVAL]
+    lo_col, hi_col = (("paired_low", "paired_high") if ev.paired
+                      else ("unpaired_low", "unpaired_high"))
+    o_lo, o_hi = (("unpaired_low", "unpaired_high") if ev.paired
+                  else ("paired_low", "paired_high"))
+    up = adj[(adj[lo_col] > 1) & ~(adj[o_hi] < 1)]
+    down = adj[(adj[hi_col] < 1) & ~(adj[o_lo] > 1)]
+    fmt = lambda t: ", ".join(f"{r.variant} on {r.game} {r.ratio:.3f} [{r[lo_col]:.3f}, "  # noqa: E731
+                              f"{r[hi_col]:.3f}]" for _, r in t.iterrows()) or "none"
+    text = (f"{m} cells with an interval, each at {level:.2%} (Bonferroni over {m}); above 1: "
+            f"{fmt(up)}; below 1: {fmt(down)}" + _so_far(ev, [paac]))
+    n = int(ready["runs_a_side"].min())
+    test = (T_PAIRED if ev.paired else T_RATIO_ONE) + ", Bonferroni"
+    if len(up) and len(down):
+        return [_row(spec, claim, SUPPORTED, text, None, test, n, comparator)]
+    if len(ready) == len(cells) and (((adj[lo_col] > 1).all()) or (adj[hi_col] < 1).all()):
+        return [_row(spec, claim, CONTRADICTED, text, None, test, n, comparator)]
+    why = ("no cell clearly above 1 and another clearly below" if len(ready) == len(cells)
+           else f"{len(cells) - len(ready)} of {len(cells)} cells have one run a side")
+    return [_row(spec, claim, UNTESTABLE, text, why, test, n, comparator)]
+
+
+# --- best of all methods ----------------------------------------------------------------------
+def _lead(spec: dict, claim: str, mine: str, values: dict[str, dict[str, np.ndarray]],
+          fmt: str, so_far: str, unrun: list[str] = (), comparator: str = "-") -> dict:
     """`mine` beats every other variant: values variant -> game -> per-seed values. Supported
-    when every gap's interval lies above 0 and no rival is `unrun` (none of its runs done
-    yet), not supported when one lies below (a rival clearly ahead: this needs only that
+    when every gap's Welch interval lies above 0 and no rival is `unrun` (none of its runs
+    done yet), contradicted when one lies below (a rival clearly ahead: this needs only that
     rival's interval, not every rival's), else not testable; the fewest runs a side decide
     whether there is an interval, and the verdict names the sides that thin."""
     # the methods' means over the games every one has run, as each gap is over the games its
@@ -223,15 +454,20 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
     shared = sorted(games[mine] & games[rival])   # the games this gap is over
     text += f"; {mine} - {rival} = {d:+.3f}" + (f" (on {', '.join(shared)})"
                                                  if shared != common else "")
+
+    def row(verdict, evidence, why=None):
+        return _row(spec, claim, verdict, evidence, why, T_WELCH, n, comparator)
+
     if below:  # one rival clearly ahead refutes "best of all", however thin the others are
-        return _row(claim, NOT_SUPPORTED, text + f" [95% CI {lo:+.3f}, {hi:+.3f}]: "
-                    f"{', '.join(below)} clearly ahead" + so_far)
+        return row(CONTRADICTED, text + f" [95% CI {lo:+.3f}, {hi:+.3f}]: "
+                   f"{', '.join(below)} clearly ahead" + so_far)
     thin = (_few(n, [(values[mine], values[v]) for v in gaps], [(mine, v) for v in gaps])
             if n < M.RUNS_FOR_INTERVAL else None)
     runs = np.concatenate([x for g in values.values() for x in g.values()])
     if np.ptp(runs) == 0:  # all tie (Montezuma at 1M): a zero-width interval at 0 says no more
-        return _row(claim, UNTESTABLE, text + f": every run of every method scores "
-                    f"{fmt.format(runs[0])}, nothing tells them apart" + so_far, thin)
+        return row(UNTESTABLE, text + f": every run of every method scores "
+                   f"{fmt.format(runs[0])}, nothing tells them apart" + so_far,
+                   thin or "all tie")
     if thin:
         if gaps[rival][3] >= M.RUNS_FOR_INTERVAL:  # the gap that decides has its interval: show it
             few = sorted(v for v, g in gaps.items() if g[3] < M.RUNS_FOR_INTERVAL)
@@ -239,78 +475,151 @@ def _lead(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], fmt: 
                      else "") + f"; no interval against {', '.join(few)} from so few runs")
         else:
             text += ": no interval from so few runs"
-        return _row(claim, UNTESTABLE, text + so_far, thin)
+        return row(UNTESTABLE, text + so_far, thin)
     text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
     if all(g[1] > 0 for g in gaps.values()):
         if unrun:  # ahead of every rival run so far; "best of all" waits for the others
-            return _row(claim, UNTESTABLE, text + f": ahead of {', '.join(sorted(gaps))}, "
-                        "the rivals run so far" + so_far, f"{', '.join(unrun)} not run yet")
-        return _row(claim, SUPPORTED, text + so_far)
-    return _row(claim, UNTESTABLE, text + ": an interval spans 0" + so_far)
+            return row(UNTESTABLE, text + f": ahead of {', '.join(sorted(gaps))}, "
+                       "the rivals run so far" + so_far, f"{', '.join(unrun)} not run yet")
+        return row(SUPPORTED, text + so_far)
+    return row(UNTESTABLE, text + so_far, "an interval spans 0")
 
 
-def du_best(ev: Evidence) -> list[dict]:
-    """6.4: DU has the best AUC ratio of the bonuses (Table 6.1: 1.111)."""
-    claim = "6.4: DU has the best AUC ratio of the bonuses"
-    split, du = {v: _defined(g) for v, g in _ratios(ev).items()}, variant_with(ev.done, "du")
-    dropped = _left_out(sorted({g for _, d in split.values() for g in d}))
-    ratios = {v: g for v, (g, _) in split.items() if g}
-    if du not in ratios or len(ratios) < 2:
-        return [_row(claim, UNTESTABLE, "needs DU and another bonus with defined AUC ratios"
-                     + dropped + _so_far(ev))]
-    unrun = _unrun(ev, ratios, exclude=[variant_with(ev.done, "none")])
-    return [_lead(claim, du, ratios, "{:.3f}", dropped + _so_far(ev), unrun)]
+def _unrun(ev: Evidence, have, game: str | None = None, exclude=()) -> list[str]:
+    """The study's variants (on `game`) with no COMPLETED run yet among `have`: rivals a
+    claim that one method beats all the others has not met yet."""
+    p = _pending(ev, game=game)
+    if p is None or "variant" not in p:
+        return []
+    return sorted(set(p["variant"]) - set(have) - set(exclude))
 
 
-def du_best_final(ev: Evidence) -> list[dict]:
-    """6.4 (Table 6.2): DU's final score beats every other method's. The evidence gives the
-    best run of each method as the thesis's table does; the verdict compares the methods'
-    mean final evaluations over seeds (a 95% interval of each gap)."""
-    rows = []
+def _finals(ev: Evidence, g: pd.DataFrame) -> dict[str, list[float]]:
+    """variant -> each COMPLETED run's mean final evaluation (in seed order)."""
+    finals: dict[str, list[float]] = {}
+    for _, r in (g.sort_values("seed") if "seed" in g else g).iterrows():
+        x = np.asarray(ev.eval_returns.get(r["name"], []), float)
+        if len(x):
+            finals.setdefault(r["variant"], []).append(float(x.mean()))
+    return finals
+
+
+def best_final(ev: Evidence, spec: dict) -> list[dict]:
+    """Table 6.2: the leader's final score beats every other method's, per game. The
+    evidence gives the best run of each method as the thesis's table does (the best of two
+    agents, each the mean of its evaluation episodes); the verdict compares the methods' mean
+    final evaluations over seeds (a Welch interval of each gap, unpaired)."""
+    rows, bonus = [], spec["leader"]
     if ev.done.empty or "variant" not in ev.done:
-        return [_row("6.4: DU's final score is the best of all methods (Table 6.2)", UNTESTABLE,
-                     "no COMPLETED runs" + _so_far(ev))]
-    du = variant_with(ev.done, "du")
+        return [_row(spec, f"{spec['id']}: {bonus.upper()}'s final score is the best of all "
+                     "methods", UNTESTABLE, "no COMPLETED runs" + _so_far(ev), "not run yet")]
+    mine = _label(ev, bonus)
+    ref = ev.thesis.get("final_score", {})
     for game, g in ev.done.groupby("game"):
-        claim = f"6.4: DU's final score is the best of all methods on {game} (Table 6.2)"
-        finals: dict[str, list[float]] = {}       # variant -> each run's mean evaluation
-        for _, r in g.iterrows():
-            x = np.asarray(ev.eval_returns.get(r["name"], []), float)
-            if len(x):
-                finals.setdefault(r["variant"], []).append(float(x.mean()))
-        if du not in finals or len(finals) < 2:
-            rows.append(_row(claim, UNTESTABLE, "needs DU and another method with final "
-                             "evaluations" + _so_far(ev, game=game)))
+        claim = f"{spec['id']}: {mine or bonus.upper()}'s final score is the best of all methods on {game}"
+        t = ref.get(game, {})
+        comparator = "Table 6.2: " + (", ".join(f"{k} {x}" for k, x in t.items()
+                                                if k != "Random") or "-")
+        finals = _finals(ev, g)
+        if mine not in finals or len(finals) < 2:
+            rows.append(_row(spec, claim, UNTESTABLE, f"needs {mine or bonus.upper()} and "
+                             "another method with final evaluations" + _so_far(ev, game=game),
+                             "no rival run yet" if mine in finals else "not run yet",
+                             comparator=comparator))
             continue
         best = ", ".join(f"{v} {max(x):.2f}" for v, x in
                          sorted(finals.items(), key=lambda kv: -max(kv[1])))
         values = {v: {game: np.asarray(x)} for v, x in finals.items()}
-        row = _lead(claim, du, values, "{:.2f}", _so_far(ev, game=game),
-                    _unrun(ev, finals, game=game))
+        row = _lead(spec, claim, mine, values, "{:.2f}", _so_far(ev, game=game),
+                    _unrun(ev, finals, game=game), comparator)
         row["evidence"] = f"best runs: {best}; means over seeds: " + row["evidence"]
         rows.append(row)
     return rows
 
 
-def beats_random(ev: Evidence) -> list[dict]:
-    """6.4.3: with no extrinsic reward, DL and DU still score above random (95% t-interval
-    over the final evaluation's episodes above the thesis's random score). One row per run."""
-    rows = []
-    for _, r in ev.done.iterrows():
-        game, returns = r["game"], np.asarray(ev.eval_returns.get(r["name"], []), float)
-        claim = f"6.4.3: {r['variant']} without game reward beats random on {game}"
-        rand = RANDOM_SCORES.get(game)
-        if rand is None or len(returns) < 2:
-            rows.append(_row(claim, UNTESTABLE, f"{len(returns)} evaluation episodes",
-                             "one run"))
+def converges_prematurely(ev: Evidence, spec: dict) -> list[dict]:
+    """Table 6.2: a bonus "generates premature convergence in multiple environments". The
+    thesis names no measure; this check reads it as its final score lying below PAAC's
+    (Welch interval over seeds below 0) on at least `at_least` games: supported when it does,
+    contradicted when too few games remain where it could."""
+    rows, paac = [], _label(ev, "none")
+    k = int(spec.get("at_least", 2))
+    for bonus in spec["bonuses"]:
+        v = _label(ev, bonus)
+        claim = (f"{spec['id']}: {v or bonus.upper()} ends below PAAC's final score on at least "
+                 f"{k} games")
+        comparator = "Table 6.2's final scores"
+        if v is None or paac is None:
+            rows.append(_row(spec, claim, UNTESTABLE, "no COMPLETED run of it or of PAAC",
+                             f"{v or bonus.upper()} not run yet", comparator=comparator))
             continue
-        m, lo, hi = M.mean_with_ci(returns)
-        text = (f"mean {m:.2f} [95% CI {lo:.2f}, {hi:.2f}] over {len(returns)} episodes of "
-                f"{r['name']} vs random {rand}")
-        rows.append(_row(claim, SUPPORTED if lo > rand else NOT_SUPPORTED, text, "one run"))
+        below, open_, above, thin, lines = [], [], [], [], []
+        for game, g in ev.done.groupby("game"):
+            finals = _finals(ev, g)
+            if v not in finals or paac not in finals:
+                continue
+            d, lo, hi, n = M.difference_with_ci({game: np.asarray(finals[v])},
+                                                {game: np.asarray(finals[paac])})
+            if n < M.RUNS_FOR_INTERVAL:
+                thin.append(game)
+                lines.append(f"{game} {d:+.2f} (one run a side)")
+                continue
+            lines.append(f"{game} {d:+.2f} [95% CI {lo:+.2f}, {hi:+.2f}]")
+            (below if hi < 0 else above if lo > 0 else open_).append(game)
+        text = f"{v} - PAAC final score: " + ("; ".join(lines) or "no game with both")
+        games_total = len(_study_games(ev))
+        could = len(below) + len(open_) + len(thin) + (games_total - len(lines))
+        n = "-" if not lines else ("1" if thin and not (below or open_ or above) else "2+")
+        if len(below) >= k:
+            rows.append(_row(spec, claim, SUPPORTED, text, None, T_WELCH, n, comparator))
+        elif could < k:
+            rows.append(_row(spec, claim, CONTRADICTED, text, None, T_WELCH, n, comparator))
+        else:
+            why = ("one run a side" if thin and not (below or open_ or above) else
+                   f"{len(below)} of {k} games clearly below so far")
+            rows.append(_row(spec, claim, UNTESTABLE, text + _so_far(ev, [v, paac]), why,
+                             T_WELCH, n, comparator))
     return rows
 
 
+# --- 6.4.3 --------------------------------------------------------------------------------
+def beats_random(ev: Evidence, spec: dict) -> list[dict]:
+    """6.4.3: with no extrinsic reward, the bonus's agents still score above random: a
+    one-sample t over runs (each run's mean final evaluation) above the thesis's random score.
+    One row per variant and game; one run is not testable, whatever its episodes say (their
+    interval stays in the evidence as a measurement)."""
+    rows = []
+    if ev.done.empty:
+        return [_row(spec, f"{spec['id']}: beats random without game reward", UNTESTABLE,
+                     "no COMPLETED run" + _so_far(ev), "not run yet")]
+    for (variant, game), g in ev.done.groupby(["variant", "game"]):
+        claim = f"{spec['id']}: {variant} without game reward beats random on {game}"
+        rand = RANDOM_SCORES.get(game)
+        comparator = f"random {rand} (the thesis's)"
+        means = [float(np.mean(ev.eval_returns[r])) for r in g.sort_values("seed")["name"]
+                 if len(ev.eval_returns.get(r, []))]
+        if rand is None or not means:
+            rows.append(_row(spec, claim, UNTESTABLE, "no final evaluation", "no run",
+                             comparator=comparator))
+            continue
+        if len(means) < 2:
+            name = g["name"].iloc[0]
+            x = np.asarray(ev.eval_returns.get(name, []), float)
+            m, lo, hi = M.mean_with_ci(x)
+            text = (f"{name}: mean {m:.2f} over {len(x)} episodes" +
+                    (f" (its episodes' 95% CI {lo:.2f}, {hi:.2f}: one run's noise, not a "
+                     "method's)" if np.isfinite(lo) else ""))
+            rows.append(_row(spec, claim, UNTESTABLE, text, "one run", T_ONE, 1, comparator))
+            continue
+        d, lo, hi, n = M.difference_with_ci({game: np.asarray(means) - rand})
+        text = (f"runs' mean final evaluation {np.mean(means):.2f} "
+                f"(runs {min(means):.2f}..{max(means):.2f}) - random {rand} = {d:+.2f}")
+        rows.append(_by_interval(spec, claim, d, lo, hi, n, text, test=T_ONE,
+                                 comparator=comparator))
+    return rows
+
+
+# --- reconstructions (6.1, 6.2) -----------------------------------------------------------
 def _first_visible(ev: Evidence, run: str, obj: str) -> tuple[int | None, int | None]:
     """(first sample step with contrast > VISIBLE, last sample step) of a run."""
     if ev.objects is None or run not in ev.objects.index.get_level_values("run"):
@@ -328,23 +637,33 @@ def _runs_where(ev: Evidence, key: str, value) -> list[str]:
     return list(ev.done.loc[ev.done[f"cfg.{key}"] == value, "name"])
 
 
-def paddle_by_200k(ev: Evidence) -> list[dict]:
-    """6.1: the CD autoencoder reconstructs the paddle by ~200k steps. One row per CD run."""
-    claim, rows = "6.1: CD reconstructs the paddle by 200k steps", []
-    for run in _runs_where(ev, "ae_arch", "cd"):
-        first, last = _first_visible(ev, run, "paddle")
-        if last is None:
-            rows.append(_row(claim, UNTESTABLE, f"{run}: no reconstruction samples", "one run"))
-        elif first is not None:
-            rows.append(_row(claim, SUPPORTED if first <= 200_000 else NOT_SUPPORTED,
-                             f"{run}: paddle contrast > {VISIBLE} first at {first:,}", "one run"))
-        elif last < 200_000:
-            rows.append(_row(claim, UNTESTABLE, f"{run}: samples end at {last:,} < 200k",
-                             "one run"))
-        else:
-            rows.append(_row(claim, NOT_SUPPORTED, f"{run}: paddle never above {VISIBLE} "
-                             f"(samples to {last:,})", "one run"))
-    return rows or [_row(claim, UNTESTABLE, "no CD run")]
+def paddle_by(ev: Evidence, spec: dict) -> list[dict]:
+    """6.1: the CD autoencoder reconstructs the paddle by `step` (200k). Over CD runs: each
+    run's first step with the paddle's contrast above VISIBLE (a run that never shows it
+    counts its last sample, a lower bound); supported when a one-sample t interval of that
+    step lies before `step`, contradicted when after it. One run is not testable."""
+    step = int(spec.get("step", 200_000))
+    claim = f"{spec['id']}: CD reconstructs the paddle by {step // 1000}k steps"
+    comparator = f"Fig. 6.1: the paddle in every architecture at {step // 1000}k"
+    runs = _runs_where(ev, "ae_arch", "cd")
+    seen = {r: _first_visible(ev, r, "paddle") for r in runs}
+    seen = {r: fl for r, fl in seen.items() if fl[1] is not None}
+    if not seen:
+        return [_row(spec, claim, UNTESTABLE, "no CD run with reconstruction samples",
+                     "no run", comparator=comparator)]
+    text = "; ".join(f"{r}: paddle contrast > {VISIBLE} " + (f"first at {f:,}" if f is not None
+                     else f"never (samples to {last:,})") for r, (f, last) in seen.items())
+    if len(seen) < 2:
+        (f, last), = seen.values()
+        if f is None and last < step:
+            text += f" < {step // 1000}k"
+        return [_row(spec, claim, UNTESTABLE, text, "one run", T_ONE, 1, comparator)]
+    firsts = np.asarray([f if f is not None else last for f, last in seen.values()], float)
+    d, lo, hi, n = M.difference_with_ci({"Breakout": step - firsts})
+    scaled = (d / 1000, lo / 1000, hi / 1000)
+    return [_by_interval(spec, claim, scaled[0], scaled[1], scaled[2], n,
+                         text + f"; {step // 1000}k - first step = {scaled[0]:+.1f}k steps",
+                         test=T_ONE, comparator=comparator)]
 
 
 def _contrast_at(ev: Evidence, run: str, step: int) -> tuple[float, int] | None:
@@ -356,31 +675,35 @@ def _contrast_at(ev: Evidence, run: str, step: int) -> tuple[float, int] | None:
     return float(np.nanmean(s.loc[near, ["paddle", "ball"]].to_numpy(float))), near
 
 
-def cd_best(ev: Evidence) -> list[dict]:
+def cd_best(ev: Evidence, spec: dict) -> list[dict]:
     """6.1: CD captures Breakout's moving objects best of the four architectures (mean of
     paddle and ball contrast at the last sample all runs have, per run; gaps over seeds)."""
-    claim = "6.1: CD captures the moving objects best (paddle and ball contrast, last sample)"
+    claim = f"{spec['id']}: CD captures the moving objects best (paddle and ball contrast, last sample)"
+    comparator = "Fig. 6.1: only CD shows the ball at 2M"
     if ev.objects is None or "cfg.ae_arch" not in ev.done:
-        return [_row(claim, UNTESTABLE, "no reconstruction samples")]
+        return [_row(spec, claim, UNTESTABLE, "no reconstruction samples", "no run",
+                     comparator=comparator)]
     last = {}
     for _, r in ev.done.iterrows():
         if r["name"] in ev.objects.index.get_level_values("run"):
             last[r["name"]] = (r["cfg.ae_arch"], int(ev.objects.loc[r["name"]].index.max()))
     if len({a for a, _ in last.values()}) < 2 or "cd" not in {a for a, _ in last.values()}:
-        return [_row(claim, UNTESTABLE, "needs CD and another architecture" + _so_far(ev))]
+        return [_row(spec, claim, UNTESTABLE, "needs CD and another architecture" + _so_far(ev),
+                     "not run yet", comparator=comparator)]
     step = min(s for _, s in last.values())
     if step < 200_000:
-        return [_row(claim, UNTESTABLE, f"samples end at {step:,} (< 200k, before the thesis "
-                     "saw any object)")]
+        return [_row(spec, claim, UNTESTABLE, f"samples end at {step:,} (< 200k, before the "
+                     "thesis saw any object)", "too short", comparator=comparator)]
     per_arch: dict[str, list[float]] = {}
     for run, (arch, _) in last.items():
         c = _contrast_at(ev, run, step)[0]
         if not np.isnan(c):
             per_arch.setdefault(arch, []).append(c)
     if "cd" not in per_arch or len(per_arch) < 2:
-        return [_row(claim, UNTESTABLE, f"at {step:,}: no contrast for CD or its rivals")]
+        return [_row(spec, claim, UNTESTABLE, f"at {step:,}: no contrast for CD or its rivals",
+                     "no contrast", comparator=comparator)]
     values = {a: {"Breakout": np.asarray(c)} for a, c in per_arch.items()}
-    row = _lead(claim, "cd", values, "{:.2f}", _so_far(ev))
+    row = _lead(spec, claim, "cd", values, "{:.2f}", _so_far(ev), comparator=comparator)
     row["evidence"] = f"at {step:,}: " + row["evidence"]
     return [row]
 
@@ -390,26 +713,34 @@ def _attention_sides(ev: Evidence) -> tuple[list[str], list[str]] | None:
     return (att, mse) if att and mse else None
 
 
-def ball_earlier_with_attention(ev: Evidence) -> list[dict]:
+def ball_earlier_with_attention(ev: Evidence, spec: dict) -> list[dict]:
     """6.2: with the attention loss the ball appears earlier (thesis 1,884k vs 2,028k). A run
     that never shows the ball counts its last sample's step (a lower bound of when it would)."""
-    claim = "6.2: the ball is reconstructed earlier with the attention loss"
+    claim = f"{spec['id']}: the ball is reconstructed earlier with the attention loss"
+    comparator = "6.2: attention 1,884k, MSE 2,028k"
     sides = _attention_sides(ev)
     if sides is None:
-        return [_row(claim, UNTESTABLE, "needs an attention and a plain-MSE run")]
+        return [_row(spec, claim, UNTESTABLE, "needs an attention and a plain-MSE run",
+                     "not run yet", comparator=comparator)]
     firsts = [[_first_visible(ev, r, "ball") for r in runs] for runs in sides]
     if any(last is None for side in firsts for _, last in side):
-        return [_row(claim, UNTESTABLE, "no reconstruction samples")]
+        return [_row(spec, claim, UNTESTABLE, "no reconstruction samples", "no samples",
+                     comparator=comparator)]
     fmt = lambda f, last: f"{f:,}" if f is not None else f"never (to {last:,})"  # noqa: E731
     text = (f"ball contrast > {VISIBLE} first at: attention "
             + ", ".join(fmt(f, la) for f, la in firsts[0]) + "; MSE "
             + ", ".join(fmt(f, la) for f, la in firsts[1]))
+    n_side = min(len(s) for s in sides)
     if all(f is None for side in firsts for f, _ in side):
-        return [_row(claim, UNTESTABLE, text + ": the ball is in no reconstruction yet"
-                     + _so_far(ev))]
+        return [_row(spec, claim, UNTESTABLE, text + ": the ball is in no reconstruction yet"
+                     + _so_far(ev), "no ball yet" if n_side > 1 else "one run a side, no ball yet",
+                     T_WELCH, n_side, comparator)]
     step = [np.asarray([f if f is not None else la for f, la in side], float) for side in firsts]
     d, lo, hi, n = M.difference_with_ci({"Breakout": step[1]}, {"Breakout": step[0]})
-    row = _by_interval(claim, d, lo, hi, n, text + f"; MSE - attention = {d:+,.0f} steps")
+    row = _by_interval(spec, claim, d / 1000, lo / 1000, hi / 1000, n,
+                       text + f"; MSE - attention = {d / 1000:+,.0f}k steps",
+                       [({"Breakout": step[1]}, {"Breakout": step[0]})],
+                       comparator=comparator)
     row["evidence"] += _so_far(ev)
     return [row]
 
@@ -435,21 +766,26 @@ def _contrast_over_run(ev: Evidence, run: str, upto: int) -> dict[str, float]:
     return {k: average(s[k]) for k in s}
 
 
-def sharper_with_attention(ev: Evidence) -> list[dict]:
+def sharper_with_attention(ev: Evidence, spec: dict) -> list[dict]:
     """6.2: the attention loss gives sharper reconstructions (Fig. 6.2, at ~205k and ~2M
     steps). Decided on each run's objects' contrast over the whole run: the mean of paddle
     and ball contrast averaged over its samples up to the last step every run has,
     attention minus MSE over seeds; the evidence adds the samples nearest Fig. 6.2's steps."""
-    claim = "6.2: sharper reconstructions with the attention loss (objects' contrast over the run)"
+    claim = (f"{spec['id']}: sharper reconstructions with the attention loss (objects' "
+             "contrast over the run)")
+    comparator = "Fig. 6.2 (reconstructions at ~205k and ~2M, no numbers)"
     sides = _attention_sides(ev)
     if sides is None:
-        return [_row(claim, UNTESTABLE, "needs an attention and a plain-MSE run")]
+        return [_row(spec, claim, UNTESTABLE, "needs an attention and a plain-MSE run",
+                     "not run yet", comparator=comparator)]
     runs = [r for side in sides for r in side]
     if ev.objects is None or any(r not in ev.objects.index.get_level_values("run") for r in runs):
-        return [_row(claim, UNTESTABLE, "no reconstruction samples")]
+        return [_row(spec, claim, UNTESTABLE, "no reconstruction samples", "no samples",
+                     comparator=comparator)]
     upto = min(int(ev.objects.loc[r].index.max()) for r in runs)
     if upto < 150_000:
-        return [_row(claim, UNTESTABLE, f"samples end at {upto:,}, before ~205k")]
+        return [_row(spec, claim, UNTESTABLE, f"samples end at {upto:,}, before ~205k",
+                     "too short", comparator=comparator)]
     over = [[_contrast_over_run(ev, r, upto) for r in side] for side in sides]
 
     def label(o: dict[str, float]) -> str:
@@ -463,30 +799,49 @@ def sharper_with_attention(ev: Evidence) -> list[dict]:
         text += (f"; nearest {name}: attention "
                  + ", ".join(f"{a:.2f} (at {s:,})" for a, s in at[0]) + ", MSE "
                  + ", ".join(f"{a:.2f} (at {s:,})" for a, s in at[1]))
-    c = [np.asarray([o["mean"] for o in side]) for side in over]
-    d, lo, hi, n = M.difference_with_ci({"Breakout": c[0]}, {"Breakout": c[1]})
-    row = _by_interval(claim, d, lo, hi, n, text + f"; over the run attention - MSE = {d:+.2f}")
+    c = [{"Breakout": np.asarray([o["mean"] for o in side])} for side in over]
+    d, lo, hi, n = M.difference_with_ci(c[0], c[1])
+    row = _by_interval(spec, claim, d, lo, hi, n, text + f"; over the run attention - MSE = "
+                       f"{d:+.2f}", [(c[0], c[1])], comparator=comparator)
     row["evidence"] += _so_far(ev)
     return [row]
 
 
-# The thesis claims an Atari report can check, each the name of its function above (a name
-# without its function fails at import)
-ATARI_CLAIMS = ("bonus_matches_paac", "du_best", "du_best_final", "beats_random",
-                "paddle_by_200k", "cd_best", "ball_earlier_with_attention",
-                "sharper_with_attention")
-CLAIMS = {name: globals()[name] for name in ATARI_CLAIMS}
+# Each check: the settings its register entry must give and those it may, beside CLAIM_KEYS
+# (a name here without its function fails at import)
+CHECKS = {
+    "raises_average": (("comparator", "bonuses"), ()),
+    "leads_on_auc": (("comparator", "leaders", "rivals"), ()),
+    "mixed_per_game": (("bonuses",), ()),
+    "best_final": (("leader",), ()),
+    "converges_prematurely": (("bonuses",), ("at_least",)),
+    "beats_random": ((), ()),
+    "paddle_by": ((), ("step",)),
+    "cd_best": ((), ()),
+    "ball_earlier_with_attention": ((), ()),
+    "sharper_with_attention": ((), ()),
+}
+COMPARATOR_ROWS = tuple(ROW_NAMES)
+CLAIM_KEYS = ("id", "check", "source", "quote", "quantity")
+FUNCTIONS = {name: globals()[name] for name in CHECKS}
 
 
-def check(names: list[str], ev: Evidence) -> pd.DataFrame:
-    """The claims `names`, in order: one row per checked statement."""
-    rows = [row for name in names for row in CLAIMS[name](ev)]
-    return pd.DataFrame(rows, columns=["claim", "verdict", "evidence"])
+def check(register: list[dict], ev: Evidence) -> pd.DataFrame:
+    """The registered claims, in order: one row per checked statement."""
+    rows = [row for spec in register for row in FUNCTIONS[spec["check"]](ev, spec)]
+    return pd.DataFrame(rows, columns=COLUMNS)
 
 
 def verdict_counts(table: pd.DataFrame) -> str:
-    """'2 supported, 1 not testable at this scale (one run a side)': each verdict, qualified
-    ones apart, in VERDICTS order (then by qualifier)."""
-    order = lambda v: (next(i for i, b in enumerate(VERDICTS) if v.startswith(b)), v)  # noqa: E731
+    """'2 supported, 1 not testable (one run a side)': each verdict, qualified ones apart,
+    in VERDICTS order (then by qualifier)."""
+    def order(v: str):
+        return (next((i for i, b in enumerate(VERDICTS) if v.startswith(b)), len(VERDICTS)), v)
+
     counts = table["verdict"].value_counts()
     return ", ".join(f"{counts[v]} {v}" for v in sorted(counts.index, key=order))
+
+
+def sign_test(wins: int, n: int) -> float:
+    """One-sided sign test over seeds: P(at least `wins` of n under a fair coin)."""
+    return float(stats.binomtest(wins, n, 0.5, alternative="greater").pvalue)

@@ -237,6 +237,90 @@ def standard_error(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = N
     return float(np.sqrt(_variance(samples, len(tasks))[0]))
 
 
+def ratio_gap_with_ci(a: dict[str, np.ndarray], base: dict[str, np.ndarray],
+                      b: dict[str, np.ndarray] | None = None, confidence: float = 0.95
+                      ) -> tuple[float, float, float, int]:
+    """Table 6.1's quantity and its interval, seeds unpaired: a, b, base task -> (num_runs,)
+    positive values (each run's AUC above random) of two sides and the baseline (PAAC).
+
+    d = the mean over the tasks all three have of mean(a_t) / mean(base_t) - (mean(b_t) /
+    mean(base_t), or 1 when b is None): the ratio of the sides' mean AUCs, as Fig. 6.7 takes
+    "the average over two agents per category", averaged over games. The interval is the delta
+    method's: each side's mean enters with its squared coefficient of variation s^2 / (n m^2),
+    weighted by its ratio over k (the baseline's by the gap between the ratios), on
+    Satterthwaite's degrees of freedom. One task and no b: Welch's interval on the runs' log
+    AUCs, exp'd (the ratio of geometric means: for runs of one shape at two scales, the ratio
+    of means), or where a run is not above 0, the delta method on the log scale; either stays
+    inside (-1, inf). Returns (d, low, high, n), n
+    the fewest runs of a side in a task; d nan where a mean is not above 0 (a side at or below
+    random level: no ratio)."""
+    sides = [a, base] + ([b] if b is not None else [])
+    tasks = sorted(set.intersection(*[{t for t, x in s.items() if len(x)} for s in sides]))
+    if not tasks:
+        return float("nan"), float("nan"), float("nan"), 0
+    xs = [[np.asarray(s[t], float) for t in tasks] for s in sides]
+    means = np.array([[x.mean() for x in side] for side in xs])       # (sides, k)
+    n = int(min(len(x) for side in xs for x in side))
+    if not (means > 0).all():
+        return float("nan"), float("nan"), float("nan"), n
+    k = len(tasks)
+    ra = means[0] / means[1]
+    rb = means[2] / means[1] if b is not None else np.ones(k)
+    d = float(np.mean(ra - rb))
+    if n < RUNS_FOR_INTERVAL:
+        return d, float("nan"), float("nan"), n
+    if b is None and k == 1 and all((x > 0).all() for side in xs for x in side):
+        lo, hi = _log_welch(xs[0][0], xs[1][0], confidence)  # one game: on the runs' logs
+        return d, lo - 1, hi - 1, n
+    cv2 = np.array([[x.var(ddof=1) / m ** 2 for x, m in zip(side, ms)]
+                    for side, ms in zip(xs, means)])
+    ns = np.array([[len(x) for x in side] for side in xs], float)
+    log_scale = b is None and k == 1
+    # d's partial derivatives in each mean, times that mean (so each multiplies a CV)
+    gap = ra - rb if b is not None else ra
+    weights = [np.ones(k), np.ones(k)] if log_scale else [ra / k, gap / k]
+    if b is not None:
+        weights.append(rb / k)
+    v, df = satterthwaite(cv2.ravel(), ns.ravel(), np.concatenate(weights))
+    if v == 0:
+        return d, d, d, n
+    half = float(stats.t.ppf(0.5 + confidence / 2, df)) * np.sqrt(v)
+    if log_scale:
+        return d, float(ra[0] * np.exp(-half) - 1), float(ra[0] * np.exp(half) - 1), n
+    return d, d - half, d + half, n
+
+
+def _log_welch(xa: np.ndarray, xb: np.ndarray, confidence: float) -> tuple[float, float]:
+    """exp of Welch's interval of mean(log a) - mean(log b): the ratio of the two sides'
+    geometric means (for runs of one shape at two scales, the ratio of their means)."""
+    la, lb = np.log(xa), np.log(xb)
+    v, df = satterthwaite([la.var(ddof=1), lb.var(ddof=1)], [len(la), len(lb)], [1.0, 1.0])
+    centre = la.mean() - lb.mean()
+    if v == 0:
+        return float(np.exp(centre)), float(np.exp(centre))
+    half = float(stats.t.ppf(0.5 + confidence / 2, df)) * np.sqrt(v)
+    return float(np.exp(centre - half)), float(np.exp(centre + half))
+    return d, d - half, d + half, n
+
+
+def paired_log_ratio_with_ci(a: dict[str, np.ndarray], base: dict[str, np.ndarray],
+                             confidence: float = 0.95) -> tuple[float, float, float, int]:
+    """The same comparison with seeds paired: a_t and base_t aligned by seed (positive AUCs);
+    each seed's log ratio, a one-sample t over seeds per task (over tasks, Satterthwaite's),
+    returned as ratio - 1 on the ratio scale: exp(mean log ratio) - 1 and its bounds (the
+    geometric mean of the seeds' ratios, over tasks of the games' geometric means). nan where
+    a run's AUC is not above 0."""
+    logs = {}
+    for t in a:
+        x, y = np.asarray(a[t], float), np.asarray(base.get(t, []), float)
+        if len(x) and len(x) == len(y):
+            if not ((x > 0).all() and (y > 0).all()):
+                return float("nan"), float("nan"), float("nan"), len(x)
+            logs[t] = np.log(x) - np.log(y)
+    d, lo, hi, n = difference_with_ci(logs)
+    return float(np.expm1(d)), float(np.expm1(lo)), float(np.expm1(hi)), n
+
+
 def bootstrap_covers(samples) -> bool:
     """Whether every cell (a task's runs, of each side) has BOOTSTRAP_MIN_RUNS runs."""
     return all(len(x) >= BOOTSTRAP_MIN_RUNS for x in samples)
@@ -297,39 +381,79 @@ def object_contrast(frames: np.ndarray, recon: np.ndarray, region: tuple[slice, 
 SD_CONFIDENCE = 0.80  # the interval of a spread measured on few runs that the seed range uses
 
 
-def welch_power(n: int, delta: float, sd_a, sd_b=None, alpha: float = 0.05) -> float:
+def welch_power(n: int, delta: float, sd_a, sd_b=None, alpha: float = 0.05,
+                games: int | None = None) -> float:
     """Power of the two-sided t test of difference_with_ci at n runs a side in every game:
     sd_a, sd_b the per-game spreads of each side (sd_b None: a one-sample test of a against
     0). The statistic's noncentrality is delta / sqrt(V), V = sum_t (s_a^2 + s_b^2) / (n k^2),
-    on Satterthwaite's degrees of freedom; power = P(|T| > t_crit) under the noncentral t."""
+    on Satterthwaite's degrees of freedom; power = P(|T| > t_crit) under the noncentral t.
+    `games` (k) where the spreads are the weighted terms of ratio_gap_with_ci rather than one
+    per game and side. A power that cannot be computed raises PowerError, naming the inputs."""
     sds = [np.asarray(sd_a, float)] + ([np.asarray(sd_b, float)] if sd_b is not None else [])
-    k = len(sds[0])
+    k = games or len(sds[0])
     var = np.concatenate([s ** 2 for s in sds])
     v, df = satterthwaite(var, np.full(len(var), n), np.full(len(var), 1.0 / k))
-    if not v > 0:
+    def listed(x) -> str:
+        return "[" + ", ".join(repr(float(v)) for v in np.ravel(x)) + "]"
+
+    inputs = (f"n={n}, delta={delta!r}, sd_a={listed(sd_a)}, sd_b="
+              + (listed(sd_b) if sd_b is not None else "None"))
+    if not (np.isfinite(v) and np.isfinite(delta)):
+        raise PowerError(f"power undefined for {inputs}: a spread or the effect is not finite")
+    if v == 0:
         return 1.0 if delta != 0 else alpha
     lam = abs(delta) / np.sqrt(v)
     crit = stats.t.ppf(1 - alpha / 2, df)
-    if lam - crit > 12:  # beyond the noncentral t's numerical range: power is 1 to 1e-30
+    if lam - crit > 40:  # the normal part alone leaves under 1e-300 below the critical value
         return 1.0
-    p = float(stats.nct.sf(crit, df, lam) + stats.nct.cdf(-crit, df, lam))
-    return p if np.isfinite(p) else 1.0
+    # scipy's nct returns nan at 1-2 df and lam ~8-12, and ~0 for a power of 1 at large lam
+    # (scipy 1.17: n = 95 a side read 8e-12): past NCT_LAM_MAX, or where it fails, one integral
+    p = float(stats.nct.sf(crit, df, lam) + stats.nct.cdf(-crit, df, lam)) \
+        if lam <= NCT_LAM_MAX else float("nan")
+    if not np.isfinite(p):
+        p = _power_by_integration(crit, df, lam)
+    if not (np.isfinite(p) and 0 <= p <= 1 + 1e-9):
+        raise PowerError(f"power undefined for {inputs} (df {df}, noncentrality {lam}): "
+                         f"the noncentral t gave {p}")
+    return min(p, 1.0)
+
+
+NCT_LAM_MAX = 5.0  # the noncentralities up to which scipy's nct agrees with the integral
+
+
+class PowerError(ValueError):
+    """A power that could not be computed: never read as 1.0 (it names its inputs)."""
+
+
+def _power_by_integration(crit: float, df: float, lam: float) -> float:
+    """P(|T| > crit) for T = (Z + lam) / sqrt(W / df), W ~ chi2(df): the noncentral t's tail
+    as one integral over W (Phi of the normal part), exact where scipy's nct is not."""
+    def integrand(u):  # over W's quantiles u, so the integral never misses W's mass
+        s = crit * np.sqrt(stats.chi2.ppf(u, df) / df)
+        return stats.norm.sf(s - lam) + stats.norm.cdf(-s - lam)
+
+    value, _ = integrate.quad(integrand, 0, 1, limit=200)
+    return float(value)
 
 
 def seeds_for_power(delta: float, sd_a, sd_b=None, power: float = 0.8, alpha: float = 0.05,
-                    n_max: int = 10_000) -> float:
+                    n_max: int = 10_000, games: int | None = None) -> float:
     """The fewest runs a side (>= 2) whose welch_power reaches `power`; inf for no effect or
     none under n_max. Bisection: power grows with n."""
     if not np.isfinite(delta) or delta == 0:
         return float("inf")
-    if welch_power(n_max, delta, sd_a, sd_b, alpha) < power:
+
+    def pw(n):
+        return welch_power(n, delta, sd_a, sd_b, alpha, games)
+
+    if pw(n_max) < power:
         return float("inf")
     lo, hi = 2, n_max
-    if welch_power(lo, delta, sd_a, sd_b, alpha) >= power:
+    if pw(lo) >= power:
         return lo
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        if welch_power(mid, delta, sd_a, sd_b, alpha) >= power:
+        if pw(mid) >= power:
             hi = mid
         else:
             lo = mid

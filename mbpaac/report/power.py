@@ -6,8 +6,10 @@ that n that the spread's own uncertainty gives (metrics.sd_factors: a standard d
 3 runs is uncertain by 0.66-3.08x at 80%); and the runs to add, per variant and game.
 
 Effects are the thesis's, in the claim's own units:
-- an AUC ratio claim: the thesis's Table 6.1 gain (ratio - 1; a game is held to the average,
-  the thesis gives no per-game ratio); "DU best": DU's thesis ratio minus the rival's;
+- an AUC ratio claim: the gain of the Table 6.1 row the claim is held to (ratio - 1), with the
+  delta method's terms (each mean's coefficient of variation times its ratio); "leads": the
+  leader's ratio in that row minus the rival's (the thesis gives no per-game ratio, so no
+  per-game claim is planned);
 - a final-score claim: the thesis's Table 6.2 gap as a share of its PAAC's gain over random,
   times this study's PAAC gain over random (a 2% lead at 80M is a 2% lead here).
 `effect` overrides it as that share (0.11 = an 11% gain). A side with one run on a game lends
@@ -55,16 +57,17 @@ def _spreads(sides: list[dict[str, np.ndarray]], games: list[str]) -> tuple[list
     return out, (fewest if fewest < math.inf else 0), note
 
 
-def _need(delta: float, sds: list, fewest: int, power: float, alpha: float
-          ) -> tuple[float, str]:
+def _need(delta: float, sds: list, fewest: int, power: float, alpha: float,
+          games: int | None = None) -> tuple[float, str]:
     """(n a side, 'lo..hi' from the spread's uncertainty)."""
     if any(not np.isfinite(s) for side in sds for s in side):
         return float("nan"), "-"
     one = len(sds) == 1
-    n = M.seeds_for_power(delta, sds[0], None if one else sds[1], power, alpha)
+    n = M.seeds_for_power(delta, sds[0], None if one else sds[1], power, alpha, games=games)
     lo_f, hi_f = M.sd_factors(fewest)
     scaled = [M.seeds_for_power(delta, [s * f for s in sds[0]],
-                                None if one else [s * f for s in sds[1]], power, alpha)
+                                None if one else [s * f for s in sds[1]], power, alpha,
+                                games=games)
               for f in (lo_f, hi_f)]
     return n, f"{_n(scaled[0])}..{_n(scaled[1])}"
 
@@ -85,49 +88,133 @@ def _row(claim, effect, source, runs_now, n, rng, add, note="") -> dict:
             "seeds_a_side": n, "seeds_range": rng, "add": add, "note": note}
 
 
-def _ratio_runs(ev: C.Evidence, variant: str, games) -> dict[tuple[str, str], int]:
-    """A ratio run pairs a variant's seed with PAAC's: the runs each side has per game."""
-    paac = variant_with(ev.done, "none")
+def _ratio_runs(ev: C.Evidence, variants, games) -> dict[tuple[str, str], int]:
+    """The runs each variant of an AUC comparison (PAAC among them) has per game."""
     counts = {}
-    for v in (variant, paac):
+    for v in variants:
         for g in games:
             counts[(v, g)] = int(((ev.done["variant"] == v) & (ev.done["game"] == g)).sum())
     return counts
 
 
-def _matches_paac(ev, effect, power, alpha) -> list[dict]:
-    rows = []
-    for v, by_game in C._ratios(ev).items():
-        by_game, _ = C._defined(by_game)
-        if not by_game:
+def _cvs(sides: list[dict[str, np.ndarray]], games: list[str]) -> tuple[list, int, str]:
+    """Per side, per game: the runs' coefficient of variation (sd / mean: what a ratio of means
+    inherits), borrowed from the best-measured side where a side has one run; the fewest runs
+    a measured one rests on; a note of what was borrowed."""
+    sds, fewest, note = _spreads(sides, games)
+    means = [[float(np.mean(s[g])) if len(s.get(g, [])) else np.nan for g in games]
+             for s in sides]
+    out = []
+    for i, side in enumerate(sds):
+        row = []
+        for j, (sd, g) in enumerate(zip(side, games)):
+            own = len(sides[i].get(g, [])) >= 2
+            if own:
+                row.append(sd / means[i][j])
+            else:  # the borrowed spread is the best side's CV
+                best = int(np.argmax([len(s.get(g, [])) for s in sides]))
+                row.append(sds[best][j] / means[best][j])
+        out.append(row)
+    return out, fewest, note
+
+
+def _raises_average(ev, spec, effect, power, alpha) -> list[dict]:
+    """The runs a side whose delta-method test of the row's average ratio has `power` for the
+    thesis's gain (that row's ratio - 1), from the runs' coefficients of variation."""
+    rows, row = [], spec["comparator"]
+    paac = C._label(ev, "none")
+    for bonus in spec["bonuses"]:
+        v = C._label(ev, bonus)
+        if v is None or paac is None:
             continue
-        gain = effect if effect is not None else C.thesis_gain(ev, v)
-        source = "--effect" if effect is not None else "thesis Table 6.1"
-        claims = [("6.4: {v}'s AUC at least matches PAAC's (ratio >= 1)".format(v=v), by_game)]
-        if len(by_game) > 1:
-            claims += [(f"6.4: {v}'s AUC at least matches PAAC's on {g} (ratio >= 1)", {g: x})
-                       for g, x in by_game.items() if len(x) >= M.RUNS_FOR_INTERVAL]
-        for claim, games in claims:
-            if gain is None:
-                rows.append(_row(claim, np.nan, "none", "-", np.nan, "-", {},
-                                 "the thesis gives no ratio for this variant"))
-                continue
-            names = sorted(games)
-            sds, fewest, note = _spreads([games], names)
-            if not fewest:
-                rows.append(_row(claim, gain, source, _runs_text([games]), np.nan, "-", {},
-                                 "one run a game: no spread to plan from (a second seed "
-                                 "measures it)"))
-                continue
-            n, rng = _need(gain, sds, fewest, power, alpha)
-            rows.append(_row(claim, gain, source, _runs_text([games]), n, rng,
-                             _add(n, _ratio_runs(ev, v, names)), note))
+        claim = f"{spec['id']}: {v} raises the AUC ratio averaged over {C.ROW_NAMES[row]}"
+        ref = C._thesis_ratio(ev, row, bonus)
+        gain = effect if effect is not None else (None if ref is None else ref - 1)
+        source = "--effect" if effect is not None else f"thesis Table 6.1 '{C.ROW_NAMES[row]}'"
+        missing, undefined = C._missing_games(ev, row, [v])
+        if missing or undefined:
+            why = (f"{', '.join(missing)} not run yet" if missing else
+                   f"ratio undefined on {', '.join(undefined)} (PAAC at random level): no "
+                   "number of seeds tests the row at this scale")
+            rows.append(_row(claim, np.nan if gain is None else gain, source, "-", np.nan, "-",
+                             {}, why))
+            continue
+        games = C._games_of(ev, row)
+        a, base = C._arrays(C._aucs(ev, v, games)), C._arrays(C._aucs(ev, paac, games))
+        if gain is None:
+            rows.append(_row(claim, np.nan, "none", _runs_text([a]), np.nan, "-", {},
+                             "the thesis gives no ratio for this variant"))
+            continue
+        cvs, fewest, note = _cvs([a, base], games)
+        if not fewest:
+            rows.append(_row(claim, gain, source, _runs_text([a, base]), np.nan, "-", {},
+                             "one run a game: no spread to plan from (a second seed "
+                             "measures it)"))
+            continue
+        r = np.array([a[g].mean() / base[g].mean() for g in games])
+        sds = [list(r * np.array(cvs[0])), list(r * np.array(cvs[1]))]
+        n, rng = _need(gain, sds, fewest, power, alpha)
+        rows.append(_row(claim, gain, source, _runs_text([a, base]), n, rng,
+                         _add(n, _ratio_runs(ev, [v, paac], games)), note))
     return rows
 
 
 def _runs_text(sides) -> str:
     counts = sorted({len(x) for s in sides for x in s.values()})
     return "..".join(str(c) for c in (counts[0], counts[-1])) if len(counts) > 1 else str(counts[0])
+
+
+def _leads_on_auc(ev, spec, effect, power, alpha) -> list[dict]:
+    """Every gap of a leader to a rival must be decided, so the largest n binds; each gap's
+    terms are the delta method's (leader, rival and PAAC, ratio_gap_with_ci)."""
+    rows, row = [], spec["comparator"]
+    paac = C._label(ev, "none")
+    for bonus in spec["leaders"]:
+        mine = C._label(ev, bonus)
+        others = [r for r in spec["rivals"] if r != bonus]
+        labels = {r: C._label(ev, r) for r in others if C._label(ev, r) is not None}
+        if mine is None or paac is None or not labels:
+            continue
+        claim = (f"{spec['id']}: {mine} has a higher AUC ratio than "
+                 f"{', '.join(r.upper() for r in others)} ({C.ROW_NAMES[row]})")
+        source = "--effect" if effect is not None else f"thesis Table 6.1 '{C.ROW_NAMES[row]}'"
+        missing, undefined = C._missing_games(ev, row, [mine, *labels.values()])
+        if missing or undefined:
+            rows.append(_row(claim, np.nan, source, "-", np.nan, "-", {},
+                             f"{', '.join(missing)} not run yet" if missing else
+                             f"ratio undefined on {', '.join(undefined)}"))
+            continue
+        games = C._games_of(ev, row)
+        a, base = C._arrays(C._aucs(ev, mine, games)), C._arrays(C._aucs(ev, paac, games))
+        worst, worst_rng, add, notes = 0.0, "-", {}, []
+        for rival, label in labels.items():
+            b = C._arrays(C._aucs(ev, label, games))
+            ra = np.array([a[g].mean() / base[g].mean() for g in games])
+            rb = np.array([b[g].mean() / base[g].mean() for g in games])
+            ref_a, ref_b = C._thesis_ratio(ev, row, bonus), C._thesis_ratio(ev, row, rival)
+            gap = effect if effect is not None else (
+                np.nan if ref_a is None or ref_b is None else ref_a - ref_b)
+            cvs, fewest, note = _cvs([a, b, base], games)
+            if not fewest:
+                n, rng, why = math.inf, "-", "no spread to plan from"
+            elif not np.isfinite(gap):
+                n, rng, why = math.inf, "-", "no thesis effect"
+            elif gap <= 0:
+                n, rng, why = math.inf, "-", f"the thesis's own {mine} does not lead it ({gap:+.3f})"
+            else:
+                sds = [list(ra * np.array(cvs[0])) + list((ra - rb) * np.array(cvs[2])),
+                       list(rb * np.array(cvs[1]))]
+                n, rng = _need(gap, sds, fewest, power, alpha, games=len(games))
+                why = f"{_n(n)} ({rng}) for {gap:+.3f}" + (f"; {note}" if note else "")
+            notes.append(f"vs {label}: {why}")
+            if n > worst or worst == 0:
+                worst, worst_rng = n, rng
+            for k, c in _add(n, _ratio_runs(ev, [mine, label, paac], games)).items():
+                add[k] = max(add.get(k, 0), c)
+        rows.append(_row(claim, np.nan, source, _runs_text([a, base]), worst, worst_rng,
+                         add if np.isfinite(worst) else {},
+                         "every gap must be decided, the largest n binds: " + "; ".join(notes)))
+    return rows
 
 
 def _lead_plan(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], gap_of,
@@ -160,50 +247,26 @@ def _lead_plan(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], 
                 "every gap must be decided, the largest n binds: " + "; ".join(notes))
 
 
-def _du_best(ev, effect, power, alpha) -> list[dict]:
-    claim = "6.4: DU has the best AUC ratio of the bonuses"
-    ratios = {v: C._defined(g)[0] for v, g in C._ratios(ev).items()}
-    ratios = {v: g for v, g in ratios.items() if g}
-    du = variant_with(ev.done, "du")
-    if du not in ratios or len(ratios) < 2:
-        return []
-
-    def gap_of(rival):
-        if effect is not None:
-            return effect, f"{effect:+.3f}"
-        a, b = C.thesis_gain(ev, du), C.thesis_gain(ev, rival)
-        return (np.nan, "") if a is None or b is None else (a - b, f"{a - b:+.3f}")
-
-    def counts_of(rival, games):
-        return {**_ratio_runs(ev, du, games), **_ratio_runs(ev, rival, games)}
-
-    return [_lead_plan(claim, du, ratios, gap_of, counts_of,
-                       "--effect" if effect is not None else "thesis Table 6.1", power, alpha)]
-
-
-def _final_best(ev, effect, power, alpha) -> list[dict]:
+def _best_final(ev, spec, effect, power, alpha) -> list[dict]:
     rows = []
     if ev.done.empty or "variant" not in ev.done:
         return rows
-    du, paac = variant_with(ev.done, "du"), variant_with(ev.done, "none")
+    du, paac = C._label(ev, spec["leader"]), variant_with(ev.done, "none")
     ref = ev.thesis.get("final_score", {})
     for game, g in ev.done.groupby("game"):
-        claim = f"6.4: DU's final score is the best of all methods on {game} (Table 6.2)"
-        finals: dict[str, list[float]] = {}
-        for _, r in g.iterrows():
-            x = np.asarray(ev.eval_returns.get(r["name"], []), float)
-            if len(x):
-                finals.setdefault(r["variant"], []).append(float(x.mean()))
+        claim = f"{spec['id']}: {du}'s final score is the best of all methods on {game}"
+        finals = C._finals(ev, g)
         if du not in finals or paac not in finals or len(finals) < 2:
             continue
         values = {v: {game: np.asarray(x)} for v, x in finals.items()}
         ours = float(np.mean(finals[paac])) - RANDOM_SCORES.get(game, 0.0)
         t = ref.get(game, {})
         t_gain = t.get("PAAC", np.nan) - t.get("Random", np.nan)
+        leader = spec["leader"].upper()
 
-        def gap_of(rival, t=t, t_gain=t_gain, ours=ours):
+        def gap_of(rival, t=t, t_gain=t_gain, ours=ours, leader=leader):
             share = effect if effect is not None else (
-                (t.get("DU", np.nan) - t.get(rival, np.nan)) / t_gain if t_gain else np.nan)
+                (t.get(leader, np.nan) - t.get(rival, np.nan)) / t_gain if t_gain else np.nan)
             if not np.isfinite(share):
                 return np.nan, ""
             return share * ours, f"{share * ours:+.3g} ({share:+.1%} of PAAC's gain over random)"
@@ -217,21 +280,19 @@ def _final_best(ev, effect, power, alpha) -> list[dict]:
     return rows
 
 
-PLANNERS = {"bonus_matches_paac": _matches_paac, "du_best": _du_best,
-            "du_best_final": _final_best}
+PLANNERS = {"raises_average": _raises_average, "leads_on_auc": _leads_on_auc,
+            "best_final": _best_final}
 
 
-def plan(names: list[str], ev: C.Evidence, effect: float | None = None, power: float = 0.8,
-         alpha: float = 0.05) -> pd.DataFrame:
-    """One row per claim of `names` that is decided over seeds (the others have no plan: a
-    claim over one run's episodes or reconstructions is not a question of seeds)."""
+def plan(register: list[dict], ev: C.Evidence, effect: float | None = None,
+         power: float = 0.8, alpha: float = 0.05) -> pd.DataFrame:
+    """One row per registered claim that is decided over seeds and has a thesis effect to plan
+    for (the others have no plan: a claim over single runs' episodes or samples, or one the
+    thesis gives no size for, is not a question of seeds)."""
     rows = []
-    for name in names:
-        if name in PLANNERS:
-            rows += PLANNERS[name](ev, effect, power, alpha)
-        else:
-            rows.append(_row(f"({name})", np.nan, "none", "-", np.nan, "-", {},
-                             "not planned: a claim over single runs' episodes or samples"))
+    for spec in register:
+        if spec["check"] in PLANNERS:
+            rows += PLANNERS[spec["check"]](ev, spec, effect, power, alpha)
     return pd.DataFrame(rows, columns=COLUMNS)
 
 

@@ -11,7 +11,9 @@ A study file (TOML) holds:
     [scales.<name>]   per scale (smoke, cpu, paper): `presets` (names of tables in
                       studies/presets.toml, applied in order), `overrides` of the config,
                       `seeds` (replaces the seed axis), `grid` (narrows other axes)
-    [report], [thesis]  read and checked by the report layer only (report.check_study)
+    [report], [thesis], [[claims]], [design]  read and checked by the report layer only
+                        (report.check_study): the report, the thesis's numbers, the claims
+                        register and how runs are compared
     timed = true      its runs measure wall time: a local launch runs them one at a time,
                       each with every core (the timing study)
 """
@@ -38,7 +40,7 @@ def _studies_dir() -> Path:
 
 STUDIES_DIR = _studies_dir()
 TOP_KEYS = {"title", "thesis_section", "experiment", "description", "base", "grid", "cells",
-            "exclude", "scales", "report", "thesis", "timed"}
+            "exclude", "scales", "report", "thesis", "timed", "claims", "design"}
 SCALE_KEYS = {"seeds", "description", "overrides", "grid", "presets"}
 CELL_KEYS = {"match", "set", "scales"}
 PRESETS_FILE = "presets.toml"  # shared override tables, written once (not a study)

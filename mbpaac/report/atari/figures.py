@@ -61,8 +61,9 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
 
 
 def auc_figure(table: pd.DataFrame, per_run: pd.DataFrame, path: Path) -> None:
-    """Fig. 6.7: per game, each bonus's mean AUC ratio over seeds, whiskers at the seeds'
-    min..max; a game whose ratio is undefined is labelled so, not left as an empty slot."""
+    """Fig. 6.7: per game, each bonus's ratio of mean AUCs to PAAC's, whiskers at the min..max
+    of its seeds' own ratios; a game whose ratio is undefined is labelled so, not left as an
+    empty slot."""
     means = table.apply(pd.to_numeric, errors="coerce")
     runs = per_run["auc_ratio_random_shifted"].groupby(["game", "variant"])
     lo = (means - runs.min().unstack().reindex_like(means)).clip(lower=0)

@@ -65,22 +65,53 @@ def _paac_seed_ratios(points, done, games, window) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["game", "seed", "vs_seed", "auc_ratio_random_shifted"])
 
 
-def _average_row(by_game: dict[str, np.ndarray], of: int) -> str:
-    """A Table 6.1 average row: the mean over games of each game's mean ratio (by_game: game
-    -> per-seed ratios, the defined games only), its 95% t interval over seeds (Satterthwaite's
-    degrees of freedom over games, as the claims') and standard error, and how many of the `of`
+def _average_row(a: dict[str, np.ndarray], base: dict[str, np.ndarray], of: int) -> str:
+    """A Table 6.1 average row: the mean over games of each game's ratio of mean AUCs (a, base:
+    game -> the runs' AUCs, the defined games only), its 95% delta-method t interval
+    (metrics.ratio_gap_with_ci, as the claims') and standard error, and how many of the `of`
     games it averages: the thesis's row averages them all. Under two games it is no average."""
-    if len(by_game) < 2:
-        return f"n/a ({len(by_game)} game{'s' * (len(by_game) != 1)})"
-    d, lo, hi, n = M.difference_with_ci(by_game)
-    notes = [f"{len(by_game)} of {of} games"] if len(by_game) < of else []
+    if len(a) < 2:
+        return f"n/a ({len(a)} game{'s' * (len(a) != 1)})"
+    d, lo, hi, n = M.ratio_gap_with_ci(a, base)
+    notes = [f"{len(a)} of {of} games"] if len(a) < of else []
+    if not np.isfinite(d):
+        return "n/a (a side at or below random on average)"
     if n >= M.RUNS_FOR_INTERVAL:
-        notes.insert(0, f"SE {M.standard_error(by_game):.2g}")
-        return f"{d:.3g} [{lo:.3g}, {hi:.3g}] ({'; '.join(notes)})"
-    thin = [g for g, k in M.runs_per_task(by_game).items() if k == n]
-    where = "a game" if len(thin) == len(by_game) else f"on {', '.join(thin)}"
+        return f"{1 + d:.3g} [{1 + lo:.3g}, {1 + hi:.3g}]" + (f" ({'; '.join(notes)})"
+                                                                if notes else "")
+    thin = [g for g, k in M.runs_per_task(a, base).items() if k == n]
+    where = "a game" if len(thin) == len(a) else f"on {', '.join(thin)}"
     notes.append(f"{n} run{'s' * (n != 1)} {where}: no interval")
-    return f"{d:.3g} ({'; '.join(notes)})"
+    return f"{1 + d:.3g} ({'; '.join(notes)})"
+
+
+def run_aucs(points, done, games, window) -> pd.DataFrame:
+    """Per COMPLETED run: its AUC above random per agent step over its game's common span
+    (the steps every run of that game covers; trapezoid on a 200-point grid of the smoothed
+    return minus the random score), and whether that game's ratio is defined (every PAAC run
+    clearly above random). A ratio of two runs' values is the ratio of their AUCs."""
+    paac, rows = variant_with(done, "none"), []
+    for game in games:
+        g = done[done["game"] == game]
+        curves = {i: curve(points, r["dir"], window) for i, r in g.iterrows()}
+        curves = {i: c for i, c in curves.items() if c is not None and len(c[0]) >= 2}
+        if not curves:
+            continue
+        lo = max(float(c[0].min()) for c in curves.values())
+        hi = min(float(c[0].max()) for c in curves.values())
+        if not hi > lo:
+            continue
+        base = g[g["variant"] == paac]
+        defined = bool(len(base)) and all(_paac_above_random(points, d, game)
+                                          for d in base["dir"])
+        grid, shift = np.linspace(lo, hi, 200), RANDOM_SCORES.get(game, 0.0)
+        for i, c in curves.items():
+            r = g.loc[i]
+            rows.append({"game": game, "variant": r["variant"], "seed": r["seed"],
+                         "span_from": lo, "span_to": hi, "defined": defined,
+                         "auc": M.auc(grid, M.on_grid(*c, grid), shift) / (hi - lo)})
+    return pd.DataFrame(rows, columns=["game", "variant", "seed", "span_from", "span_to",
+                                       "defined", "auc"])
 
 
 class AucTables(NamedTuple):
@@ -89,11 +120,14 @@ class AucTables(NamedTuple):
     summary: pd.DataFrame     # the average rows, ours beside the thesis's
     per_run: pd.DataFrame     # (game, variant, seed) -> both ratios, and PAAC's guard
     paac_seeds: pd.DataFrame  # PAAC's further seeds against its first, per game
+    runs: pd.DataFrame        # each run's AUC above random per step (run_aucs)
 
 
 def auc_tables(points, done, games, variants, window, thesis) -> AucTables | None:
-    """Per game and variant: mean over seeds of AUC / AUC(PAAC, same game and seed); a game
-    whose PAAC runs are not clearly above random gets no ratio (UNDEFINED)."""
+    """Per game and variant: the ratio of the variant's mean AUC to PAAC's (Fig. 6.7: "the
+    average over two agents per category"), averaged over games with a delta-method interval;
+    each seed's own ratio to the PAAC run of its seed (per_run, the paired view); a game whose
+    PAAC runs are not clearly above random gets no ratio (UNDEFINED)."""
     paac = variant_with(done, "none")
     if paac not in variants:
         return None
@@ -120,9 +154,23 @@ def auc_tables(points, done, games, variants, window, thesis) -> AucTables | Non
     if not rows:
         return None
     per = pd.DataFrame(rows)
-    table = per.pivot_table(index="game", columns="variant", values="auc_ratio_random_shifted",
-                            aggfunc="mean", dropna=False).reindex(index=games, columns=cols)
-    table.index.name = "game"
+    aucs = run_aucs(points, done, games, window)
+
+    def sides(v: str, over: list[str]) -> tuple[dict, dict]:
+        """(v's runs' AUCs, PAAC's) per game of `over` whose ratio is defined and run by v."""
+        a, b = {}, {}
+        for g in over:
+            x = aucs[(aucs["game"] == g) & aucs["defined"]]
+            if len(x[x["variant"] == v]) and len(x[x["variant"] == paac]):
+                a[g] = x.loc[x["variant"] == v, "auc"].to_numpy(float)
+                b[g] = x.loc[x["variant"] == paac, "auc"].to_numpy(float)
+        return a, b
+
+    table = pd.DataFrame(index=pd.Index(games, name="game"), columns=cols, dtype=float)
+    for v in cols:
+        for g, (a, b) in ((g, sides(v, [g])) for g in games):
+            if a:
+                table.loc[g, v] = 1 + M.ratio_gap_with_ci(a, b)[0]
     defined = per.groupby("game")["paac_above_random"].all()
     shown = table.astype(object)
     for g in games:
@@ -132,10 +180,7 @@ def auc_tables(points, done, games, variants, window, thesis) -> AucTables | Non
     summary = pd.DataFrame(index=["all games", "without MontezumaRevenge"], columns=[])
 
     def across(v: str, over: list[str]) -> str:
-        kept = [g for g in over if pd.notna(table.loc[g, v])]
-        return _average_row({g: per.loc[(per["game"] == g) & (per["variant"] == v),
-                                        "auc_ratio_random_shifted"].to_numpy(float)
-                             for g in kept}, len(over))
+        return _average_row(*sides(v, over), len(over))
 
     for v in cols:
         summary[f"{v} (ours)"] = [across(v, games),
@@ -145,7 +190,7 @@ def auc_tables(points, done, games, variants, window, thesis) -> AucTables | Non
                                     ref.get("without_montezuma", {}).get(v, np.nan)]
     summary.index.name = "games"
     return AucTables(shown, summary, per.set_index(["game", "variant", "seed"]),
-                     _paac_seed_ratios(points, done, games, window))
+                     _paac_seed_ratios(points, done, games, window), aucs)
 
 
 def score_table(done, runs, games, variants, thesis) -> pd.DataFrame:
@@ -462,7 +507,8 @@ class AtariTables:
         self.variants = list(dict.fromkeys(self.runs["variant"]))
         self.window = int(cfg.get("smoothing_episodes", 50))  # learning curves [episodes]
         self.thesis = study.data.get("thesis", {})
-        self.claims: list[str] = cfg.get("claims", [])
+        self.claims: list[dict] = study.data.get("claims", [])   # the claims register
+        self.paired: bool = bool(study.data.get("design", {}).get("paired", False))
         self.sample_steps: list[int] = cfg.get("sample_steps", [])  # a figure's own steps
 
     @cached_property
@@ -503,5 +549,5 @@ class AtariTables:
         """What the claims read (claims.Evidence), each input by name."""
         from mbpaac.report import claims as C
 
-        return C.Evidence(self.done, self.auc.per_run.reset_index() if self.auc else None,
-                          self.objects, eval_returns(self.done), self.pending, self.thesis)
+        return C.Evidence(self.done, self.auc.runs if self.auc else None, self.objects,
+                          eval_returns(self.done), self.pending, self.thesis, self.paired)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from mbpaac.config import is_ddm_bonus
@@ -61,17 +62,19 @@ def _auc_section(t: AtariTables, out: Path) -> list[str]:
         table, summary, per_run, seeds = t.auc.shown, t.auc.summary, t.auc.per_run, t.auc.paac_seeds
         write_table(table, out / "auc_ratio_per_game.csv")
         write_table(per_run, out / "auc_per_run.csv")
+        write_table(t.auc.runs.set_index(["game", "variant", "seed"]), out / "auc_runs.csv")
         write_table(summary, out / "table_6_1_auc.csv")
         text += ["## Table 6.1: AUC / PAAC AUC", "",
-                 "AUC of each bonus's reward curve over steps (trapezoid), divided by the PAAC run "
-                 "of the same game and seed, averaged over seeds. This table uses the "
+                 "AUC of each reward curve over steps (trapezoid) on the steps every run of "
+                 "its game covers; per game, the mean AUC of a bonus's runs over PAAC's (Fig. "
+                 "6.7: \"the average over two agents per category\"). This table uses the "
                  "random-score-shifted curves (return - random score), which keep the ratio "
-                 "meaningful for negative returns (Pong); both ratios per run are in "
+                 "meaningful for negative returns (Pong); each run's AUC is in auc_runs.csv, "
+                 "and each seed's ratio to the PAAC run of its seed (both ratios) in "
                  "auc_per_run.csv. The thesis's values sit beside ours. An average row is "
-                 "the mean of the games' ratios with a 95% t interval over seeds (each game's "
-                 "mean over its seeds, their variances summed, Satterthwaite's degrees of "
-                 f"freedom) and its standard error (SE), from {M.RUNS_FOR_INTERVAL} seeds a "
-                 "game on. A game whose PAAC "
+                 "the mean of the games' ratios with a 95% delta-method t interval over seeds "
+                 "(each mean's coefficient of variation, Satterthwaite's degrees of freedom), "
+                 f"from {M.RUNS_FOR_INTERVAL} seeds a game on. A game whose PAAC "
                  f"returns are not clearly (2 standard errors) above the random score gets "
                  f"\"{UNDEFINED}\": its ratio would divide by noise; an average over fewer "
                  "than two games is n/a.", "",
@@ -84,10 +87,11 @@ def _auc_section(t: AtariTables, out: Path) -> list[str]:
                                  f"{r.auc_ratio_random_shifted:.3f}"
                                  for r in seeds.itertuples())
                      + " (auc_paac_seeds.csv): how far one run's ratio strays. The yardstick "
-                     "of an average row is its own standard error (SE above), which shrinks "
-                     "with the seeds and games it averages.", ""]
+                     "of an average row is its own interval, which shrinks with the seeds and "
+                     "games it averages.", ""]
         F.auc_figure(table, per_run, out / "fig_6_7_auc.png")
-        text += ["Fig. 6.7: bars are the mean over seeds, whiskers the seeds' min..max.", "",
+        text += ["Fig. 6.7: bars are the ratios of the mean AUCs (the table), whiskers the "
+                 "min..max of the seeds' own ratios to the PAAC run of their seed.", "",
                  "![AUC bars](fig_6_7_auc.png)", ""]
     return text
 
@@ -259,40 +263,71 @@ def _claims_section(t: AtariTables, out: Path) -> list[str]:
     from mbpaac.report import claims as C
     from mbpaac.report import power as P
 
-    names, ev = t.claims, t.evidence()
-    table = C.check(names, ev)
+    register, ev = t.claims, t.evidence()
+    table = C.check(register, ev)
     write_table(table.set_index("claim"), out / "claims.csv")
-    plan = P.table(P.plan(names, ev))
+    plan = P.table(P.plan(register, ev))
     write_table(plan, out / "power.csv")
     table = table.assign(power=[_power_line(plan, c) for c in table["claim"]])
-    return ["## The thesis's claims, checked", "",
-            "Each claim of the thesis's section for this experiment, checked against these runs: "
-            f"{C.SUPPORTED}, {C.NOT_SUPPORTED}, or {C.UNTESTABLE} (and why). A claim about a "
-            "difference between methods is decided only by a 95% interval over seeds "
-            f"(a {M.INTERVAL_METHOD}) that lies on one side of 0; under "
-            f"{M.RUNS_FOR_INTERVAL} runs a side there is no interval, and the verdict says "
-            "how few runs it rests on (and which sides are that thin). A claim that one method "
-            "beats all the others is not supported while a rival has no run yet (the verdict "
-            "names it), and refuted by one rival clearly ahead however few runs the others "
-            "have; a claim over "
-            "AUC ratios leaves out (and names) a game whose PAAC is at random level, as Table "
-            "6.1's average rows do. An object counts as reconstructed once its contrast "
-            f"exceeds {C.VISIBLE} (breakout_objects.csv).", "",
-            "The power column: the runs a side that would give 80% power at alpha 0.05 for the "
-            "thesis's own effect, from the spread of these runs (noncentral t on Welch's, over "
-            "games Satterthwaite's, degrees of freedom), the range that the spread's own "
-            "uncertainty gives (80% chi-square interval of a standard deviation), and the runs "
-            "to add (power.csv; `mbpaac study plan` adds their hours on the machine it runs "
-            "on). A claim over one run's episodes or samples has none.", "",
-            md_table(table.set_index("claim")), "",
-            "Verdicts: " + (C.verdict_counts(table) or "none (no COMPLETED run to check)") + ".",
-            ""]
+    design = t.study.data.get("design", {})
+    text = ["## The thesis's claims, checked", "",
+            "Each claim of the study's register (its `[[claims]]`), as the thesis states it: "
+            "its source, the sentence, and the quantity as the thesis computes it. Verdicts "
+            "(docs/statistics.md): "
+            f"**{C.SUPPORTED}** (the 95% interval over seeds lies on the thesis's side), "
+            f"**{C.CONTRADICTED}** (it lies on the other side), **{C.SIZE_EXCLUDED}** (it spans "
+            f"parity but excludes the thesis's own effect), **{C.UNTESTABLE}** (and why). Seeds "
+            "are the unit: a claim rests on runs, and one run is not testable whatever its "
+            "episodes or samples say. Each verdict names its test, its runs a side (n) and the "
+            "thesis's row it is held to. An AUC ratio is the ratio of the mean AUCs "
+            "(trapezoid, return - random score) of a bonus's runs and PAAC's per game, averaged "
+            "over games, with a delta-method t interval (one game: Welch on the runs' log "
+            "AUCs); a game whose PAAC is at random level has no ratio, so a row that averages "
+            "it is not testable. A final-score gap is a Welch t interval over seeds; on "
+            "skewed runs whose spreads differ 3x it covers 87-91% at 3-5 runs a side "
+            "(tests/test_stats.py), so read those verdicts as weaker than 95%. An object "
+            f"counts as reconstructed once its contrast exceeds {C.VISIBLE} "
+            "(breakout_objects.csv).", ""]
+    if design:
+        text += [f"Pairing: {'paired' if design['paired'] else 'unpaired'} "
+                 f"({' '.join(design['reason'].split())}). The other interval is printed beside "
+                 "the primary one, and a claim whose two intervals give different verdicts is "
+                 "not decided.", ""]
+    text += ["The register:", ""]
+    text += [f"- **{c['id']}** ({c['source']}): \"{c['quote']}\" Quantity: {c['quantity']}."
+             for c in register]
+    text += ["", "The power column: the runs a side that would give 80% power at alpha 0.05 "
+             "for the thesis's own effect, from the spread of these runs (noncentral t on "
+             "Satterthwaite's degrees of freedom, in the units of the claim's test), the range "
+             "that the spread's own uncertainty gives (80% chi-square interval of a standard "
+             "deviation), and the runs to add (power.csv; `mbpaac study plan` adds their hours "
+             "on the machine it runs on). A claim over single runs has none.", "",
+             md_table(table.drop(columns=["id"]).set_index("claim")), "",
+             "Verdicts: " + (C.verdict_counts(table) or "none (no COMPLETED run to check)") + ".",
+             ""]
+    if any(c["check"] in ("raises_average", "leads_on_auc", "mixed_per_game") for c in register):
+        m = C.measurements(ev)
+        if not m.empty:
+            write_table(m.set_index(["game", "variant"]), out / "auc_ratio_measurements.csv")
+            shown = m.assign(**{
+                "unpaired 95% CI": [f"[{a:.3f}, {b:.3f}]" if np.isfinite(a) else "-"
+                                    for a, b in zip(m["unpaired_low"], m["unpaired_high"])],
+                "paired 95% CI": [f"[{a:.3f}, {b:.3f}]" if np.isfinite(a) else "-"
+                                  for a, b in zip(m["paired_low"], m["paired_high"])]})
+            text += ["Measurements, not verdicts: each game's AUC ratio (the thesis gives none; "
+                     "Fig. 6.7 draws bars without numbers), with the unpaired interval "
+                     "(Welch on the runs' log AUCs) and the seed-paired one (t on the seeds' "
+                     "log ratios) (auc_ratio_measurements.csv).", "",
+                     md_table(shown.assign(runs_a_side=shown["runs_a_side"].astype(str))[
+                         ["game", "variant", "runs_a_side", "ratio", "unpaired 95% CI",
+                          "paired 95% CI"]].set_index("game"), "{:.3f}"), ""]
+    return text
 
 
 def _power_line(plan: pd.DataFrame, claim: str) -> str:
     """'n = 4 a side (2..31) for +0.111; add Seaquest: DU +1, PAAC +1' for a planned claim."""
-    if claim not in plan.index:  # claims on single runs' samples or episodes
-        return "no plan: it rests on single runs (a second seed a side gives a spread)"
+    if claim not in plan.index:  # claims on single runs, or with no thesis size to plan for
+        return "no plan: the thesis gives no size for it, or it rests on single runs"
     r = plan.loc[claim]
     if r["seeds_a_side"] == "-":
         return r["note"] or "-"
