@@ -389,14 +389,19 @@ def run_key(cfg: dict) -> str:
     import hashlib
     import json
 
-    def counts(k: str) -> bool:
-        spec = SCHEMA.get(k)
-        if k in RUNTIME_KEYS:
-            return False
-        if spec is None:
-            return True
-        return not ((spec.neutral is not _NONE and cfg[k] == spec.neutral)
-                    or (spec.inert is not None and spec.inert(cfg)))
-
-    blob = json.dumps({k: cfg[k] for k in sorted(cfg) if counts(k)}, sort_keys=True, default=str)
+    blob = json.dumps({k: cfg[k] for k in sorted(cfg) if counts_in_key(cfg, k)},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:10]
+
+
+def counts_in_key(cfg: dict, k: str) -> bool:
+    """Whether key k of the resolved `cfg` is part of its run key: not a runtime key, not at
+    its neutral value, not inert in this run. A record written before such a key existed
+    lacks it, and means the same run."""
+    spec = SCHEMA.get(k)
+    if k in RUNTIME_KEYS:
+        return False
+    if spec is None:
+        return True
+    return not ((spec.neutral is not _NONE and cfg[k] == spec.neutral)
+                or (spec.inert is not None and spec.inert(cfg)))

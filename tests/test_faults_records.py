@@ -425,8 +425,9 @@ def test_a_damaged_record_is_refused_with_advice_that_leads_to_a_whole_run(tmp_p
 
 
 # --- 9. one status for one run: a config edited by hand ----------------------------------------
+@pytest.mark.parametrize("edit", ["changed", "deleted"])
 def test_an_edited_config_is_one_state_in_status_run_and_report(tmp_path, tiny_regression_study,
-                                                                capsys):
+                                                                capsys, edit):
     from mbpaac.report import build_report
 
     res = tmp_path / "results"
@@ -435,7 +436,11 @@ def test_an_edited_config_is_one_state_in_status_run_and_report(tmp_path, tiny_r
     launch_local("appendix_c", runs, res, workers=1)
     d = run_dir_of(runs[0], res)
     cfg = json.loads((d / "config.json").read_text())
-    (d / "config.json").write_text(json.dumps({**cfg, "steps": 31}))  # edited by hand
+    if edit == "changed":
+        cfg = {**cfg, "steps": 31}                  # edited by hand
+    else:
+        del cfg["steps"]                            # a deleted key must not hide the edit
+    (d / "config.json").write_text(json.dumps(cfg))
     before = (d / "run.json").read_text()
     assert run_status(d, expected=runs[0].config)[0] == "MISMATCH"
     capsys.readouterr()
@@ -450,6 +455,29 @@ def test_an_edited_config_is_one_state_in_status_run_and_report(tmp_path, tiny_r
     assert (d / "run.json").read_text() == before  # not trained over
     text = build_report(st, "smoke", res, tmp_path / "reports").read_text()
     assert "stored config differs from the study's in steps" in text
+
+
+def test_a_config_is_compared_both_ways_but_a_key_older_records_lack_is_not_a_difference(
+        tmp_path):
+    from mbpaac.run.rundir import config_differences
+
+    small = {"game": "Breakout", "total_steps": 4000, "log_every": 1000, "checkpoint_every": 2000}
+    cfg = C.resolve(small)
+    neutral = next(k for k in sorted(cfg) if not C.counts_in_key(cfg, k)
+                   and k not in C.RUNTIME_KEYS)
+    for stored, expected in (({**cfg}, []),
+                             ({k: v for k, v in cfg.items() if k != "lr"}, ["lr"]),
+                             ({**cfg, "lr": 0.05}, ["lr"]),
+                             ({**cfg, "foo": 1}, ["foo"]),
+                             # written before `neutral` existed: the same run
+                             ({k: v for k, v in cfg.items() if k != neutral}, [])):
+        (tmp_path / "config.json").write_text(json.dumps(stored, default=str))
+        assert config_differences(tmp_path, cfg, ignore=C.RUNTIME_KEYS) == expected
+    # and a resume into it is refused before anything trains
+    (tmp_path / "config.json").write_text(json.dumps(
+        {k: v for k, v in cfg.items() if k != "lr"}, default=str))
+    with pytest.raises(C.ConfigError, match="differs in lr"):
+        run_training({**small, "lr": 0.05}, tmp_path)
 
 
 def test_a_bad_report_table_is_refused_by_study_run_before_anything_trains(tmp_path, capsys):

@@ -116,7 +116,10 @@ def stored_status(run_dir: str | os.PathLike) -> str | None:
 
 
 def config_differences(run_dir: str | os.PathLike, cfg: dict, ignore=()) -> list[str]:
-    """Keys whose stored value (config.json of an earlier start) differs from `cfg`."""
+    """Keys whose stored value (config.json of an earlier start) differs from `cfg`, both
+    ways: a key of `cfg` missing from the stored config is a difference (a deleted key must
+    not hide an edit), unless it is one a record written before the key existed lacks (at its
+    neutral value or inert: config.counts_in_key), and so is a stored key `cfg` lacks."""
     path = Path(run_dir) / "config.json"
     if not path.exists():
         return []
@@ -128,4 +131,9 @@ def config_differences(run_dir: str | os.PathLike, cfg: dict, ignore=()) -> list
     if not isinstance(stored, dict):
         raise RunDirError(f"{path}: not a config record; delete the run directory to start "
                           "it afresh")
-    return sorted(k for k in cfg if k not in ignore and k in stored and stored[k] != cfg[k])
+    from mbpaac.config import counts_in_key
+
+    changed = {k for k in cfg if k not in ignore and k in stored and stored[k] != cfg[k]}
+    missing = {k for k in cfg if k not in ignore and k not in stored and counts_in_key(cfg, k)}
+    extra = {k for k in stored if k not in ignore and k not in cfg}
+    return sorted(changed | missing | extra)
