@@ -281,7 +281,7 @@ def test_damaged_records_are_corrupt_with_the_reason(tmp_path, damage, why):
     (d / "metrics").mkdir(parents=True)
     (d / "config.json").write_text("{}")
     (d / "run.json").write_text(json.dumps({"status": "COMPLETED",
-                                            "result": damage.get("result", {"steps": 1})}))
+                                            "result": damage.get("result", {"steps": 20})}))
     pq.write_table(pa.table(damage.get("metrics", GOOD)), d / "metrics" / "r00000000-000000000020.parquet")
     (d / "info.json").write_text(json.dumps(damage.get("info", {"provenance": {}})))
     status, problem = run_status(d)
@@ -489,3 +489,59 @@ def test_a_bad_report_table_is_refused_by_study_run_before_anything_trains(tmp_p
     rc = main(["study", "run", str(p), "--results", str(tmp_path / "results"), "--no-report"])
     assert rc == 2 and "report.sections" in capsys.readouterr().err
     assert not (tmp_path / "results").exists()
+
+
+# --- a run's record names its run: no shorter or foreign record passes as it -----------------
+def _completed(d: Path, values: list[float], steps: int = 4000) -> None:
+    d.mkdir(parents=True)
+    (d / "run.json").write_text(json.dumps({"status": "COMPLETED", "result": {"steps": steps}}))
+    (d / "config.json").write_text("{}")
+    at = list(range(1000, steps + 1, 1000))
+    records.write(d, {"episode/return": {"steps": at, "values": values[:len(at)]}})
+
+
+def _record(values, upto=4000):
+    import pyarrow as pa
+
+    from mbpaac.run import metricstore
+
+    at = list(range(1000, upto + 1, 1000))
+    return pa.table({"key": ["episode/return"] * len(at), "step": at,
+                     "value": [float(v) for v in values[:len(at)]]}, schema=metricstore.SCHEMA)
+
+
+@pytest.mark.parametrize("move,why", [
+    ("shorter_newer", "closes at step 2,000, the run COMPLETED at 4,000"),
+    ("shorter_same_seq", "closes at step 2,000, the run COMPLETED at 4,000"),
+    ("foreign_newer", "a second record whose points"),
+    ("foreign_older", "a second record whose points"),
+])
+def test_a_shorter_or_foreign_record_beside_the_real_one_makes_the_run_corrupt(tmp_path, move, why):
+    from mbpaac.run import metricstore
+
+    d = tmp_path / "run"
+    _completed(d, [1.0, 2.0, 3.0, 4.0])
+    if move == "shorter_newer":          # a copy of steps <= 2000 under a newer seq
+        metricstore.write_record(d, _record([1.0, 2.0], 2000), seq=10)
+    elif move == "shorter_same_seq":     # the same seq, a smaller end step
+        metricstore.write_record(d, _record([1.0, 2.0], 2000), seq=0)
+    elif move == "foreign_newer":        # seed 1's full record under a newer seq
+        metricstore.write_record(d, _record([5.0, 6.0, 7.0, 8.0]), seq=10)
+    else:                                # ... or under an older one
+        (d / "metrics" / "r00000000-000000004000.parquet").rename(
+            d / "metrics" / "r00000009-000000004000.parquet")
+        metricstore.write_record(d, _record([5.0, 6.0, 7.0, 8.0]), seq=3)
+    for metrics in (False, True):
+        status, problem = run_status(d, metrics=metrics)
+        assert status == "CORRUPT" and why in problem
+
+
+def test_a_record_an_earlier_merge_left_that_the_live_one_holds_is_not_a_problem(tmp_path):
+    from mbpaac.run import metricstore
+
+    d = tmp_path / "run"
+    _completed(d, [1.0, 2.0, 3.0, 4.0])
+    (d / "metrics" / "r00000000-000000004000.parquet").rename(
+        d / "metrics" / "r00000007-000000004000.parquet")
+    metricstore.write_record(d, _record([1.0, 2.0], 2000), seq=2)   # superseded: a prefix
+    assert run_status(d) == ("COMPLETED", None)

@@ -302,9 +302,9 @@ def test_study_status_reports_each_run_and_stale_running_ones(tmp_path, tiny_reg
     res = tmp_path / "results"
     runs = expand(load_study(str(tiny_regression_study)), "smoke")
     done, killed = (run_dir_of(r, res) for r in runs)
-    for d, status in ((done, "COMPLETED"), (killed, "RUNNING")):
+    for d, status, spec in ((done, "COMPLETED", runs[0]), (killed, "RUNNING", runs[1])):
         d.mkdir(parents=True)
-        (d / "config.json").write_text("{}")
+        (d / "config.json").write_text(json.dumps(spec.config))  # the resolved config, whole
         (d / "run.json").write_text(json.dumps({"status": status, "result": {"x": 1}}))
     records.write(killed, {"perf/sps": {"steps": [10, 20], "values": [5.0, 5.0]}})
     records.write(done, {"perf/sps": {"steps": [10, 20, 30], "values": [5.0] * 3}})

@@ -302,6 +302,39 @@ def table_problem(table: pa.Table, where: object = "metrics") -> str | None:
     return None
 
 
+def completed_problem(run_dir: str | os.PathLike, steps: int | None) -> str | None:
+    """What makes a COMPLETED run's record not the run's, or None, from the files' names
+    (and, where a second record is left over, its points): the live files must close at the
+    run's last step (`steps`, its result's; a shorter or longer record passes for no run),
+    and a record beside the live one must be superseded by it: every point of it in the live
+    record with the same value (a record cut back to a checkpoint, its uncut copy not yet
+    deleted, or an earlier merge); any other is a foreign record."""
+    live, stale = _scan(run_dir)
+    if steps is not None and live and reached(run_dir) != int(steps):
+        last = max(live, key=lambda p: p.through)
+        return (f"{last.path}: the record closes at step {reached(run_dir):,}, the run "
+                f"COMPLETED at {int(steps):,} (a shorter, longer or foreign record)")
+    records = [p for p in live if p.kind == "r"]
+    others = [p for p in stale if p.kind == "r"]
+    if not others:
+        return None
+    if len(records) != 1 or len(live) != 1:
+        return (f"{others[0].path}: a second record beside the live files "
+                f"{', '.join(p.path.name for p in live)}")
+    keys = ["key", "step", "value"]
+    try:
+        mine = _read(records[0]).select(keys).to_pandas()
+        for other in others:
+            theirs = _read(other).select(keys).to_pandas()
+            held = theirs.merge(mine.drop_duplicates(), on=keys, how="left", indicator=True)
+            if (held["_merge"] != "both").any():
+                return (f"{other.path}: a second record whose points {records[0].path.name} "
+                        "does not hold (a record of another run, or edited)")
+    except (MetricsDamaged, _Vanished) as e:
+        return str(e)
+    return None
+
+
 def problem(run_dir: str | os.PathLike) -> str | None:
     """What is wrong with a run's metrics folder (`check`), or None."""
     try:

@@ -42,6 +42,8 @@ def run_status(run_dir: Path, metrics: bool = True, expected: dict | None = None
         return "CORRUPT", (f"{run_json}: its result is {type(run['result']).__name__}, not a "
                            "table; delete the run directory to redo the run")
     why = metricstore.problem(run_dir) if status == "COMPLETED" and metrics else None
+    if not why and status == "COMPLETED":  # from the files' names: cheap without `metrics` too
+        why = metricstore.completed_problem(run_dir, run["result"].get("steps"))
     if status == "COMPLETED" and metrics and not why and not metricstore.parts(run_dir):
         why = no_record(run_dir)
     if why:
