@@ -825,3 +825,76 @@ def test_a_launched_run_gets_the_config_its_study_resolved_and_resolves_nothing_
     for spec in runs:
         stored = json.loads((run_dir_of(spec, tmp_path / "r") / "config.json").read_text())
         assert {k: stored[k] for k in spec.config} == spec.config
+
+
+def test_a_reuse_copy_that_fails_on_many_files_is_one_line(tmp_path, tiny_regression_study,
+                                                          monkeypatch):
+    import shutil
+
+    from mbpaac.study import reuse
+
+    res = tmp_path / "results"
+    first = expand(load_study(str(tiny_regression_study)), "smoke")
+    launch_local("appendix_c", first, res, workers=1)
+    other = tmp_path / "other.toml"
+    other.write_text(tiny_regression_study.read_text().replace('title = "tiny regression"',
+                                                                'title = "other"'))
+    runs = expand(load_study(str(other)), "smoke")
+
+    def many_failures(src, dst, **kw):   # copytree's own error: a list of every failed file
+        raise shutil.Error([(f"{src}/f{i}", f"{dst}/f{i}", "[Errno 28] No space left on device")
+                            for i in range(40)])
+
+    monkeypatch.setattr(reuse, "_copytree", many_failures)
+    with pytest.raises(OSError) as e:
+        reuse.reuse_completed(runs, res)
+    msg = str(e.value)
+    assert "\n" not in msg and len(msg) < 400 and "No space left" in msg and "40 files" in msg
+    assert list(run_dir_of(runs[0], res).parent.iterdir()) == []
+
+
+@pytest.mark.parametrize("rate", [0.0, -2.0, float("nan"), "fast"])
+def test_a_calibration_file_with_a_bad_rate_is_refused_naming_it(tmp_path, rate, capsys):
+    import math
+
+    from mbpaac.study.cost import estimate_seconds, measured_rates
+
+    here = {"cpu": "AMD EPYC", "cores": 2, "gpu": None, "isa": ["avx2"]}
+    check = tmp_path / "device_check" / "cpu-bad.json"
+    check.parent.mkdir(parents=True)
+    check.write_text(json.dumps({"machine": here, "rows": [
+        {"bonus": "none", "steps_per_s": 900.0}, {"bonus": "du", "steps_per_s": rate}]}))
+    rates, _ = measured_rates(tmp_path, here=here)
+    err = capsys.readouterr().err
+    assert rates == {} and str(check) in err and err.count("\n") == 1   # the file, whole
+    cfg = {"bonus": "du", "total_steps": 1000, "heads": 1}
+    assert math.isnan(estimate_seconds("atari", cfg, {"du": 0.0}))       # no ZeroDivisionError
+    assert math.isnan(estimate_seconds("atari", cfg, {"du": -5.0}))
+
+
+@pytest.mark.parametrize("effect", ["0", "-0.1", "nan", "inf"])
+def test_study_plan_refuses_an_effect_that_is_not_a_positive_number(capsys, effect):
+    code, out, err = cli(capsys, "study", "plan", "bonus_comparison", "--scale", "cpu",
+                         f"--effect={effect}")
+    assert code == 2 and "--effect" in err and "positive finite" in err and out == ""
+
+
+def test_train_run_dir_naming_a_file_is_one_line_and_exit_2(tmp_path, capsys):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    code, out, err = cli(capsys, "train", "--run-dir", str(f), "with", "total_steps=2000",
+                         "log_every=1000", "checkpoint_every=1000")
+    assert code == 2 and "a file, not a directory" in err and f.read_text() == "x"
+
+
+def test_a_huge_grid_is_refused_before_it_is_expanded(tmp_path):
+    import time
+
+    p = tmp_path / "huge.toml"
+    p.write_text('title = "huge"\nexperiment = "atari"\n[grid]\n'
+                 f'seed = {list(range(1000))}\nlr = {[1e-4 * (i + 1) for i in range(100)]}\n'
+                 '[scales.smoke]\npresets = ["smoke"]\n')
+    start = time.monotonic()
+    with pytest.raises(StudyError, match="100,000 combinations.*at most 10,000"):
+        expand(load_study(str(p)), "smoke")
+    assert time.monotonic() - start < 5

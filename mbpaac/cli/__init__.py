@@ -51,6 +51,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     from mbpaac.run.rundir import RunDirError
     from mbpaac.run.train import TrainingError
 
+    if Path(run_dir).exists() and not Path(run_dir).is_dir():
+        return _fail(f"--run-dir {run_dir}: a file, not a directory (name a new or an existing "
+                     "run directory)")
     print(f"run directory: {run_dir}", file=sys.stderr)
     try:
         run = run_training(updates, run_dir, Runtime(redo_corrupt=args.redo_corrupt))

@@ -295,6 +295,9 @@ def cmd_plan(args) -> int:
 
     if not 0 < args.power < 1 or not 0 < args.alpha < 1:
         raise UsageError(f"--power {args.power}, --alpha {args.alpha}: each in (0, 1)")
+    if args.effect is not None and not (np.isfinite(args.effect) and args.effect > 0):
+        raise UsageError(f"--effect {args.effect}: a positive finite number (the gain to "
+                         "detect, in the claim's units: 0.11 = an 11% AUC gain)")
     st = _load(args.study)
     if st.experiment != "atari":
         raise UsageError(f"study {st.name}: no claims over seeds (a {st.experiment} study)")

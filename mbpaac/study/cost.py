@@ -5,6 +5,8 @@ rate would mislead by up to ~5x). JSON and Parquet reads only (no torch)."""
 from __future__ import annotations
 
 import json
+import math
+import sys
 from pathlib import Path
 
 BDU_HEADS, BDU_VS_DU = 10, 0.87  # BDU with 10 heads ran at 0.87x DU (timing study, 2 cores)
@@ -81,8 +83,10 @@ def _here_dtype(bonus: str, here: dict) -> str | None:
     return "bfloat16" if here.get("gpu") else auto_ddm_dtype(here.get("isa") or [])
 
 
-def _check_rates(path: Path, here: dict) -> dict[str, float]:
-    """bonus -> steps/s of a device-check JSON taken on this kind of machine, else {}."""
+def _check_rates(path: Path, here: dict) -> tuple[dict[str, float], str | None]:
+    """(bonus -> steps/s of a device-check JSON taken on this kind of machine, why the file is
+    refused or None). A file that cannot be read as one, or that holds a rate that is not a
+    positive finite number, is refused whole: no estimate comes from it."""
     from mbpaac.run.machine import same_machine
 
     try:
@@ -90,12 +94,17 @@ def _check_rates(path: Path, here: dict) -> dict[str, float]:
         ident = data.get("machine") or {}
         out = {}
         for r in data["rows"]:
+            rate = float(r["steps_per_s"])
+            if not (math.isfinite(rate) and rate > 0):
+                return {}, (f"{path}: {r['bonus']} at {r['steps_per_s']!r} steps/s, not a "
+                            "positive number; the file is ignored (rerun `make calibrate`)")
             dtypes = (r.get("ddm_dtype"), _here_dtype(r["bonus"], here))
             if same_machine(ident, here, dtypes):
-                out[r["bonus"]] = float(r["steps_per_s"])
-        return out
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        return {}
+                out[r["bonus"]] = rate
+        return out, None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        return {}, (f"{path}: not a calibration file ({e.__class__.__name__}: {e}); "
+                    "ignored (rerun `make calibrate`)")
 
 
 def measured_rates(results: Path, device: str = "cpu",
@@ -111,7 +120,10 @@ def measured_rates(results: Path, device: str = "cpu",
     here = here or identity()
     found: dict[str, tuple[float, str]] = {}
     for check in sorted((Path(results) / "device_check").glob("*.json")):
-        for bonus, rate in _check_rates(check, here).items():
+        rates, why = _check_rates(check, here)
+        if why:
+            print(f"mbpaac: {why}", file=sys.stderr)
+        for bonus, rate in rates.items():
             found.setdefault(bonus, (rate, str(check)))
     dirs = [(d, "timing runs") for sc in ("cpu", "paper")
             for d in sorted((Path(results) / "timing" / sc).glob("*"))]
@@ -123,7 +135,7 @@ def measured_rates(results: Path, device: str = "cpu",
         if rec is None:
             continue
         got = _steady_rate(d, device)
-        if got is None or got[0] in found:
+        if got is None or got[0] in found or not (math.isfinite(got[1]) and got[1] > 0):
             continue
         if same_machine(rec[0], here, (rec[1], _here_dtype(got[0], here))):
             found[got[0]] = (got[1], kind)
@@ -149,7 +161,7 @@ def estimate_seconds(experiment: str, cfg: dict, rates: dict[str, float] | None 
     sps = rates.get(cfg["bonus"])
     if cfg["bonus"] == "bdu" and sps is None and "du" in rates:  # DU's rate, by its heads
         sps = rates["du"] * BDU_HEADS / max(cfg["heads"], 1) * BDU_VS_DU
-    if sps is None:   # no rate from this kind of machine: unknown, not another machine's
+    if sps is None or not sps > 0:  # no rate from this kind of machine: unknown, not another's
         return float("nan")
     return RUN_START_S + cfg["total_steps"] / sps
 

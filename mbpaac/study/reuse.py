@@ -76,6 +76,13 @@ def copy_in(spec: RunSpec, src: Path, results: Path) -> bool:
         info["reused_from"] = str(src.relative_to(results))
         info_path.write_text(json.dumps(info, indent=2))
         tmp.chmod(0o755)        # mkdtemp's 0700 is not a run directory's mode
+    except shutil.Error as e:   # copytree's list of every file it failed on: one line
+        shutil.rmtree(tmp, ignore_errors=True)
+        failed = e.args[0] if e.args and isinstance(e.args[0], list) else []
+        first = failed[0][2] if failed and len(failed[0]) == 3 else str(e)[:200]
+        raise OSError(f"{target}: copying the COMPLETED run {src} in failed ({first}"
+                      + (f"; {len(failed)} files in all" if len(failed) > 1 else "")
+                      + "); nothing was left behind") from None
     except BaseException:       # a full disk, a signal: no half copy is left behind
         shutil.rmtree(tmp, ignore_errors=True)
         raise

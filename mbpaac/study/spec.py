@@ -19,7 +19,9 @@ A study file (TOML) holds:
 """
 from __future__ import annotations
 
+import collections
 import itertools
+import math
 import re
 import sys
 import tomllib  # Python 3.11+ (pyproject's requires-python)
@@ -211,6 +213,7 @@ def load_study(name_or_path: str) -> Study:
 _LABEL = re.compile(r"[A-Za-z0-9_.+=-]+")
 MAX_LABEL = 64         # per axis label
 MAX_DIRNAME = 200      # a run directory's name, <name>-<key> (file systems allow 255 bytes)
+MAX_GRID = 10_000      # combinations a scale may expand to (the paper grid is 60)
 
 
 def _axis_values(path, axis: str, values) -> list[tuple[str, dict]]:
@@ -250,6 +253,10 @@ def expand(study: Study, scale: str) -> list[RunSpec]:
     resolve, _ = experiments()[study.experiment]
     grid = _scale_grid(study, scale)
     axes = [_axis_values(path, axis, values) for axis, values in grid.items()]
+    size = math.prod(len(a) for a in axes)
+    if size > MAX_GRID:
+        raise StudyError(path, "grid", f"{size:,} combinations at scale {scale!r} before "
+                         f"exclusions; at most {MAX_GRID:,} (split the study)")
     scale_over = _scale_overrides(study, scale)
     cells = data.get("cells", [])
     excluded = [e["match"] for e in data.get("exclude", [])
@@ -342,7 +349,7 @@ def _check_runs(path: Path, scale: str, runs: list[RunSpec]) -> None:
         if len(r.dirname) > MAX_DIRNAME:
             raise StudyError(path, "grid", f"run name {r.dirname[:40]!r}... is "
                              f"{len(r.dirname)} characters; at most {MAX_DIRNAME}")
-    keys = [r.key for r in runs]
-    if len(set(keys)) != len(keys):
-        dup = sorted({r.name for r in runs if keys.count(r.key) > 1})
+    counts = collections.Counter(r.key for r in runs)
+    if len(counts) != len(runs):
+        dup = sorted({r.name for r in runs if counts[r.key] > 1})
         raise StudyError(path, "grid", f"runs with identical configs: {', '.join(dup)}")

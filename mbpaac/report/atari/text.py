@@ -293,6 +293,9 @@ def _claims_section(t: AtariTables, out: Path) -> list[str]:
                  f"({' '.join(design['reason'].split())}). The other interval is printed beside "
                  "the primary one, and a claim whose two intervals give different verdicts is "
                  "not decided.", ""]
+    else:
+        text += ["Pairing: none; every comparison here is of the two sides' runs unpaired "
+                 "(Welch over seeds).", ""]
     text += ["The register:", ""]
     text += [f"- **{c['id']}** ({c['source']}): \"{c['quote']}\" Quantity: {c['quantity']}."
              for c in register]
