@@ -545,3 +545,34 @@ def test_a_record_an_earlier_merge_left_that_the_live_one_holds_is_not_a_problem
         d / "metrics" / "r00000007-000000004000.parquet")
     metricstore.write_record(d, _record([1.0, 2.0], 2000), seq=2)   # superseded: a prefix
     assert run_status(d) == ("COMPLETED", None)
+
+
+def test_a_checkpoint_names_its_run_and_another_runs_is_refused(tmp_path, tiny, capsys):
+    """Seed 1's checkpoint and metrics copied into a killed seed-0 run used to resume and
+    complete as seed 0 with seed 1's curve; a checkpoint written before checkpoints named
+    their run still resumes, on its directory's config, saying so."""
+    from mbpaac.run.runtime import Runtime
+    from mbpaac.run.train import TrainingError
+
+    cfg = {**tiny, "eval_episodes": 0}
+    runs = {}
+    for seed in (0, 1):
+        d = tmp_path / f"s{seed}"
+        with pytest.raises(_Crash):
+            run_training({**cfg, "seed": seed}, d, Runtime(progress=False, on_checkpoint=(_crash,)))
+        runs[seed] = d
+    assert torch.load(runs[0] / "checkpoint.pt", weights_only=False)["run_key"] == \
+        C.run_key(C.resolve({**cfg, "seed": 0}))
+    shutil.rmtree(runs[0] / "metrics")
+    shutil.copytree(runs[1] / "metrics", runs[0] / "metrics")
+    shutil.copy(runs[1] / "checkpoint.pt", runs[0] / "checkpoint.pt")
+    with pytest.raises(TrainingError, match="the checkpoint of run .*not of this run"):
+        run_training({**cfg, "seed": 0}, runs[0], Runtime(progress=False))
+    # an older checkpoint (no run key) of the run's own config resumes and completes
+    state = torch.load(runs[1] / "checkpoint.pt", weights_only=False)
+    del state["run_key"]
+    torch.save(state, runs[1] / "checkpoint.pt")
+    capsys.readouterr()
+    run = run_training({**cfg, "seed": 1}, runs[1], Runtime(progress=False))
+    assert run.status == "COMPLETED"
+    assert "written before checkpoints named their run" in capsys.readouterr().out

@@ -23,7 +23,7 @@ import psutil
 import torch
 from tqdm import tqdm
 
-from mbpaac.config import EVAL_SEED_OFFSET, PHASES
+from mbpaac.config import EVAL_SEED_OFFSET, PHASES, run_key
 from mbpaac.run.cpu import tune_allocator
 from mbpaac.agent.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
@@ -441,6 +441,7 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
                             "by another version of mbpaac); delete it and the metrics folder to "
                             "restart the run, or resume it with that version")
     if state is not None:
+        _check_owner(state, run, ckpt_path)
         run.net.load_state_dict(state["net"])
         run.learner.optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"])
@@ -468,6 +469,21 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
     if run.bonus is not None:  # TensorBoard's images; a stop cuts a DDM round short
         run.bonus.attach(on_sample=run.live.images,
                          stop_requested=lambda: stop.signal is not None)
+
+
+def _check_owner(state: dict, run: Run, path: Path) -> None:
+    """A checkpoint names the run it was written by (its run key): a resume from another
+    run's (a copied checkpoint) is refused. One written before checkpoints named their run is
+    accepted on the run directory's config.json, which the start compared already, once."""
+    mine = run_key(run.cfg)
+    theirs = state.get("run_key")
+    if theirs is None:
+        print(f"note: {path} was written before checkpoints named their run; resumed as "
+              f"{mine}, the run its directory's config.json names", flush=True)
+    elif theirs != mine:
+        raise TrainingError(f"{path}: the checkpoint of run {theirs}, not of this run ({mine}): "
+                            f"copied from another run? Delete it, {PREVIOUS} and the metrics "
+                            "folder to restart this run from step 0")
 
 
 def start_episodes(run: Run) -> tuple[Rollout, HostToDevice]:
@@ -593,6 +609,7 @@ def save(run: Run, runtime: Runtime, record_flush) -> None:
         "episodes": run.episodes.state(),
         "bonus": bonus.state_dict() if bonus is not None else None,
         "metrics": run.store.manifest(),  # the folder a resume holds the metrics to
+        "run_key": run_key(run.cfg),      # whose checkpoint it is (restore refuses another's)
     })
     save_policy(run.run_dir / POLICY, run.net, run.cfg, run.envs.n_actions, run.step)
     for hook in runtime.on_checkpoint:
