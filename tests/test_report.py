@@ -271,7 +271,16 @@ def test_missing_and_broken_runs_show_as_marked_gaps(tmp_path):
 def test_report_of_a_study_with_no_results(tmp_path):
     p = tmp_path / "fab.toml"
     p.write_text(textwrap.dedent(STUDY))
-    out = build_report(load_study(str(p)), "cpu", tmp_path / "nothing", tmp_path / "reports")
+    from mbpaac.report import ReportError
+
+    with pytest.raises(ReportError, match="no such folder"):
+        build_report(load_study(str(p)), "cpu", tmp_path / "nothing", tmp_path / "reports")
+    (tmp_path / "nothing").mkdir()
+    with pytest.raises(ReportError, match="no run of fab at scale cpu"):
+        build_report(load_study(str(p)), "cpu", tmp_path / "nothing", tmp_path / "reports")
+    assert not (tmp_path / "reports").exists()
+    out = build_report(load_study(str(p)), "cpu", tmp_path / "nothing", tmp_path / "reports",
+                       allow_empty=True)
     assert "runs found / expected: 0 / 8" in out.read_text()
 
 
@@ -293,8 +302,8 @@ def test_report_and_study_list_show_import_neither_torch_nor_the_ale(tmp_path):
         f"assert main(['study', 'show', 'bonus_comparison', '--scale', 'paper']) == 0\n"
         f"assert main(['study', 'status', 'appendix_c', '--scale', 'cpu']) == 0\n"
         f"assert main(['report', 'appendix_c', '--scale', 'cpu', '--reports', {str(tmp_path)!r}]) == 0\n"
-        f"assert main(['report', 'foundation', '--scale', 'smoke', '--results', {str(tmp_path / 'none')!r},"
-        f" '--reports', {str(tmp_path)!r}]) == 0\n"
+        f"assert main(['report', 'foundation', '--scale', 'smoke', '--results', {str(tmp_path)!r},"
+        f" '--reports', {str(tmp_path)!r}, '--allow-empty']) == 0\n"
         "assert not {m.split('.')[0] for m in sys.modules} & {'torch', 'ale_py'}\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -665,3 +674,63 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
         table["key"], pa.array(["episode/return", "episode/length"])))))
     build_report(st, "paper", tmp_path / "results", tmp_path / "reports")
     assert said["Breakout"] == ["no episode ended in its runs"] and said["Pong"] == []
+
+
+def _tree(folder) -> dict:
+    from pathlib import Path
+
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+def test_a_report_is_never_replaced_by_one_of_no_runs_and_a_killed_build_leaves_it_whole(
+        tmp_path, capsys):
+    import os
+    import subprocess
+    import sys
+
+    from mbpaac.cli import main
+    from mbpaac.report import ReportError
+
+    st, res = fabricate(tmp_path)
+    reports = tmp_path / "reports"
+    build_report(st, "cpu", res, reports)
+    before = _tree(reports)
+    assert "README.md" in "".join(before)
+    # a results folder that does not exist, or holds no run of the study: refused, untouched
+    for where in (tmp_path / "no" / "such", tmp_path / "empty"):
+        (tmp_path / "empty").mkdir(exist_ok=True)
+        with pytest.raises(ReportError, match="left as it is|no such folder"):
+            build_report(st, "cpu", where, reports)
+        assert main(["report", str(st.path), "--scale", "cpu", "--results", str(where),
+                     "--reports", str(reports)]) == 2
+        assert _tree(reports) == before
+    assert "mbpaac: error:" in capsys.readouterr().err
+    # asked for, the empty report replaces it
+    build_report(st, "cpu", tmp_path / "empty", tmp_path / "reports2", allow_empty=True)
+    # a build killed midway (SIGKILL in the claims section, after the figures) leaves the
+    # old report whole, and the next build replaces it
+    code = ("import os, sys; from pathlib import Path; sys.path.insert(0, 'tests');"
+            "import mbpaac.report.atari.text as T; from mbpaac.report import build_report;"
+            "from mbpaac.study.spec import load_study;"
+            "T._claims_section = lambda *a: os.kill(os.getpid(), 9);"
+            f"build_report(load_study({str(st.path)!r}), 'cpu', Path({str(res)!r}), "
+            f"Path({str(reports)!r}))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=os.getcwd(), capture_output=True)
+    assert proc.returncode == -9
+    after = _tree(reports)
+    kept = {k: v for k, v in after.items() if "/.cpu.building-" not in f"/{k}"}
+    assert kept == before                          # the old report, byte for byte
+    build_report(st, "cpu", res, reports)
+    assert _tree(reports) == before                # and sweeps what the killed build left
+
+
+def test_study_status_refuses_a_results_folder_that_is_not_there(tmp_path, capsys):
+    from mbpaac.cli import main
+
+    assert main(["study", "status", "foundation", "--scale", "cpu", "--results",
+                 str(tmp_path / "no" / "such")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    assert main(["study", "status", "foundation", "--scale", "cpu", "--results",
+                 str(tmp_path)]) == 2
+    assert "no run of foundation at scale cpu" in capsys.readouterr().err

@@ -391,6 +391,7 @@ def test_a_completed_run_of_the_same_config_in_another_study_is_reused(tmp_path,
 
 def test_status_all_counts_a_run_shared_by_studies_once(tmp_path, capsys):
     res = tmp_path / "results"
+    res.mkdir()                                   # a campaign's folder before its first run
     code, out, err = cli(capsys, "study", "status", "all", "--scale", "cpu", "--results", res)
     assert code == 0, err
     keys = [r.key for name in list_studies() if "cpu" in load_study(name).scales
@@ -441,6 +442,7 @@ def test_study_run_all_runs_every_unfinished_study_least_work_first(tmp_path, mo
     argv = ["study", "run", "all", "--scale", "smoke", "--results", str(res), "--reports",
             str(reports), "--workers", "1"]
     # status all names the studies and the order run all takes: least work left first
+    res.mkdir()
     assert cli.main(["study", "status", "all", "--scale", "smoke", "--results", str(res)]) == 0
     out = capsys.readouterr().out
     assert re.search(r"^  big +0/2 +COMPLETED", out, re.M), out

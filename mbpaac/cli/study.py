@@ -168,6 +168,14 @@ def cmd_status(args) -> int:
     """One study's runs, or with `all` every study having that scale and the campaign's total
     (a run shared by several studies, one key, counted once)."""
     results = Path(args.results)
+    if not results.is_dir():
+        raise UsageError(f"--results {results}: no such folder (`mbpaac study show` lists "
+                         "what a study would run)")
+    if args.study != "all" and not study_results(results, _load(args.study).name,
+                                                 args.scale).is_dir():
+        raise UsageError(f"{study_results(results, _load(args.study).name, args.scale)}: no "
+                         f"run of {args.study} at scale {args.scale} (`mbpaac study show` "
+                         "lists what it would run)")
     rates, source = measured_rates(results)
     names = list_studies() if args.study == "all" else [args.study]
     per_study: dict[str, list[RunRow]] = {}
@@ -536,7 +544,8 @@ def cmd_report(args) -> int:
 
     if args.study != "all":
         st = _load(args.study)
-        out = build_report(st, args.scale, Path(args.results), Path(args.reports))
+        out = build_report(st, args.scale, Path(args.results), Path(args.reports),
+                           allow_empty=args.allow_empty)
         print(f"report: {out}")
         return 0
     t0, n = time.perf_counter(), 0
@@ -566,11 +575,13 @@ def _writable_dirs(args) -> None:
 
 
 def _guard(func):
+    from mbpaac.report import ReportError
+
     def wrapped(args):
         try:
             _writable_dirs(args)
             return func(args)
-        except (StudyError, UsageError) as e:
+        except (StudyError, UsageError, ReportError) as e:
             print(f"mbpaac: error: {e}", file=sys.stderr)
             return 2
     return wrapped
@@ -646,4 +657,6 @@ def add_study_parser(sub) -> None:
     p.add_argument("--scale", default="smoke", help="ignored with 'all'")
     p.add_argument("--results", default="results")
     p.add_argument("--reports", default="reports")
+    p.add_argument("--allow-empty", action="store_true", help="build the report even where "
+                   "no run of the study is under --results (it replaces the one on disk)")
     p.set_defaults(func=_guard(cmd_report))

@@ -6,21 +6,53 @@ from __future__ import annotations
 from pathlib import Path
 
 
+class ReportError(ValueError):
+    """A report that would say nothing true (no results folder, no run of the study): one
+    line, and the report on disk is left as it was."""
+
+
 def build_report(study, scale: str, results: Path = Path("results"),
-                 reports: Path = Path("reports")) -> Path:
+                 reports: Path = Path("reports"), allow_empty: bool = False) -> Path:
+    """reports/<study>/<scale>/, rebuilt whole from the runs under `results`. Refuses (a
+    ReportError, nothing written) a results folder that does not exist or holds no run of the
+    study at `scale`, unless `allow_empty`. The report is built in a temporary folder beside
+    its place and moved into it at the end, so a build that fails or is killed leaves the old
+    report whole."""
+    import os
+    import shutil
+    import tempfile
+
     from mbpaac.report import appendix_c, atari
     from mbpaac.report.checks import check_study
     from mbpaac.report.load import load_runs
 
     check_study(study)
-
+    if not Path(results).is_dir():
+        raise ReportError(f"--results {results}: no such folder; reports are left as they are")
     runs, problems, points = load_runs(study, scale, results)  # every record read once
+    if not allow_empty and (runs.empty or (runs["status"] == "MISSING").all()):
+        raise ReportError(f"{Path(results) / study.name / scale}: no run of {study.name} at "
+                          f"scale {scale}; the report is left as it is (--allow-empty builds "
+                          "one with every run missing)")
     out = Path(reports) / study.name / scale
-    out.mkdir(parents=True, exist_ok=True)
-    for old in (*out.glob("*.png"), *out.glob("*.csv"), out / "README.md"):
-        old.unlink(missing_ok=True)  # a report is rebuilt whole: no figure outlives its data
-    builder = appendix_c if study.experiment == "appendix_c" else atari
-    return builder.build(study, scale, runs, problems, out, points)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for stale in out.parent.glob(f".{scale}.building-*"):  # what a killed build left
+        shutil.rmtree(stale, ignore_errors=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{scale}.building-", dir=out.parent))
+    try:
+        builder = appendix_c if study.experiment == "appendix_c" else atari
+        readme = builder.build(study, scale, runs, problems, tmp, points)
+        tmp.chmod(0o755)              # mkdtemp's 0700 is not a report folder's mode
+        old = out.with_name(f".{scale}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        if out.exists():
+            os.replace(out, old)      # the old report set aside whole, then replaced
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out / Path(readme).name
 
 
 def write_index(reports: Path = Path("reports")) -> Path:
