@@ -900,3 +900,26 @@ def test_a_huge_grid_is_refused_before_it_is_expanded(tmp_path):
     with pytest.raises(StudyError, match="100,000 combinations.*at most 10,000"):
         expand(load_study(str(p)), "smoke")
     assert time.monotonic() - start < 5
+
+
+@pytest.mark.parametrize("where", [".keys", ".keys/<key>", ".keys/<key>/.lock"])
+def test_a_symlink_anywhere_on_the_key_lock_path_is_refused_and_said_so(
+        tmp_path, tiny_regression_study, where):
+    from mbpaac.study.launch import KEYS
+
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    planted = outside / "lock-file"
+    planted.write_text("keep")
+    key = runs[0].key
+    link = res / where.replace("<key>", key)
+    link.parent.mkdir(parents=True, exist_ok=True)
+    link.symlink_to(planted if where.endswith(".lock") else outside)
+    statuses = launch_local("appendix_c", runs[:1], res, workers=1)
+    status = statuses[runs[0].name]
+    assert status.startswith("FAILED") and "a symlink" in status and "SKIPPED" not in status
+    assert planted.read_text() == "keep" and sorted(p.name for p in outside.iterdir()) == [
+        "lock-file"]                             # nothing written through the link
+    assert not run_dir_of(runs[0], res).exists() or not (run_dir_of(runs[0], res) / "run.json").exists()

@@ -22,13 +22,34 @@ class RunDirError(RuntimeError):
     """A run directory that this process may not (or need not) train in; one line why."""
 
 
+class LockBusy(RunDirError):
+    """The lock is held by another live process (the one case a caller may skip the run)."""
+
+
 class RunLock:
-    def __init__(self, run_dir: str | os.PathLike):
+    """An exclusive flock on `run_dir/.lock`, holding this process's PID. With `root`, every
+    folder between root and the lock (results/.keys, results/.keys/<key>) must be a real
+    directory: a symlink there is refused, never followed, as one at the lock itself is."""
+
+    def __init__(self, run_dir: str | os.PathLike, root: str | os.PathLike | None = None):
         self.path = Path(run_dir) / LOCK
+        self.root = Path(root) if root is not None else None
         self.fd: int | None = None
 
+    def _no_symlink_below_root(self) -> None:
+        if self.root is None:
+            return
+        here = self.root
+        for part in self.path.parent.relative_to(self.root).parts:
+            here = here / part
+            if here.is_symlink():
+                raise RunDirError(f"{here}: a symlink, not a directory (a lock path is never "
+                                  "followed out of results/); remove it")
+
     def acquire(self) -> "RunLock":
+        self._no_symlink_below_root()
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._no_symlink_below_root()  # (made meanwhile by another process: checked again)
         try:  # O_NOFOLLOW: a symlink planted at the lock path is refused, never written through
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
         except OSError as e:
@@ -45,8 +66,8 @@ class RunLock:
                     continue
                 owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
                 os.close(fd)
-                raise RunDirError(f"{self.path.parent}: in use by another process (PID "
-                                  f"{owner}); wait for it or stop it") from None
+                raise LockBusy(f"{self.path.parent}: in use by another process (PID "
+                               f"{owner}); wait for it or stop it") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         self.fd = fd

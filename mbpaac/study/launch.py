@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mbpaac.run.rundir import RunDirError, RunLock
+from mbpaac.run.rundir import LockBusy, RunDirError, RunLock
 from mbpaac.run.runtime import Runtime, StopRequest
 from mbpaac.study.spec import RunSpec, experiments, run_dir_of
 from mbpaac.run.status import steps_reached
@@ -124,9 +124,11 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
     if shared is not None:
         results = Path(shared)
         try:
-            key_lock = RunLock(results / KEYS / spec.key).acquire()
-        except RunDirError:
+            key_lock = RunLock(results / KEYS / spec.key, root=results).acquire()
+        except LockBusy:
             return spec.name, f"{SKIPPED} (the same config is training for another study)", 0.0
+        except RunDirError as e:  # a symlink on the lock path: refused, and said so
+            return spec.name, f"FAILED ({e})", 0.0
         if not Path(run_dir).exists():
             from mbpaac.study.reuse import reuse_completed
 
