@@ -142,11 +142,14 @@ SCHEMA: dict[str, Key] = {
     "torch_threads": Key(0, "torch intra-op threads on CPU (0 = one per core)",
                          low=0, high=MAX_THREADS),
     # --- tracking ---
-    "log_every": Key(10_000, "scalar logging interval [agent steps]", low=1),
+    "log_every": Key(10_000, "scalar logging interval [agent steps]; left unset in a run of "
+                     "fewer total_steps, a tenth of them (whole rollouts, at least one)", low=1),
     "max_episodes_per_log": Key(64, "at most this many episode returns are logged per "
                                 "log_every window (a uniform subsample; bounds the metrics record)",
                       low=1),
-    "checkpoint_every": Key(500_000, "checkpoint interval [agent steps]", low=1),
+    "checkpoint_every": Key(500_000, "checkpoint interval [agent steps]; left unset in a run "
+                            "of fewer total_steps, a quarter of them (whole rollouts, at least "
+                            "one)", low=1),
     "eval_episodes": Key(30, "episodes of the final evaluation (stochastic policy, no-op starts)",
                          low=0),
     "eval_max_frames": Key(108_000, "truncation of evaluation episodes [emulator frames]", low=1),
@@ -269,10 +272,21 @@ def resolve_with(schema: dict[str, Key], updates: dict | None) -> dict:
 
 
 def resolve(updates: dict | None = None) -> dict:
-    """Defaults overridden by `updates`, validated. Returns a new dict."""
+    """Defaults overridden by `updates`, validated. Returns a new dict. A run shorter than
+    the default log or checkpoint interval, with that interval left unset, logs every tenth
+    and checkpoints every quarter of its steps (SHORT_RUN_FRACTIONS): `train with
+    total_steps=2000` runs as it reads. Longer runs keep the defaults (and their run keys)."""
     cfg = resolve_with(SCHEMA, updates)
+    given = set(updates or {})
+    rollout = cfg["n_envs"] * cfg["t_max"]
+    for key, part in SHORT_RUN_FRACTIONS.items():
+        if key not in given and cfg["total_steps"] < cfg[key]:
+            cfg[key] = max(rollout, cfg["total_steps"] // part // rollout * rollout)
     _check_together(cfg)
     return cfg
+
+
+SHORT_RUN_FRACTIONS = {"log_every": 10, "checkpoint_every": 4}  # a short run's intervals
 
 
 def validate(cfg: dict) -> None:

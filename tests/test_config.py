@@ -38,3 +38,22 @@ def test_the_regression_experiment_checks_through_the_same_function():
         regression.resolve({"steps": 0})
     with pytest.raises(C.ConfigError, match="'lr': must be > 0.0"):
         regression.resolve({"lr": 0.0})
+
+
+def test_a_short_run_logs_and_checkpoints_at_a_fraction_of_its_steps_unless_told():
+    from mbpaac import config as C
+
+    rollout = 32 * 5
+    short = C.resolve({"total_steps": 2000})
+    # a tenth and a quarter of 2000, cut to whole rollouts: 200 -> 160, 500 -> 480
+    assert (short["log_every"], short["checkpoint_every"]) == (160, 480)
+    tiny = C.resolve({"total_steps": rollout})            # never under one rollout
+    assert tiny["log_every"] == tiny["checkpoint_every"] == rollout
+    told = C.resolve({"total_steps": 2000, "log_every": 1000})
+    assert told["log_every"] == 1000 and told["checkpoint_every"] == 480
+    with pytest.raises(C.ConfigError, match="log_every"):   # a value given is checked as given
+        C.resolve({"total_steps": 2000, "log_every": 5000})
+    long = C.resolve({"total_steps": 80_000_000})          # the defaults, and the run key, kept
+    assert (long["log_every"], long["checkpoint_every"]) == (10_000, 500_000)
+    assert C.run_key(long) == C.run_key(C.resolve({"total_steps": 80_000_000,
+                                                    "log_every": 10_000}))
