@@ -57,3 +57,29 @@ def test_a_short_run_logs_and_checkpoints_at_a_fraction_of_its_steps_unless_told
     assert (long["log_every"], long["checkpoint_every"]) == (10_000, 500_000)
     assert C.run_key(long) == C.run_key(C.resolve({"total_steps": 80_000_000,
                                                     "log_every": 10_000}))
+
+
+def test_train_print_config_prints_the_resolved_config_and_trains_nothing(tmp_path, capsys,
+                                                                          monkeypatch):
+    import json
+
+    from mbpaac import config as C
+    from mbpaac.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    cfg_file = tmp_path / "cfg.json"
+    cfg_file.write_text(json.dumps({"bonus": "du", "total_steps": 4000}))
+    assert main(["train", "print_config", "with", str(cfg_file), "seed=3"]) == 0
+    out = capsys.readouterr().out
+    want = C.resolve({"bonus": "du", "total_steps": 4000, "seed": 3})
+    assert "* bonus" in out and "* seed" in out and f"run key {C.run_key(want)}" in out
+    assert f"  log_every" in out and not (tmp_path / "results").exists()
+    for argv, what in ((["train", "-F", "x", "with", "a=1"], "-F: not an option"),
+                       (["train", "with", "-m", "foo"], "-m: not an option"),
+                       (["train", "with", "nokey"], "expected key=value")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert what in err and err.count("\n") == 1 and "config key '-" not in err
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.startswith("mbpaac ")

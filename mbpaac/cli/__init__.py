@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import json
 import os
 import sys
 from pathlib import Path
@@ -14,12 +15,26 @@ from pathlib import Path
 from mbpaac import config as C
 
 
+SACRED_FLAGS_SUPPORTED = "print_config, with key=value ..., with path/to/config.json"
+
+
 def parse_with(pairs: list[str]) -> dict:
-    """sacred-style `key=value` pairs; values are Python literals, else strings."""
+    """sacred-style `key=value` pairs; values are Python literals, else strings. A bare
+    `path.json` (sacred's config file) contributes its keys, in order with the pairs."""
     updates = {}
     for pair in pairs:
+        if "=" not in pair and pair.endswith(".json"):
+            try:
+                loaded = json.loads(Path(pair).read_text())
+            except (OSError, ValueError) as e:
+                raise C.ConfigError(pair, f"config file unreadable ({e.__class__.__name__}: "
+                                    f"{e})") from None
+            if not isinstance(loaded, dict):
+                raise C.ConfigError(pair, "a config file holds one JSON object of key: value")
+            updates.update(loaded)
+            continue
         if "=" not in pair:
-            raise C.ConfigError(pair, "expected key=value after 'with'")
+            raise C.ConfigError(pair, "expected key=value (or a config.json) after 'with'")
         key, raw = pair.split("=", 1)
         try:
             value = ast.literal_eval(raw)
@@ -29,20 +44,43 @@ def parse_with(pairs: list[str]) -> dict:
     return updates
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mbpaac")
+    except PackageNotFoundError:
+        return "(not installed)"
+
+
 def _fail(msg: str, code: int = 2) -> int:
     print(f"mbpaac: error: {msg}", file=sys.stderr)
     return code
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    rest = args.rest
+    rest = list(args.rest)
+    show = bool(rest) and rest[0] in ("print_config", "--print-config")
+    if show:  # sacred's command: the resolved config of this command line, nothing trained
+        rest = rest[1:]
     if rest and rest[0] == "with":
         rest = rest[1:]
+    flags = [t for t in rest if t.startswith("-")]
+    if flags:
+        return _fail(f"{' '.join(flags)}: not an option of `mbpaac train` (sacred's flags are "
+                     f"not supported); supported: {SACRED_FLAGS_SUPPORTED}")
     try:
         updates = parse_with(rest)
         cfg = C.resolve(updates)
     except C.ConfigError as e:
         return _fail(str(e))
+    if show:
+        width = max(map(len, cfg))
+        for key in sorted(cfg):
+            mark = "*" if key in updates else " "
+            print(f"{mark} {key:{width}s} = {cfg[key]!r}")
+        print(f"(* set on this command line; run key {C.run_key(cfg)})")
+        return 0
     run_dir = args.run_dir or Path("results/adhoc") / (
         f"{cfg['game']}-{cfg['bonus']}-s{cfg['seed']}-{C.run_key(cfg)}")
     from mbpaac.bonus.base import BonusError
@@ -94,12 +132,15 @@ def cmd_config(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="mbpaac", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"mbpaac {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("train", help="train one run (sacred 'with key=value' overrides)")
     p.add_argument("--run-dir", type=Path, help="run directory (default results/adhoc/...)")
     p.add_argument("--redo-corrupt", action="store_true", help="an unreadable newest "
                    "checkpoint: resume from the one before (or restart) with a warning")
-    p.add_argument("rest", nargs=argparse.REMAINDER, help="with key=value ...")
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="[print_config] with key=value "
+                   "... (or a config.json): print_config prints the resolved config and "
+                   "trains nothing")
     p.set_defaults(func=cmd_train)
     p = sub.add_parser("play", help="watch a trained run's agent play (and record an MP4)")
     p.add_argument("run_dir", type=Path)
@@ -115,7 +156,13 @@ def main(argv: list[str] | None = None) -> int:
     from mbpaac.cli.study import add_study_parser  # a missing import fails loudly here
 
     add_study_parser(sub)
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and args.command == "train":  # sacred's -F, -m, -p ...: one line, not usage
+        return _fail(f"{' '.join(unknown)}: not an option of `mbpaac train` (sacred's flags "
+                     f"are not supported); supported: --run-dir, --redo-corrupt, "
+                     f"{SACRED_FLAGS_SUPPORTED}")
+    if unknown:
+        parser.parse_args(argv)  # argparse's own error for the other commands
     try:
         return args.func(args)
     except BrokenPipeError:  # `mbpaac study status ... | head`: the reader left, not an error
