@@ -576,3 +576,30 @@ def test_a_checkpoint_names_its_run_and_another_runs_is_refused(tmp_path, tiny, 
     run = run_training({**cfg, "seed": 1}, runs[1], Runtime(progress=False))
     assert run.status == "COMPLETED"
     assert "written before checkpoints named their run" in capsys.readouterr().out
+
+
+def test_a_stop_during_the_final_evaluation_ends_it_and_the_rerun_redoes_only_it(tmp_path, tiny,
+                                                                               capsys):
+    import signal as sig
+
+    from mbpaac.run import metricstore
+    from mbpaac.run.runtime import Runtime
+
+    cfg = {**tiny, "eval_episodes": 30, "checkpoint_every": 10_000}  # the end's save only
+    d = tmp_path / "run"
+    holder = {}
+
+    def at_the_end(run_dir):                       # the last checkpoint: SIGTERM arrives
+        ckpt = torch.load(Path(run_dir) / "checkpoint.pt", weights_only=False)
+        if ckpt["step"] >= C.resolve(cfg)["total_steps"]:
+            holder["runtime"].stop.request(sig.SIGTERM)
+
+    runtime = holder["runtime"] = Runtime(progress=False, on_checkpoint=(at_the_end,))
+    with pytest.raises(KeyboardInterrupt, match="during the final evaluation"):
+        run_training(cfg, d, runtime)
+    assert run_status(d)[0] == "INTERRUPTED"
+    assert "SIGTERM during the final evaluation (0/30 episodes)" in capsys.readouterr().out
+    steps_before = metricstore.reached(d)
+    run = run_training(cfg, d, Runtime(progress=False))   # only the evaluation is left
+    assert run.status == "COMPLETED" and len(run.result["eval_returns"]) == 30
+    assert metricstore.reached(d) == steps_before

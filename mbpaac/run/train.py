@@ -282,8 +282,12 @@ class EpisodeLog:
 
 
 @torch.no_grad()
-def evaluate(net: torch.nn.Module, cfg: dict, device: torch.device, seed: int) -> list[float]:
-    """Raw returns of cfg['eval_episodes'] episodes, one per env, stochastic policy."""
+def evaluate(net: torch.nn.Module, cfg: dict, device: torch.device, seed: int,
+             stop=None, progress: bool | None = False) -> list[float]:
+    """Raw returns of cfg['eval_episodes'] episodes, one per env, stochastic policy. With
+    `stop` (the run's StopRequest), a SIGTERM or Ctrl-C ends it at the next step of the
+    envs (Interrupted): the final evaluation is redone whole by the rerun. `progress`: a bar
+    of the episodes done (None: only on a terminal, as the training bar)."""
     n = cfg["eval_episodes"]
     if n == 0:
         return []
@@ -291,14 +295,26 @@ def evaluate(net: torch.nn.Module, cfg: dict, device: torch.device, seed: int) -
     obs = env.reset()
     returns: dict[int, float] = {}
     net.eval()
-    while len(returns) < n:
-        logits, _ = net(torch.from_numpy(obs).to(device))
-        actions = torch.multinomial(torch.softmax(logits, -1), 1).squeeze(1)
-        obs, _, _ = env.step(actions.cpu().numpy())
-        for i, ret, _ in env.pop_finished():
-            returns.setdefault(i, ret)
-    env.close()
-    net.train()
+    bar = tqdm(total=n, disable=None if progress is None else not progress,
+               desc="final evaluation", unit="episode", mininterval=2.0)
+    try:
+        while len(returns) < n:
+            if stop is not None and stop.signal is not None:
+                name = signal.Signals(stop.signal).name
+                print(f"{name} during the final evaluation ({len(returns)}/{n} episodes): "
+                      "stopped; rerun to redo the evaluation", flush=True)
+                raise Interrupted(f"{name} during the final evaluation")
+            logits, _ = net(torch.from_numpy(obs).to(device))
+            actions = torch.multinomial(torch.softmax(logits, -1), 1).squeeze(1)
+            obs, _, _ = env.step(actions.cpu().numpy())
+            for i, ret, _ in env.pop_finished():
+                if i not in returns:
+                    returns[i] = ret
+                    bar.update(1)
+    finally:
+        bar.close()
+        env.close()
+        net.train()
     return [returns[i] for i in range(n)]
 
 
@@ -390,7 +406,8 @@ def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> di
         bar.close()
         run.envs.close()
         run.live.close()
-    return result(run, evaluate(run.net, cfg, run.device, seed=cfg["seed"] + 1_000_000))
+    return result(run, evaluate(run.net, cfg, run.device, seed=cfg["seed"] + 1_000_000,
+                                stop=stop, progress=runtime.progress))
 
 
 @dataclass
