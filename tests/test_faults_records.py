@@ -302,7 +302,7 @@ def test_train_on_a_damaged_metrics_record_is_one_clear_error(tmp_path):
     ({"lr": float("inf")}, "lr"), ({"rms_eps": float("inf")}, "rms_eps"),
     ({"seed": 2**31}, "seed"), ({"torch_threads": 100_000}, "torch_threads"),
     ({"env_threads": 100_000}, "env_threads"),
-    ({"total_steps": 20}, "total_steps"), ({"total_steps": 1000}, "log_every"),
+    ({"total_steps": 20}, "total_steps"), ({"total_steps": 1000, "log_every": 5000}, "log_every"),
     ({"bonus": "du", "ddm_batch_size": 10**6}, "ddm_batch_size"),
     ({"bonus": "du", "max_episode_frames": 8}, "max_episode_frames"),
 ])
