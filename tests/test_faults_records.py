@@ -603,3 +603,23 @@ def test_a_stop_during_the_final_evaluation_ends_it_and_the_rerun_redoes_only_it
     run = run_training(cfg, d, Runtime(progress=False))   # only the evaluation is left
     assert run.status == "COMPLETED" and len(run.result["eval_returns"]) == 30
     assert metricstore.reached(d) == steps_before
+
+
+def test_a_checkpoint_loads_for_another_device_with_its_rng_states_left_on_the_cpu(tmp_path, tiny):
+    """`meta` stands in for CUDA: every tensor goes to the run's device but the RNG states,
+    which torch.set_rng_state and Generator.set_state take as CPU byte tensors only."""
+    from mbpaac.run.runtime import Runtime
+    from mbpaac.run.train import load_checkpoint
+
+    d = tmp_path / "run"
+    with pytest.raises(_Crash):
+        run_training({**tiny, "eval_episodes": 0, "bonus": "icm"}, d,
+                     Runtime(progress=False, on_checkpoint=(_crash,)))
+    state = load_checkpoint(d, torch.device("meta"))
+    assert state["torch_rng"].device.type == "cpu" and state["torch_rng"].dtype == torch.uint8
+    assert state["bonus"]["gen"].device.type == "cpu"
+    assert all(v.device.type == "meta" for v in state["net"].values())
+    torch.set_rng_state(state["torch_rng"])                      # accepted as it is
+    torch.Generator().set_state(state["bonus"]["gen"])
+    cpu = load_checkpoint(d, torch.device("cpu"))                # on the CPU, as saved
+    assert all(v.device.type == "cpu" for v in cpu["net"].values())

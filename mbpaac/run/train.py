@@ -133,7 +133,7 @@ def load_checkpoint(run_dir: Path, device: torch.device,
     if not path.exists():
         return _load_fallback(run_dir, device)
     try:
-        return torch.load(path, map_location=device, weights_only=False)
+        return _load(path, device)
     except Exception as e:  # truncated, zeroed, or not a checkpoint at all
         what = f"{path}: unreadable checkpoint ({e.__class__.__name__})"
         fix = (f"delete it to resume from the previous checkpoint {prev.name}" if prev.exists()
@@ -154,6 +154,29 @@ def load_checkpoint(run_dir: Path, device: torch.device,
         return None
 
 
+RNG_STATES = frozenset({"torch_rng", "cuda_rng", "gen"})  # checkpoint entries that stay on CPU
+
+
+def _load(path: Path, device: torch.device) -> dict:
+    """A checkpoint read onto the CPU, then every tensor moved to `device` but the RNG
+    states (RNG_STATES, at any depth): torch.set_rng_state, torch.cuda.set_rng_state_all and
+    Generator.set_state take CPU byte tensors only, so a map_location of cuda made every
+    resume on a GPU fail ("RNG state must be a torch.ByteTensor")."""
+    def move(x, key=None):
+        if key in RNG_STATES:
+            return x
+        if torch.is_tensor(x):
+            return x.to(device)
+        if isinstance(x, dict):
+            return {k: move(v, k) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return type(x)(move(v) for v in x)
+        return x
+
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    return state if device.type == "cpu" else move(state)
+
+
 def _load_fallback(run_dir: Path, device: torch.device) -> dict | None:
     """No checkpoint.pt: a kill between save_checkpoint's renames leaves the newest one
     complete as checkpoint.tmp, and checkpoint.prev.pt the one before (also what is left if
@@ -163,7 +186,7 @@ def _load_fallback(run_dir: Path, device: torch.device) -> dict | None:
         if not cand.exists():
             continue
         try:
-            state = torch.load(cand, map_location=device, weights_only=False)
+            state = _load(cand, device)
         except Exception:  # a .tmp cut short by the kill: not a checkpoint
             continue
         print(f"warning: {path} is missing; resuming from {cand.name} (step "
