@@ -734,3 +734,28 @@ def test_study_status_refuses_a_results_folder_that_is_not_there(tmp_path, capsy
     assert main(["study", "status", "foundation", "--scale", "cpu", "--results",
                  str(tmp_path)]) == 2
     assert "no run of foundation at scale cpu" in capsys.readouterr().err
+
+
+def test_a_report_opens_with_its_findings_and_groups_its_missing_runs(tmp_path):
+    import pandas as pd
+
+    from mbpaac.report.common import header
+
+    st, res = fabricate(tmp_path, skip={"Pong-DU-s0", "Pong-DU-s1"})
+    st.data["claims"] = [{"id": "6.4.2-a", "check": "best_final", "source": "6.4.2, Table 6.2",
+                          "quote": "q", "quantity": "m", "leader": "du"}]
+    text = build_report(st, "cpu", res, tmp_path / "reports").read_text()
+    head = text[:text.index("## Runs\n")]
+    assert "- **6.4.2-a** (6.4.2, Table 6.2): 1 not testable (no final evaluation); 1 not testable (not run yet)" in head
+    assert "## Findings" in head                    # before the tables: the first screen
+    for c in st.data["claims"]:
+        assert f"- **{c['id']}** ({c['source']}): " in head
+    assert "- 2 missing, not run yet (run the study to fill them): Pong-DU-s0-" in head
+    assert head.count("missing (run the study to fill this cell)") == 0
+    # many missing: a count and where, not a line each
+    runs = pd.DataFrame({"status": ["MISSING"] * 12})
+    many = [f"results/s/cpu/r{i}-abc{MISSING}" for i in range(12)
+            for MISSING in [": missing (run the study to fill this cell)"]]
+    text = header(st, "cpu", runs, many, "1 step")
+    assert "- 12 missing, not run yet (run the study to fill them) under results/s/cpu; " \
+           "runs.csv lists each" in text and text.count("\n- ") < 10

@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from mbpaac.report.common import header, md_table, write_table  # noqa: E402
+from mbpaac.report.common import findings, header, md_table, write_table  # noqa: E402
 from mbpaac.appendix_c.data import true_function  # noqa: E402
 
 METRICS = ["std_inside", "std_gap", "std_outside", "nll", "rmse", "predict_ms"]
@@ -141,7 +141,10 @@ def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path,
     sections = set(study.data.get("report", {}).get("sections", REPORT_SECTIONS["appendix_c"]))
     done = runs[runs["status"] == "COMPLETED"]
     steps = sorted(set(runs["cfg.steps"]))
-    text = [header(study, scale, runs, problems, f"{', '.join(map(str, steps))} Adam steps"), ""]
+    register = study.data.get("claims", [])
+    table = _claims(done, register) if len(done) and "claims" in sections else None
+    text = [header(study, scale, runs, problems, f"{', '.join(map(str, steps))} Adam steps",
+                   findings(table, register)), ""]
     if len(done):
         cols = [f"res.{m}" for m in METRICS if f"res.{m}" in done]
         agg = done.groupby("cfg.name", sort=False)[cols].agg(["mean", "std"])
@@ -160,8 +163,6 @@ def build(study, scale: str, runs: pd.DataFrame, problems: list[str], out: Path,
         if "claims" in sections:
             from mbpaac.report import claims as C
 
-            register = study.data.get("claims", [])
-            table = _claims(done, register)
             write_table(table.set_index("claim"), out / "claims.csv")
             text += ["## The thesis's claims, checked", "",
                      "Each claim of the study's register, decided over seeds (each seed draws "

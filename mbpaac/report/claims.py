@@ -236,16 +236,25 @@ def _games_of(ev: Evidence, row: str) -> list[str]:
     return [g for g in games if g != MONTEZUMA] if row == "without_montezuma" else games
 
 
-def _missing_games(ev: Evidence, row: str, variants) -> tuple[list[str], list[str]]:
-    """(games of the row no run of `variants` or PAAC has completed, games whose ratio is
-    undefined): a claim over the row's games waits for the first, and cannot be tested over
-    the second (the thesis's row averages them all)."""
+def _row_blocker(ev: Evidence, row: str, variants) -> str | None:
+    """Why a claim over the row's games cannot be tested yet, or None: a game no COMPLETED
+    run of `variants` or PAAC has ("not run yet"), one whose runs hold no AUC yet (too few
+    episodes), or one whose ratio is undefined (PAAC at random level). The thesis's row
+    averages all its games, so each must have a ratio."""
     games = _games_of(ev, row)
     paac = _label(ev, "none")
-    have = set(ev.done["game"]) if "game" in ev.done else set()
-    missing = [g for g in games
-               if g not in have or any(not len(_aucs(ev, v, [g])) for v in [paac, *variants])]
-    return missing, _undefined(ev, [g for g in games if g not in missing])
+    done = ev.done if "variant" in ev.done else pd.DataFrame(columns=["variant", "game"])
+    ran = {(v, g) for v, g in zip(done["variant"], done["game"])}
+    missing = [g for g in games if any((v, g) not in ran for v in [paac, *variants])]
+    if missing:
+        return f"{', '.join(missing)} not run yet"
+    no_auc = [g for g in games if any(not len(_aucs(ev, v, [g])) for v in [paac, *variants])]
+    if no_auc:
+        return f"no AUC yet on {', '.join(no_auc)} (too few episodes)"
+    undefined = _undefined(ev, games)
+    if undefined:
+        return f"ratio undefined on {', '.join(undefined)}: PAAC at random level"
+    return None
 
 
 def raises_average(ev: Evidence, spec: dict) -> list[dict]:
@@ -264,10 +273,8 @@ def raises_average(ev: Evidence, spec: dict) -> list[dict]:
             rows.append(_row(spec, claim, UNTESTABLE, "no COMPLETED run of it or of PAAC"
                              + _so_far(ev), f"{name} not run yet", comparator=comparator))
             continue
-        missing, undefined = _missing_games(ev, row, [v])
-        if missing or undefined:
-            why = (f"{', '.join(missing)} not run yet" if missing else
-                   f"ratio undefined on {', '.join(undefined)}: PAAC at random level")
+        why = _row_blocker(ev, row, [v])
+        if why:
             rows.append(_row(spec, claim, UNTESTABLE, "the thesis's row averages "
                              f"{len(_games_of(ev, row))} games" + _so_far(ev, [v, paac]),
                              why, comparator=comparator))
@@ -312,10 +319,8 @@ def leads_on_auc(ev: Evidence, spec: dict) -> list[dict]:
                              + _so_far(ev), f"{', '.join(unrun) or name} not run yet",
                              comparator=comparator))
             continue
-        missing, undefined = _missing_games(ev, row, [mine, *labels])
-        if missing or undefined:
-            why = (f"{', '.join(missing)} not run yet" if missing else
-                   f"ratio undefined on {', '.join(undefined)}: PAAC at random level")
+        why = _row_blocker(ev, row, [mine, *labels])
+        if why:
             rows.append(_row(spec, claim, UNTESTABLE, "the thesis's row averages "
                              f"{len(_games_of(ev, row))} games" + _so_far(ev), why,
                              comparator=comparator))
@@ -399,10 +404,13 @@ def mixed_per_game(ev: Evidence, spec: dict) -> list[dict]:
     cells = measurements(ev, spec["bonuses"])
     ready = cells[cells["runs_a_side"] >= M.RUNS_FOR_INTERVAL]
     comparator = "Fig. 6.7 (bars without numbers)"
+    if cells.empty:
+        return [_row(spec, claim, UNTESTABLE, "no (bonus, game) cell with a defined ratio"
+                     + _so_far(ev), "not run yet", comparator=comparator)]
     if ready.empty:
         return [_row(spec, claim, UNTESTABLE, f"{len(cells)} (bonus, game) cells, none with "
                      f"{M.RUNS_FOR_INTERVAL} runs a side" + _so_far(ev), "one run a side",
-                     T_RATIO_ONE, 1 if len(cells) else 0, comparator)]
+                     T_RATIO_ONE, 1, comparator)]
     m = len(ready)
     level = 1 - 0.05 / m
     adj = measurements(ev, spec["bonuses"], confidence=level)
@@ -524,8 +532,9 @@ def best_final(ev: Evidence, spec: dict) -> list[dict]:
         if mine not in finals or len(finals) < 2:
             rows.append(_row(spec, claim, UNTESTABLE, f"needs {mine or bonus.upper()} and "
                              "another method with final evaluations" + _so_far(ev, game=game),
-                             "no rival run yet" if mine in finals else "not run yet",
-                             comparator=comparator))
+                             "no rival run yet" if mine in finals else
+                             "no final evaluation" if mine in set(g["variant"]) else
+                             "not run yet", comparator=comparator))
             continue
         best = ", ".join(f"{v} {max(x):.2f}" for v, x in
                          sorted(finals.items(), key=lambda kv: -max(kv[1])))

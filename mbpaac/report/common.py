@@ -30,7 +30,35 @@ def machine(run_dir: Path, prov: dict) -> str:
             + (f", {prov['gpu']}" if prov.get("gpu") else ""))
 
 
-def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str) -> str:
+MISSING_SUFFIX = ": missing (run the study to fill this cell)"
+FINDINGS_MAX = 10  # lines of a report's findings: its first screen
+
+
+def findings(table: pd.DataFrame, register: list[dict]) -> list[str]:
+    """What a report found, first: one line per registered claim (at most FINDINGS_MAX),
+    its rows' verdicts counted with the runs a side they rest on."""
+    if table is None or table.empty or not register:
+        return []
+    lines = []
+    for c in register:
+        rows = table[table["id"] == c["id"]]
+        if rows.empty:
+            continue
+        parts = []
+        for verdict, g in rows.groupby("verdict", sort=False):
+            ns = sorted({n for n in g["n"] if n != "-"}, key=lambda n: (len(n), n))
+            runs = f", n = {', '.join(ns)}" if ns else ""
+            parts.append((verdict if len(rows) == 1 else f"{len(g)} {verdict}") + runs)
+        lines.append(f"- **{c['id']}** ({c['source']}): " + "; ".join(parts))
+    if len(lines) > FINDINGS_MAX:
+        lines = lines[:FINDINGS_MAX - 1] + [f"- and {len(lines) - FINDINGS_MAX + 1} more "
+                                            "claims (below)"]
+    return ["## Findings", "", "Each registered claim's verdicts (n: runs a side; the "
+            "claims section below has the evidence):", "", *lines]
+
+
+def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_note: str,
+           found: list[str] = ()) -> str:
     done = int((runs["status"] == "COMPLETED").sum()) if len(runs) else 0
     machines, reused = set(), []
     for info in runs.get("info", pd.Series(dtype=object)).dropna():
@@ -56,8 +84,17 @@ def header(study, scale: str, runs: pd.DataFrame, problems: list[str], steps_not
     if reused:
         lines += ["", "Runs of the same config shared with another study (copied, not rerun): "
                   + ", ".join(sorted(reused)) + "."]
-    if problems:
-        lines += ["", "Runs not counted:", *[f"- {p}" for p in problems]]
+    if found:
+        lines += ["", *found]
+    missing = [p[:-len(MISSING_SUFFIX)] for p in problems if p.endswith(MISSING_SUFFIX)]
+    others = [p for p in problems if not p.endswith(MISSING_SUFFIX)]
+    if others or missing:
+        lines += ["", "Runs not counted:", *[f"- {p}" for p in others]]
+    if missing:
+        names = [Path(m).name for m in missing]
+        lines.append(f"- {len(missing)} missing, not run yet (run the study to fill them)"
+                     + (f": {', '.join(names)}" if len(names) <= FINDINGS_MAX else
+                        f" under {Path(missing[0]).parent}; runs.csv lists each"))
     return "\n".join(lines) + "\n"
 
 

@@ -131,11 +131,10 @@ def _raises_average(ev, spec, effect, power, alpha) -> list[dict]:
         ref = C._thesis_ratio(ev, row, bonus)
         gain = effect if effect is not None else (None if ref is None else ref - 1)
         source = "--effect" if effect is not None else f"thesis Table 6.1 '{C.ROW_NAMES[row]}'"
-        missing, undefined = C._missing_games(ev, row, [v])
-        if missing or undefined:
-            why = (f"{', '.join(missing)} not run yet" if missing else
-                   f"ratio undefined on {', '.join(undefined)} (PAAC at random level): no "
-                   "number of seeds tests the row at this scale")
+        why = C._row_blocker(ev, row, [v])
+        if why:
+            why += ("; no number of seeds tests the row at this scale"
+                    if why.startswith("ratio undefined") else "")
             rows.append(_row(claim, np.nan if gain is None else gain, source, "-", np.nan, "-",
                              {}, why))
             continue
@@ -178,11 +177,9 @@ def _leads_on_auc(ev, spec, effect, power, alpha) -> list[dict]:
         claim = (f"{spec['id']}: {mine} has a higher AUC ratio than "
                  f"{', '.join(r.upper() for r in others)} ({C.ROW_NAMES[row]})")
         source = "--effect" if effect is not None else f"thesis Table 6.1 '{C.ROW_NAMES[row]}'"
-        missing, undefined = C._missing_games(ev, row, [mine, *labels.values()])
-        if missing or undefined:
-            rows.append(_row(claim, np.nan, source, "-", np.nan, "-", {},
-                             f"{', '.join(missing)} not run yet" if missing else
-                             f"ratio undefined on {', '.join(undefined)}"))
+        why = C._row_blocker(ev, row, [mine, *labels.values()])
+        if why:
+            rows.append(_row(claim, np.nan, source, "-", np.nan, "-", {}, why))
             continue
         games = C._games_of(ev, row)
         a, base = C._arrays(C._aucs(ev, mine, games)), C._arrays(C._aucs(ev, paac, games))

@@ -14,7 +14,7 @@ import pandas as pd
 
 from mbpaac.report.atari import text as T
 from mbpaac.report.atari.tables import AtariTables
-from mbpaac.report.common import header, write_table
+from mbpaac.report.common import findings, header, write_table
 from mbpaac.report.load import Metrics
 
 
@@ -36,14 +36,20 @@ def build(study, scale, runs: pd.DataFrame, problems: list[str], out: Path,
     write_table(t.listing, out / "runs.csv")
     write_table(t.scores, out / "table_6_2_scores.csv")
     steps = sorted(set(t.runs["cfg.total_steps"]))
+    claims = None
+    if "claims" in asked:
+        from mbpaac.report import claims as C
+
+        claims = C.check(t.claims, t.evidence())
     text = [header(study, scale, t.runs, problems,
-                   ", ".join(f"{s:,}" for s in steps) + " agent steps")]
+                   ", ".join(f"{s:,}" for s in steps) + " agent steps",
+                   findings(claims, t.claims))]
     for name, section in T.SECTIONS:
         if name in asked:
             text += section(t, out)
     if "agent" in asked:
         text += T._agent_section(study, scale, t.runs, out)
     if "claims" in asked:
-        text += T._claims_section(t, out)
+        text += T._claims_section(t, out, claims)
     (out / "README.md").write_text("\n".join(text))
     return out / "README.md"

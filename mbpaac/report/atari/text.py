@@ -259,12 +259,12 @@ def _agent_section(study, scale, runs, out) -> list[str]:
     return text if len(text) > 2 else text + ["No COMPLETED run with a final evaluation.", ""]
 
 
-def _claims_section(t: AtariTables, out: Path) -> list[str]:
+def _claims_section(t: AtariTables, out: Path, table: pd.DataFrame | None = None) -> list[str]:
     from mbpaac.report import claims as C
     from mbpaac.report import power as P
 
     register, ev = t.claims, t.evidence()
-    table = C.check(register, ev)
+    table = C.check(register, ev) if table is None else table
     write_table(table.set_index("claim"), out / "claims.csv")
     plan = P.table(P.plan(register, ev))
     write_table(plan, out / "power.csv")
