@@ -623,3 +623,18 @@ def test_a_checkpoint_loads_for_another_device_with_its_rng_states_left_on_the_c
     torch.Generator().set_state(state["bonus"]["gen"])
     cpu = load_checkpoint(d, torch.device("cpu"))                # on the CPU, as saved
     assert all(v.device.type == "cpu" for v in cpu["net"].values())
+
+
+def test_a_resume_counts_the_episodes_it_cuts_and_the_checkpoint_carries_the_count(tmp_path, tiny):
+    from mbpaac.run.runtime import Runtime
+
+    cfg = {**tiny, "eval_episodes": 0}
+    d = tmp_path / "run"
+    with pytest.raises(_Crash):
+        run_training(cfg, d, Runtime(progress=False, on_checkpoint=(_crash,)))
+    assert torch.load(d / "checkpoint.pt", weights_only=False)["episodes_cut"] == 0
+    run = run_training(cfg, d, Runtime(progress=False))
+    assert run.status == "COMPLETED"
+    assert run.result["episodes_cut"] == tiny["n_envs"]       # each env's episode in progress
+    fresh = run_training(cfg, tmp_path / "fresh", Runtime(progress=False))
+    assert fresh.result["episodes_cut"] == 0

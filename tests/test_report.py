@@ -759,3 +759,15 @@ def test_a_report_opens_with_its_findings_and_groups_its_missing_runs(tmp_path):
     text = header(st, "cpu", runs, many, "1 step")
     assert "- 12 missing, not run yet (run the study to fill them) under results/s/cpu; " \
            "runs.csv lists each" in text and text.count("\n- ") < 10
+
+
+def test_a_run_whose_resumes_cut_over_1_percent_of_its_episodes_is_flagged(tmp_path):
+    st, res = fabricate(tmp_path)
+    for d in (res / st.name / "cpu").iterdir():
+        run = json.loads((d / "run.json").read_text())
+        cut = 5 if d.name.startswith("Breakout-DU-s0") else 0
+        run["result"].update({"episodes": 100, "episodes_cut": cut})
+        (d / "run.json").write_text(json.dumps(run))
+    text = build_report(st, "cpu", res, tmp_path / "reports").read_text()
+    assert "resumes cut more than 1% of their episodes" in text
+    assert "Breakout-DU-s0 (5 of 105 episodes cut)." in text and "(0 of 100" not in text

@@ -396,6 +396,10 @@ def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> di
     # a run killed during its final evaluation resumes at total_steps: its last window and
     # checkpoint are on disk already, only the evaluation is left to do
     finished_before = run.resumed and run.step >= cfg["total_steps"]
+    if run.resumed and not finished_before:  # the envs restart from a reset: each env's
+        run.episodes_cut += cfg["n_envs"]      # episode in progress at the checkpoint is cut
+        print(f"{cfg['n_envs']} episodes in progress at the checkpoint are cut (restarted "
+              f"from a reset); {run.episodes_cut} cut in all", flush=True)
     stop.check("during start-up")
     roll, to_device = start_episodes(run)
     clock, window, due = PhaseClock(), Window(run.step), Schedule(cfg, run.step)
@@ -447,6 +451,7 @@ class Run:
     episodes: EpisodeLog
     step: int = 0
     resumed: bool = False
+    episodes_cut: int = 0         # episodes in progress at a resume's checkpoint, never ended
     store: MetricStore | None = None
     live: LiveScalars | None = None
     log: LogFn | None = None      # into the metric store and TensorBoard
@@ -492,6 +497,7 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
         if run.bonus is not None:
             run.bonus.load_state_dict(state["bonus"])
         run.step, run.resumed = state["step"], True
+        run.episodes_cut = int(state.get("episodes_cut", 0))  # (older checkpoints: from 0)
         # the episodes the checkpoint held pending are logged again: a record cut back to
         # this step must not keep the copy a later window logged (each point once)
         run.store = open_metrics(run.run_dir, run.step, run.episodes.pending_points(),
@@ -650,6 +656,7 @@ def save(run: Run, runtime: Runtime, record_flush) -> None:
         "bonus": bonus.state_dict() if bonus is not None else None,
         "metrics": run.store.manifest(),  # the folder a resume holds the metrics to
         "run_key": run_key(run.cfg),      # whose checkpoint it is (restore refuses another's)
+        "episodes_cut": run.episodes_cut,
     })
     save_policy(run.run_dir / POLICY, run.net, run.cfg, run.envs.n_actions, run.step)
     for hook in runtime.on_checkpoint:
@@ -674,6 +681,7 @@ def result(run: Run, eval_returns: list[float]) -> dict:
     return {
         "steps": run.step,
         "episodes": run.episodes.count,
+        "episodes_cut": run.episodes_cut,  # by resumes: not in `episodes`, never ended
         "mean_return_last_100": float(np.mean(recent)) if recent else None,
         "eval_returns": eval_returns,
         "eval_mean": float(np.mean(eval_returns)) if eval_returns else None,

@@ -20,6 +20,12 @@ def _runs_section(t: AtariTables, out: Path) -> list[str]:
     """The run listing and where each run trained (compute.csv)."""
     text: list[str] = []
     text += ["## Runs", "", md_table(t.listing), ""]
+    cut = _cut_by_resumes(t.done)
+    if cut:
+        text += [f"Runs whose resumes cut more than {CUT_FLAG:.0%} of their episodes (the "
+                 "envs restart from a reset at each resume, so the episodes in progress at the "
+                 "checkpoint never end, and the returns lean towards short episodes): "
+                 + ", ".join(cut) + ".", ""]
     compute = t.compute
     if compute is not None:
         write_table(compute, out / "compute.csv")
@@ -37,6 +43,22 @@ def _runs_section(t: AtariTables, out: Path) -> list[str]:
                  "bonuses are fp32 either way).", "",
                  md_table(compute), ""]
     return text
+
+
+CUT_FLAG = 0.01  # a run whose resumes cut more than this share of its episodes is flagged
+
+
+def _cut_by_resumes(done: pd.DataFrame) -> list[str]:
+    """'run (k of n episodes cut)' for each COMPLETED run whose resumes cut more than
+    CUT_FLAG of its episodes (res.episodes_cut: runs recorded before it was kept have none)."""
+    if "res.episodes_cut" not in done:
+        return []
+    out = []
+    for _, r in done.iterrows():
+        cut, n = r.get("res.episodes_cut"), r.get("res.episodes")
+        if pd.notna(cut) and pd.notna(n) and cut > CUT_FLAG * max(cut + n, 1):
+            out.append(f"{r['run']} ({int(cut):,} of {int(cut + n):,} episodes cut)")
+    return out
 
 
 def _curves_section(t: AtariTables, out: Path) -> list[str]:
