@@ -576,6 +576,9 @@ def test_a_checkpoint_names_its_run_and_another_runs_is_refused(tmp_path, tiny, 
     run = run_training({**cfg, "seed": 1}, runs[1], Runtime(progress=False))
     assert run.status == "COMPLETED"
     assert "written before checkpoints named their run" in capsys.readouterr().out
+    from mbpaac.run import metricstore            # its record carries the run's key too
+    (record,) = metricstore.parts(runs[1])
+    assert metricstore.file_key(record) == C.run_key(C.resolve({**cfg, "seed": 1}))
 
 
 def test_a_stop_during_the_final_evaluation_ends_it_and_the_rerun_redoes_only_it(tmp_path, tiny,
@@ -638,3 +641,19 @@ def test_a_resume_counts_the_episodes_it_cuts_and_the_checkpoint_carries_the_cou
     assert run.result["episodes_cut"] == tiny["n_envs"]       # each env's episode in progress
     fresh = run_training(cfg, tmp_path / "fresh", Runtime(progress=False))
     assert fresh.result["episodes_cut"] == 0
+
+
+def test_a_record_file_overwritten_by_another_runs_is_refused_by_the_key_it_carries(tmp_path):
+    from mbpaac.run import metricstore
+
+    d = tmp_path / "run"
+    _completed(d, [1.0, 2.0, 3.0, 4.0])
+    mine = C.run_key({})                          # the key of its config.json ({})
+    (d / "metrics" / "r00000000-000000004000.parquet").unlink()
+    metricstore.write_record(d, _record([1.0, 2.0, 3.0, 4.0]), seq=0, key=mine)
+    assert run_status(d) == ("COMPLETED", None)
+    assert metricstore.file_key(metricstore.parts(d)[0]) == mine
+    # the same file name, another run's points and key: no second file, the footer tells
+    metricstore.write_record(d, _record([5.0, 6.0, 7.0, 8.0]), seq=0, key="ffffffffff")
+    status, problem = run_status(d, metrics=False)
+    assert status == "CORRUPT" and "written by run ffffffffff, not this run" in problem

@@ -4,7 +4,8 @@ before it, as after a damaged checkpoint.pt), copied and deleted files and rerea
 run driven through the loop's own pieces (MetricStore, train.open_metrics, train.EpisodeLog).
 
 Every sequence ends either with the unbroken run's points exactly, or with the run refused or
-CORRUPT by a message naming its metrics folder's file; never whole-looking with other points.
+CORRUPT by a message naming its metrics folder's file; never whole-looking with other points,
+also after a hand adds a shorter copy of the finished record or another run's record to it.
 A sequence of kills and resumes alone (the folder as the store wrote it) always ends whole."""
 import copy
 import os
@@ -14,6 +15,7 @@ import tempfile
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute  # noqa: F401  (pa.compute)
 import pytest
 
 from mbpaac.run import metricstore
@@ -23,6 +25,7 @@ from mbpaac.run.train import EpisodeLog, TrainingError, open_metrics
 ROLLOUT, WINDOW, CHECKPOINT, TOTAL = 20, 100, 260, 1200  # agent steps (checkpoints between
 # windows: episodes pending at a checkpoint are logged after it)
 SEQUENCES = 200
+KEY = "0123456789"  # the run's key, in every file its store writes
 
 
 class Killed(BaseException):
@@ -57,11 +60,11 @@ def _life(run: pathlib.Path, disk: dict, faults: Faults, rng, mutate: float) -> 
     log = EpisodeLog(cap=10**6, rng=np.random.default_rng(0))
     if state is None:  # no checkpoint: the loop starts over (train.restore)
         metricstore.clear(run)
-        step, store = 0, MetricStore(run)
+        step, store = 0, MetricStore(run, KEY)
     else:
         log.load(state["episodes"])
         step = state["step"]
-        store = open_metrics(run, step, log.pending_points(), state["metrics"])
+        store = open_metrics(run, step, log.pending_points(), state["metrics"], KEY)
 
     def save():
         store.checkpoint(step)
@@ -148,8 +151,29 @@ def _sequence(root: pathlib.Path, seed: int, monkeypatch) -> tuple[str, str]:
     finally:
         monkeypatch.setattr(os, "replace", real_replace)
         monkeypatch.setattr(pathlib.Path, "unlink", real_unlink)
-    why = metricstore.problem(run) or (None if metricstore.parts(run) else "no metrics record")
+    if rng.random() < 0.3:
+        _hand_after(run, rng)
+    why = (metricstore.problem(run) or metricstore.completed_problem(run, TOTAL, KEY)
+           or (None if metricstore.parts(run) else "no metrics record"))
     return ("corrupt", why) if why else ("whole", "")
+
+
+def _hand_after(run: pathlib.Path, rng) -> None:
+    """A hand at a finished run (as status and the report read it): a shorter copy of its
+    record, or another run's record (its values other), under a newer, the same or an older
+    seq."""
+    live = metricstore.parts(run)
+    if not live:
+        return
+    MUTATED.add(run)
+    mine = metricstore.read(run)
+    seq = max(p.seq for p in live) + int(rng.choice([-1, 0, 1, 5]))
+    if rng.random() < 0.5:   # a shorter copy of its own record
+        upto = int(rng.integers(1, TOTAL // WINDOW)) * WINDOW
+        table, key = mine.filter(pa.compute.less_equal(mine["step"], upto)), KEY
+    else:                     # another run's record (the same steps, other values, its key)
+        table, key = mine.set_column(2, "value", pa.compute.add(mine["value"], 1.0)), "other0000"
+    metricstore.write_record(run, table, seq=max(seq, 0), key=key)
 
 
 @pytest.fixture

@@ -105,8 +105,14 @@ def reached(run_dir: str | os.PathLike) -> int:
     return max((p.through for p in parts(run_dir)), default=0)
 
 
-def _write(path: Path, table: pa.Table, options: dict) -> int:
-    """Write `table` to `path` whole (temporary file, fsync, rename); returns its bytes."""
+KEY_META = b"mbpaac.run_key"  # a file's schema metadata: the run key of the run that wrote it
+
+
+def _write(path: Path, table: pa.Table, options: dict, key: str | None = None) -> int:
+    """Write `table` to `path` whole (temporary file, fsync, rename); returns its bytes.
+    `key`: the writing run's key, kept in the file's schema metadata (KEY_META)."""
+    if key is not None:
+        table = table.replace_schema_metadata({KEY_META: key.encode()})
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -302,14 +308,25 @@ def table_problem(table: pa.Table, where: object = "metrics") -> str | None:
     return None
 
 
-def completed_problem(run_dir: str | os.PathLike, steps: int | None) -> str | None:
+def completed_problem(run_dir: str | os.PathLike, steps: int | None,
+                      key: str | None = None) -> str | None:
     """What makes a COMPLETED run's record not the run's, or None, from the files' names
-    (and, where a second record is left over, its points): the live files must close at the
-    run's last step (`steps`, its result's; a shorter or longer record passes for no run),
+    and footers (and, where a second record is left over, its points): with `key`, each live
+    file written with a run key must have this run's (files written before keys were kept
+    have none); the live files must close at the run's last step (`steps`, its result's; a
+    shorter or longer record passes for no run),
     and a record beside the live one must be superseded by it: every point of it in the live
     record with the same value (a record cut back to a checkpoint, its uncut copy not yet
     deleted, or an earlier merge); any other is a foreign record."""
     live, stale = _scan(run_dir)
+    try:
+        theirs = {p: file_key(p) for p in live} if key is not None else {}
+    except (MetricsDamaged, _Vanished) as e:
+        return str(e)
+    foreign = [p for p, k in theirs.items() if k is not None and k != key]
+    if foreign:
+        return (f"{foreign[0].path}: written by run {theirs[foreign[0]]}, not this run ({key}): "
+                "a record of another run")
     if steps is not None and live and reached(run_dir) != int(steps):
         last = max(live, key=lambda p: p.through)
         return (f"{last.path}: the record closes at step {reached(run_dir):,}, the run "
@@ -382,12 +399,26 @@ def _sorted(table: pa.Table) -> pa.Table:
     return table.sort_by([("key", "ascending"), ("step", "ascending")])  # a stable sort
 
 
-def write_record(run_dir: str | os.PathLike, table: pa.Table, seq: int = 0) -> Path:
-    """A whole run's points as its one record file (a finished run, or a migrated one)."""
+def write_record(run_dir: str | os.PathLike, table: pa.Table, seq: int = 0,
+                 key: str | None = None) -> Path:
+    """A whole run's points as its one record file (a finished run, or a migrated one);
+    `key` the run's key, kept in the file (KEY_META)."""
     through = int(pc.max(table["step"]).as_py() or 0) if table.num_rows else 0
     part = Part.named(Path(run_dir) / FOLDER, "r", seq, through)
-    _write(part.path, _sorted(table.cast(SCHEMA)), MERGED)
+    _write(part.path, _sorted(table.cast(SCHEMA)), MERGED, key)
     return part.path
+
+
+def file_key(part: Part) -> str | None:
+    """The run key a metrics file was written with (None: written before files kept one)."""
+    try:
+        meta = pq.read_schema(part.path).metadata or {}
+    except FileNotFoundError:
+        raise _Vanished(part.path) from None
+    except (OSError, pa.ArrowException) as e:
+        raise MetricsDamaged(f"{part.path}: unreadable ({e.__class__.__name__})") from None
+    raw = meta.get(KEY_META)
+    return raw.decode() if raw is not None else None
 
 
 def clear(run_dir: str | os.PathLike) -> None:
@@ -440,8 +471,9 @@ class MetricStore:
     files it holds: a merge that finds one of them gone, or a file it did not write, stops the
     run naming it (a curve missing a window, or holding one twice, is never merged)."""
 
-    def __init__(self, run_dir: str | os.PathLike):
+    def __init__(self, run_dir: str | os.PathLike, key: str | None = None):
         self.run_dir = Path(run_dir)
+        self.key = key  # the run's key, kept in every file it writes
         self.folder = self.run_dir / FOLDER
         self._rows: tuple[list, list, list] = ([], [], [])
         live, stale = _scan(self.run_dir)
@@ -469,7 +501,7 @@ class MetricStore:
             return 0
         table = pa.table(dict(zip(SCHEMA.names, self._rows)), schema=SCHEMA)
         part = Part.named(self.folder, "w", self._seq, step)
-        size = _write(part.path, table, WINDOW)
+        size = _write(part.path, table, WINDOW, self.key)
         self._seq += 1
         self._files.append(part.path.name)
         self._points += table.num_rows
@@ -481,7 +513,7 @@ class MetricStore:
         in between leaves them superseded: the merge has the seq of the last of them)."""
         out = Part.named(self.folder, kind, max(p.seq for p in merge),
                          max(p.through for p in merge))
-        _write(out.path, _sorted(pa.concat_tables([_read(p) for p in merge])), MERGED)
+        _write(out.path, _sorted(pa.concat_tables([_read(p) for p in merge])), MERGED, self.key)
         for p in merge:
             if p.path != out.path:
                 p.path.unlink(missing_ok=True)
@@ -541,7 +573,7 @@ class MetricStore:
             if p.kind == "r" and not cut:
                 t = _read(p)
                 t = _drop_once(t.filter(pc.less_equal(t["step"], step)), pending)
-                write_record(self.run_dir, t, p.seq)
+                write_record(self.run_dir, t, p.seq, self.key)
                 cut = True
             p.path.unlink()
         self._held(parts(self.run_dir))

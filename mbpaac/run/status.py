@@ -42,8 +42,8 @@ def run_status(run_dir: Path, metrics: bool = True, expected: dict | None = None
         return "CORRUPT", (f"{run_json}: its result is {type(run['result']).__name__}, not a "
                            "table; delete the run directory to redo the run")
     why = metricstore.problem(run_dir) if status == "COMPLETED" and metrics else None
-    if not why and status == "COMPLETED":  # from the files' names: cheap without `metrics` too
-        why = metricstore.completed_problem(run_dir, run["result"].get("steps"))
+    if not why and status == "COMPLETED":  # names and footers: cheap without `metrics` too
+        why = metricstore.completed_problem(run_dir, run["result"].get("steps"), _key(cfg))
     if status == "COMPLETED" and metrics and not why and not metricstore.parts(run_dir):
         why = no_record(run_dir)
     if why:
@@ -68,6 +68,16 @@ def run_status(run_dir: Path, metrics: bool = True, expected: dict | None = None
                               f"the study's in {', '.join(diff)} (edited, or another code "
                               "version); not counted: delete the run directory to redo it")
     return status, None
+
+
+def _key(cfg: dict) -> str | None:
+    """The run key of a stored config (the key its metrics files carry), or None."""
+    from mbpaac.config import run_key
+
+    try:
+        return run_key(cfg)
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 def no_record(run_dir: Path) -> str:

@@ -197,8 +197,8 @@ def _load_fallback(run_dir: Path, device: torch.device) -> dict | None:
     return None
 
 
-def open_metrics(run_dir: Path, step: int, pending=(), counted: dict | None = None
-                 ) -> MetricStore:
+def open_metrics(run_dir: Path, step: int, pending=(), counted: dict | None = None,
+                 key: str | None = None) -> MetricStore:
     """The run's metric store, cut to the points logged before the checkpoint at `step`
     (`pending`: points at steps <= `step` it had not logged yet, MetricStore.truncate), and
     checked against the folder that checkpoint counted (`counted`, MetricStore.manifest).
@@ -208,7 +208,7 @@ def open_metrics(run_dir: Path, step: int, pending=(), counted: dict | None = No
     why = metricstore.problem(run_dir)
     if why:
         raise TrainingError(f"damaged metrics record ({why}); {redo}")
-    store = MetricStore(run_dir)
+    store = MetricStore(run_dir, key)
     try:
         store.truncate(step, pending)
     except OSError as e:
@@ -501,7 +501,7 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
         # the episodes the checkpoint held pending are logged again: a record cut back to
         # this step must not keep the copy a later window logged (each point once)
         run.store = open_metrics(run.run_dir, run.step, run.episodes.pending_points(),
-                                 state.get("metrics"))
+                                 state.get("metrics"), run_key(run.cfg))
         print(f"resumed from {ckpt_path} at step {run.step:,}")
     else:
         logged = metricstore.last_step(run.run_dir)
@@ -509,7 +509,7 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
             print(f"warning: {run.run_dir} has no checkpoint; restarting from step 0 (its "
                   f"metrics up to step {logged:,} are dropped)", flush=True)
         metricstore.clear(run.run_dir)  # nothing is kept behind no checkpoint
-        run.store = MetricStore(run.run_dir)
+        run.store = MetricStore(run.run_dir, run_key(run.cfg))
     run.live = LiveScalars(run.run_dir, run.step if run.resumed else None)
     run.log = run.live.wrap(run.store.log)
     if run.bonus is not None:  # TensorBoard's images; a stop cuts a DDM round short
