@@ -106,3 +106,37 @@ seed = [0]
                            + proc.stdout[-2000:] + proc.stderr[-3000:])
     left = (tmp_path / "left.txt").read_text() if (tmp_path / "left.txt").exists() else "?"
     assert left.strip() == "", f"Ray processes outlived the SIGKILLed driver:\n{left}"
+
+
+@pytest.mark.skipif(not _netns_ok(), reason="needs root and `unshare --net` for a loopback-only "
+                    "network namespace; Ray is never started against the machine's address")
+@pytest.mark.slow
+def test_study_run_attaches_to_a_cluster_that_ray_start_head_started(tmp_path,
+                                                                     tiny_regression_study):
+    """The usual workflow: `ray start --head`, then `study run --launcher ray` on the head
+    node with no RAY_ADDRESS. It used to pass num_cpus to ray.init, which refuses them when
+    it attaches to the recorded cluster ("When connecting to an existing cluster, num_cpus
+    and num_gpus must not be provided")."""
+    pytest.importorskip("ray")
+    ray_cli = shutil.which("ray", path=os.path.dirname(sys.executable))
+    if ray_cli is None:
+        pytest.skip("no `ray` command beside this interpreter")
+    results = tmp_path / "ray"
+    cmd = (f"ip link set lo up && {ray_cli} start --head --num-cpus=2 --disable-usage-stats "
+           f"--include-dashboard=false > {tmp_path}/head.log 2>&1 && "
+           f"{sys.executable} -m mbpaac.cli study run {tiny_regression_study} --scale smoke "
+           f"--launcher ray --no-report --results {results}; rc=$?; "
+           f"{ray_cli} stop --force > /dev/null 2>&1; exit $rc")
+    token = tmp_path / "auth_token"   # Ray 2.5x+ `ray start` wants one: this cluster's own
+    token.write_text(os.urandom(16).hex())
+    env = {**{k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"},
+           "RAY_AUTH_TOKEN_PATH": str(token)}
+    out = subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True, text=True,
+                         timeout=300, env=env)
+    head = (tmp_path / "head.log").read_text() if (tmp_path / "head.log").exists() else ""
+    assert out.returncode == 0, head[-2000:] + out.stdout[-2000:] + out.stderr[-4000:]
+    assert "attached to the cluster `ray start` recorded" in out.stderr
+    for spec in expand(load_study(str(tiny_regression_study)), "smoke"):
+        assert json.loads((run_dir_of(spec, results) / "run.json").read_text())["status"] == \
+            "COMPLETED"
+    assert _ray_leftovers() == "", "Ray processes left behind"

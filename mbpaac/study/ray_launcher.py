@@ -85,20 +85,36 @@ class CheckpointSink:
         return pack(home) if home.exists() else None
 
 
+RAY_RECORD = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"  # `ray start`'s
+
+
 def _connect() -> bool:
-    """Join RAY_ADDRESS's cluster, or start one on this machine (stopped by a reaper even if
-    this driver is SIGKILLed). True where this driver started Ray (and so shuts it down)."""
+    """Join RAY_ADDRESS's cluster, or the one `ray start --head` recorded on this machine
+    (attached as it is: its resources are its own, so none are passed), or else start one
+    on this machine (address "local", stopped by a reaper even if this driver is SIGKILLed).
+    True where this driver started Ray (and so shuts it down)."""
     import ray
 
     if ray.is_initialized():
         return False
+    quiet = dict(include_dashboard=False, log_to_driver=False)
     address = os.environ.get("RAY_ADDRESS")
-    ray.init(address=address, include_dashboard=False, log_to_driver=False,
-             **({} if address else {"num_cpus": os.cpu_count()}))
-    if not address:
-        from mbpaac.study import ray_reaper
+    if address:
+        ray.init(address=address, **quiet)
+        return True
+    if RAY_RECORD.exists():
+        try:
+            ray.init(address="auto", **quiet)
+            print(f"ray: attached to the cluster `ray start` recorded in {RAY_RECORD}",
+                  file=sys.stderr)
+            return True
+        except ConnectionError as e:  # a record left by a cluster that is gone
+            print(f"ray: {RAY_RECORD} names no live cluster ({e}); starting one here",
+                  file=sys.stderr)
+    ray.init(address="local", num_cpus=os.cpu_count(), **quiet)
+    from mbpaac.study import ray_reaper
 
-        ray_reaper.start(os.getpid())
+    ray_reaper.start(os.getpid())
     return True
 
 
