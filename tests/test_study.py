@@ -923,3 +923,27 @@ def test_a_symlink_anywhere_on_the_key_lock_path_is_refused_and_said_so(
     assert planted.read_text() == "keep" and sorted(p.name for p in outside.iterdir()) == [
         "lock-file"]                             # nothing written through the link
     assert not run_dir_of(runs[0], res).exists() or not (run_dir_of(runs[0], res) / "run.json").exists()
+
+
+def test_a_completed_run_with_a_damaged_record_is_left_as_the_plan_says_not_launched(
+        tmp_path, tiny_regression_study, capsys):
+    """The plan said TRAIN, the launcher found it COMPLETED and did nothing, and the CLI
+    called it corrupt: now the plan says LEAVE, nothing is launched, and the reason is said."""
+    from mbpaac.run import metricstore
+    from mbpaac.study.plan import LEAVE, state
+
+    st = load_study(str(tiny_regression_study))
+    runs = expand(st, "smoke")
+    res = tmp_path / "results"
+    launch_local(st.experiment, runs, res, workers=1)
+    d = run_dir_of(runs[0], res)
+    (record,) = metricstore.parts(d)
+    record.path.write_bytes(b"not parquet")                  # the record damaged
+    before = (d / "run.json").read_text()
+    planned = state(runs[0], res)
+    assert planned.status == "CORRUPT" and planned.action == LEAVE
+    capsys.readouterr()
+    code, out, err = cli(capsys, "study", "run", str(tiny_regression_study), "--results", res,
+                         "--no-report", "--workers", "1")
+    assert code == 1 and "1 corrupt or edited" in out and "unreadable" in err
+    assert (d / "run.json").read_text() == before and record.path.read_bytes() == b"not parquet"

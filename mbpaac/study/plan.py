@@ -5,12 +5,13 @@
 another study) and gives each one action:
 
     DONE   COMPLETED here
-    TRAIN  missing, interrupted, failed, stopped (RUNNING on disk, no live owner) or corrupt
-           (a corrupt directory is kept, reported, and trained again in place)
+    TRAIN  missing, interrupted, failed, stopped (RUNNING on disk, no live owner), or corrupt
+           before it finished (an unreadable run record: kept, reported, resumed in place)
     REUSE  missing here, COMPLETED in another study: `study run` copies that record in
     SKIP   a live process trains it, here or (same key) for another study
-    LEAVE  not this study's run: its config.json differs (MISMATCH), or it is a link out of
-           results/; never trained over, never deleted
+    LEAVE  a COMPLETED run that is corrupt (a record that is not the run's whole: the reason
+           is reported, the directory is the user's to delete and redo), not this study's run (its config.json
+           differs: MISMATCH), or a link out of results/; never trained over, never deleted
 
 `study status`, `study run` and both launchers act on the plan; none reads a run's state
 itself (the report reads `run_status`, the same reader).
@@ -20,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from mbpaac.run.rundir import owner
+from mbpaac.run.rundir import owner, stored_status
 from mbpaac.run.status import MISMATCH, run_status
 from mbpaac.study.reuse import source_of, trained_elsewhere
 from mbpaac.study.spec import RunSpec, run_dir_of
@@ -64,7 +65,9 @@ def state(spec: RunSpec, results: Path, reuse: bool = True) -> Planned:
             f"study writes only under {results}: skipped (replace the link with a directory "
             "to run it)"), LEAVE)
     status, problem = run_status(run_dir, expected=spec.config)
-    if status == MISMATCH:
+    if status == MISMATCH or (status == "CORRUPT" and stored_status(run_dir) == "COMPLETED"):
+        # a finished run whose record is not its whole: train would refuse it (its record is
+        # damaged or another's) or find it COMPLETED, so the plan says what happens: nothing
         return Planned(spec, run_dir, status, problem, LEAVE)
     pid = owner(run_dir) if run_dir.exists() else None
     if status == "RUNNING" and pid is None:
