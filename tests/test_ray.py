@@ -140,3 +140,25 @@ def test_study_run_attaches_to_a_cluster_that_ray_start_head_started(tmp_path,
         assert json.loads((run_dir_of(spec, results) / "run.json").read_text())["status"] == \
             "COMPLETED"
     assert _ray_leftovers() == "", "Ray processes left behind"
+
+
+def test_a_stale_cluster_record_is_passed_over_at_once(tmp_path, monkeypatch):
+    import socket
+
+    from mbpaac.study import ray_launcher
+
+    with socket.socket() as s:                   # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    record = tmp_path / "ray_current_cluster"
+    record.write_text(f"127.0.0.1:{port}\n")
+    monkeypatch.setattr(ray_launcher, "RAY_RECORD", record)
+    start = time.monotonic()
+    assert ray_launcher._recorded_cluster() is None and time.monotonic() - start < 2
+    with socket.socket() as live:                 # one that answers: the address, as recorded
+        live.bind(("127.0.0.1", 0))
+        live.listen()
+        record.write_text(f"127.0.0.1:{live.getsockname()[1]}\n")
+        assert ray_launcher._recorded_cluster() == f"127.0.0.1:{live.getsockname()[1]}"
+    record.unlink()
+    assert ray_launcher._recorded_cluster() is None

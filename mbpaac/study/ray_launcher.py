@@ -88,6 +88,21 @@ class CheckpointSink:
 RAY_RECORD = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"  # `ray start`'s
 
 
+def _recorded_cluster(timeout_s: float = 1.0) -> str | None:
+    """The address `ray start --head` recorded on this machine, if a GCS answers there
+    within `timeout_s` (a record a dead cluster left, or one in another network namespace,
+    would have ray.init wait a minute or more before it gives up)."""
+    import socket
+
+    try:
+        address = RAY_RECORD.read_text().strip()
+        host, port = address.rsplit(":", 1)
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            return address
+    except (OSError, ValueError):
+        return None
+
+
 def _connect() -> bool:
     """Join RAY_ADDRESS's cluster, or the one `ray start --head` recorded on this machine
     (attached as it is: its resources are its own, so none are passed), or else start one
@@ -102,15 +117,16 @@ def _connect() -> bool:
     if address:
         ray.init(address=address, **quiet)
         return True
-    if RAY_RECORD.exists():
+    recorded = _recorded_cluster()
+    if recorded:
         try:
-            ray.init(address="auto", **quiet)
-            print(f"ray: attached to the cluster `ray start` recorded in {RAY_RECORD}",
-                  file=sys.stderr)
+            ray.init(address=recorded, **quiet)
+            print(f"ray: attached to the cluster `ray start` recorded in {RAY_RECORD} "
+                  f"({recorded})", file=sys.stderr)
             return True
-        except ConnectionError as e:  # a record left by a cluster that is gone
-            print(f"ray: {RAY_RECORD} names no live cluster ({e}); starting one here",
-                  file=sys.stderr)
+        except ConnectionError as e:
+            print(f"ray: {recorded} ({RAY_RECORD}) did not take this driver ({e}); starting "
+                  "a cluster here", file=sys.stderr)
     ray.init(address="local", num_cpus=os.cpu_count(), **quiet)
     from mbpaac.study import ray_reaper
 
