@@ -143,22 +143,29 @@ def test_study_run_attaches_to_a_cluster_that_ray_start_head_started(tmp_path,
 
 
 def test_a_stale_cluster_record_is_passed_over_at_once(tmp_path, monkeypatch):
+    """No socket is opened: the GCS probe is faked (a dead one refuses, a live one answers)."""
+    import contextlib
     import socket
 
     from mbpaac.study import ray_launcher
 
-    with socket.socket() as s:                   # a port nothing listens on
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    asked = []
+
+    def probe(addr, timeout):
+        asked.append((addr, timeout))
+        if addr[1] == 1:
+            raise ConnectionRefusedError(111, "Connection refused")
+        return contextlib.nullcontext()
+
+    monkeypatch.setattr(socket, "create_connection", probe)
     record = tmp_path / "ray_current_cluster"
-    record.write_text(f"127.0.0.1:{port}\n")
     monkeypatch.setattr(ray_launcher, "RAY_RECORD", record)
-    start = time.monotonic()
-    assert ray_launcher._recorded_cluster() is None and time.monotonic() - start < 2
-    with socket.socket() as live:                 # one that answers: the address, as recorded
-        live.bind(("127.0.0.1", 0))
-        live.listen()
-        record.write_text(f"127.0.0.1:{live.getsockname()[1]}\n")
-        assert ray_launcher._recorded_cluster() == f"127.0.0.1:{live.getsockname()[1]}"
+    record.write_text("127.0.0.1:1\n")          # a cluster that is gone
+    assert ray_launcher._recorded_cluster() is None
+    record.write_text("127.0.0.1:6379\n")       # one that answers: its address, as recorded
+    assert ray_launcher._recorded_cluster() == "127.0.0.1:6379"
+    assert asked == [(("127.0.0.1", 1), 1.0), (("127.0.0.1", 6379), 1.0)]
+    record.write_text("garbage")
+    assert ray_launcher._recorded_cluster() is None
     record.unlink()
     assert ray_launcher._recorded_cluster() is None
