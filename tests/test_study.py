@@ -698,6 +698,18 @@ overrides = { total_steps = 320, log_every = 160 }
     assert names == ["Pong-s0", "Breakout-s0", "Breakout-s1", "Qbert-s0"]
 
 
+def _another_study_of_the_same_runs(tmp_path, tiny_regression_study):
+    """(results/ holding the tiny study's COMPLETED runs, the runs of a second study of the
+    same configs: what `reuse` copies in)."""
+    res = tmp_path / "results"
+    first = expand(load_study(str(tiny_regression_study)), "smoke")
+    launch_local("appendix_c", first, res, workers=1)
+    other = tmp_path / "other.toml"
+    other.write_text(tiny_regression_study.read_text().replace('title = "tiny regression"',
+                                                                'title = "other"'))
+    return res, expand(load_study(str(other)), "smoke")
+
+
 def test_a_reuse_copy_that_fails_leaves_no_hidden_directory(tmp_path, tiny_regression_study,
                                                             monkeypatch):
     import errno
@@ -705,13 +717,7 @@ def test_a_reuse_copy_that_fails_leaves_no_hidden_directory(tmp_path, tiny_regre
 
     from mbpaac.study import reuse
 
-    res = tmp_path / "results"
-    first = expand(load_study(str(tiny_regression_study)), "smoke")
-    launch_local("appendix_c", first, res, workers=1)
-    other = tmp_path / "other.toml"
-    other.write_text(tiny_regression_study.read_text().replace('title = "tiny regression"',
-                                                                'title = "other"'))
-    runs = expand(load_study(str(other)), "smoke")
+    res, runs = _another_study_of_the_same_runs(tmp_path, tiny_regression_study)
     real = shutil.copytree
 
     def full_disk(src, dst, **kw):      # the copy half written, then the disk is full
@@ -835,13 +841,7 @@ def test_a_reuse_copy_that_fails_on_many_files_is_one_line(tmp_path, tiny_regres
 
     from mbpaac.study import reuse
 
-    res = tmp_path / "results"
-    first = expand(load_study(str(tiny_regression_study)), "smoke")
-    launch_local("appendix_c", first, res, workers=1)
-    other = tmp_path / "other.toml"
-    other.write_text(tiny_regression_study.read_text().replace('title = "tiny regression"',
-                                                                'title = "other"'))
-    runs = expand(load_study(str(other)), "smoke")
+    res, runs = _another_study_of_the_same_runs(tmp_path, tiny_regression_study)
 
     def many_failures(src, dst, **kw):   # copytree's own error: a list of every failed file
         raise shutil.Error([(f"{src}/f{i}", f"{dst}/f{i}", "[Errno 28] No space left on device")

@@ -192,17 +192,10 @@ def _leads_on_auc(ev, spec, effect, power, alpha) -> list[dict]:
             gap = effect if effect is not None else (
                 np.nan if ref_a is None or ref_b is None else ref_a - ref_b)
             cvs, fewest, note = _cvs([a, b, base], games)
-            if not fewest:
-                n, rng, why = math.inf, "-", "no spread to plan from"
-            elif not np.isfinite(gap):
-                n, rng, why = math.inf, "-", "no thesis effect"
-            elif gap <= 0:
-                n, rng, why = math.inf, "-", f"the thesis's own {mine} does not lead it ({gap:+.3f})"
-            else:
-                sds = [list(ra * np.array(cvs[0])) + list((ra - rb) * np.array(cvs[2])),
-                       list(rb * np.array(cvs[1]))]
-                n, rng = _need(gap, sds, fewest, power, alpha, games=len(games))
-                why = f"{_n(n)} ({rng}) for {gap:+.3f}" + (f"; {note}" if note else "")
+            sds = [list(ra * np.array(cvs[0])) + list((ra - rb) * np.array(cvs[2])),
+                   list(rb * np.array(cvs[1]))]
+            n, rng, why = _gap_need(mine, gap, f"{gap:+.3f}", sds, fewest, note, power, alpha,
+                                    len(games))
             notes.append(f"vs {label}: {why}")
             if n > worst or worst == 0:
                 worst, worst_rng = n, rng
@@ -212,6 +205,20 @@ def _leads_on_auc(ev, spec, effect, power, alpha) -> list[dict]:
                          add if np.isfinite(worst) else {},
                          "every gap must be decided, the largest n binds: " + "; ".join(notes)))
     return rows
+
+
+def _gap_need(mine: str, gap: float, words: str, sds: list, fewest: int, note: str,
+              power: float, alpha: float, games: int | None = None) -> tuple[float, str, str]:
+    """(n a side, its range, the words) to decide one gap of a 'leads' claim: none without a
+    spread, a thesis effect, or a thesis in which `mine` leads."""
+    if not fewest:
+        return math.inf, "-", "no spread to plan from"
+    if not np.isfinite(gap):
+        return math.inf, "-", "no thesis effect"
+    if gap <= 0:
+        return math.inf, "-", f"the thesis's own {mine} does not lead it ({words})"
+    n, rng = _need(gap, sds, fewest, power, alpha, games=games)
+    return n, rng, f"{_n(n)} ({rng}) for {words}" + (f"; {note}" if note else "")
 
 
 def _lead_plan(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], gap_of,
@@ -225,15 +232,7 @@ def _lead_plan(claim: str, mine: str, values: dict[str, dict[str, np.ndarray]], 
         gap, words = gap_of(rival)
         games = sorted(set(values[mine]) & set(by_game))
         sds, fewest, note = _spreads([values[mine], by_game], games)
-        if not fewest:
-            n, rng, why = math.inf, "-", "no spread to plan from"
-        elif not np.isfinite(gap):
-            n, rng, why = math.inf, "-", "no thesis effect"
-        elif gap <= 0:
-            n, rng, why = math.inf, "-", f"the thesis's own {mine} does not lead it ({words})"
-        else:
-            n, rng = _need(gap, sds, fewest, power, alpha)
-            why = f"{_n(n)} ({rng}) for {words}" + (f"; {note}" if note else "")
+        n, rng, why = _gap_need(mine, gap, words, sds, fewest, note, power, alpha)
         notes.append(f"vs {rival}: {why}")
         if n > worst or worst == 0:
             worst, worst_rng = n, rng
