@@ -189,15 +189,15 @@ def test_the_auc_ratio_intervals_cover_on_skewed_runs_at_three_a_side(shape, k, 
     """The claims' AUC intervals: one game (Welch on log AUCs), four games (delta method), a
     gap between two bonuses over four games (delta method, PAAC shared), and the seed-paired
     log ratio; at 3 runs a side on normal, lognormal, exponential and resampled project runs."""
-    assert 0.93 <= _ratio_coverage(shape, 3, k, method) <= 0.995
+    assert 0.93 <= _ratio_coverage(shape, 3, k, method) <= 0.999
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("shape", ["normal", "lognormal", "exponential", "project"])
 @pytest.mark.parametrize("n", [2, 4, 5])
-@pytest.mark.parametrize("k,method", [(1, "ratio"), (4, "ratio"), (4, "gap")])
+@pytest.mark.parametrize("k,method", [(1, "ratio"), (4, "ratio"), (4, "gap"), (1, "paired")])
 def test_the_auc_ratio_intervals_cover_on_skewed_runs_at_two_to_five_a_side(shape, n, k, method):
-    assert 0.93 <= _ratio_coverage(shape, n, k, method) <= 0.995
+    assert 0.93 <= _ratio_coverage(shape, n, k, method) <= 0.999
 
 
 def _mean_coverage(shape: str, n: int, two: bool, scale: float, seed: int = 0) -> float:

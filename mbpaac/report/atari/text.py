@@ -306,8 +306,9 @@ def _claims_section(t: AtariTables, out: Path, table: pd.DataFrame | None = None
             "over games, with a delta-method t interval (one game: Welch on the runs' log "
             "AUCs); a game whose PAAC is at random level has no ratio, so a row that averages "
             "it is not testable. A final-score gap is a Welch t interval over seeds; on "
-            "skewed runs whose spreads differ 3x it covers 87-91% at 3-5 runs a side "
-            "(tests/test_stats.py), so read those verdicts as weaker than 95%. An object "
+            "skewed runs whose spreads differ 3x it covers 87-91% at 3-5 runs a side, and a "
+            "one-sample t over runs (beats random, the paddle's first step) 83-88% on skewed "
+            "runs (tests/test_stats.py), so read those verdicts as weaker than 95%. An object "
             f"counts as reconstructed once its contrast exceeds {C.VISIBLE} "
             "(breakout_objects.csv).", ""]
     if design:
