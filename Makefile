@@ -7,7 +7,7 @@ LAUNCHER      ?= local
 PY            := $(VENV)/bin/python
 STAMP         := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: setup test test-slow test-studies test-all bench bench-compare device-check calibrate tensorboard train-smoke clean-venv
+.PHONY: quickstart setup test test-slow test-studies test-all bench bench-compare device-check calibrate tensorboard train-smoke clean-venv
 
 setup: $(STAMP)
 
@@ -17,6 +17,16 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q "torch==$(TORCH_VERSION)"
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $@
+
+# A first look (under a minute after set-up): PAAC and MB-PAAC (DU) trained for a few
+# hundred steps into scratch/ (never the committed results/), their report, a policy and
+# TensorBoard events for `mbpaac play` and `mbpaac tensorboard`; rerun, it trains afresh.
+QUICK ?= scratch
+quickstart: setup
+	rm -rf $(QUICK)/results/foundation/smoke $(QUICK)/reports/foundation/smoke
+	$(VENV)/bin/mbpaac study run foundation --scale smoke --results $(QUICK)/results --reports $(QUICK)/reports
+	@echo "next: $(VENV)/bin/mbpaac play $(QUICK)/results/foundation/smoke/PAAC-s0-* --episodes 1"
+	@echo "      $(VENV)/bin/mbpaac tensorboard foundation --scale smoke --results $(QUICK)/results"
 
 # The quick suite (at most 5 minutes on 2 cores): unit tests of every formula, short runs in
 # this process, the fault tests that need no killed interpreter, every study's report from
