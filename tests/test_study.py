@@ -947,3 +947,17 @@ def test_a_completed_run_with_a_damaged_record_is_left_as_the_plan_says_not_laun
                          "--no-report", "--workers", "1")
     assert code == 1 and "1 corrupt or edited" in out and "unreadable" in err
     assert (d / "run.json").read_text() == before and record.path.read_bytes() == b"not parquet"
+
+
+def test_study_show_gives_each_runs_status_and_counts_only_the_work_left(
+        tmp_path, tiny_regression_study, capsys):
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    launch_local("appendix_c", runs[:1], res, workers=1)
+    code, out, err = cli(capsys, "study", "show", tiny_regression_study, "--scale", "smoke",
+                         "--results", res)
+    assert code == 0, err
+    lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
+    assert "COMPLETED, ~0m00s left" in lines[runs[0].dirname]
+    assert "left" not in lines[runs[1].dirname]               # not started: its estimate only
+    assert re.search(r"2 runs; estimated \S+ in all, \S+ of it left", out)

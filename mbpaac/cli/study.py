@@ -35,15 +35,17 @@ def cmd_show(args) -> int:
     runs = expand(st, args.scale)
     rates, source = measured_rates(Path(args.results))
     print(f"{st.title}  [{st.data.get('thesis_section', '')}]  scale={args.scale}")
-    ests = []
-    for r in runs:
+    ests, rows = [], _rows(st, args.scale, Path(args.results), rates)
+    for r, row in zip(runs, rows):
         est = estimate_seconds(st.experiment, r.config, rates)
         ests.append(est)
         steps = r.config.get("total_steps", r.config.get("steps"))
-        print(f"  {r.dirname:48s} steps={steps:>12,}  ~{_fmt(est)}")
+        left = "" if row.status == "MISSING" else f"  {row.status}, ~{_fmt(row.eta)} left"
+        print(f"  {r.dirname:48s} steps={steps:>12,}  ~{_fmt(est)}{left}")
     where = "this machine's CPU" if st.experiment == "appendix_c" else f"rates from {source}"
-    print(f"{len(runs)} runs; estimated {_total(e for e in ests)} in total, one run at a time "
-          f"({where})")
+    print(f"{len(runs)} runs; estimated {_total(e for e in ests)} in all, "
+          f"{_total(w.eta for w in rows)} of it left (COMPLETED and reusable runs count 0, a "
+          f"partial run what it has left), one run at a time ({where})")
     rehearsal = rehearsal_path(Path(args.results), st.name, args.scale)
     table = _rehearsal_table(rehearsal, runs)
     if table is not None:
