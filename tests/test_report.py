@@ -636,7 +636,7 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
                                                                          monkeypatch):
     """The paper grid's first COMPLETED cell (Pong PAAC, seed 0; issue: Table 6.2's 20.4) is
     one of 60 runs: the report says so and puts its final evaluation beside the thesis's. The
-    learning-curve panels of the games with no run yet say so instead of an empty frame."""
+    learning curves draw no empty panel: the title names the games with no curve, and why."""
     import pandas as pd
 
     import pyarrow as pa
@@ -648,10 +648,12 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
 
     said, save = {}, figures._save
 
-    def spy(fig, path):  # the text on each panel of the learning curves, by game
+    def spy(fig, path, **kw):  # the panels of the learning curves, and what the title says
         if path.name == "fig_learning_curves.png":
-            said.update({ax.get_title(): [t.get_text() for t in ax.texts] for ax in fig.axes})
-        save(fig, path)
+            said.clear()
+            said.update({ax.get_title(): ax.get_visible() for ax in fig.axes if ax.get_title()})
+            said["title"] = fig._suptitle.get_text()
+        save(fig, path, **kw)
 
     monkeypatch.setattr(figures, "_save", spy)
     st = load_study("bonus_comparison")
@@ -664,8 +666,9 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
     assert scores.loc["Pong", "PAAC mean [95% CI]"] == f"{final:g} (1/2 runs)"
     assert scores.loc["Breakout", "PAAC mean [95% CI]"] == "missing (0/2 runs)"
     assert (out.parent / "fig_learning_curves.png").exists()
-    assert said == {"Pong": [], **{g: ["no COMPLETED run yet"] for g in
-                                   ("Breakout", "Seaquest", "Qbert", "MontezumaRevenge")}}
+    # a panel for the game with a curve only; the title names the others and why
+    assert {k for k in said if k != "title"} == {"Pong"}
+    assert "(no COMPLETED run yet: Breakout, Seaquest, Qbert, MontezumaRevenge)" in said["title"]
     # a COMPLETED run in which no episode ended (a 960-step smoke run of Pong) has no curve
     (b,) = fabricate_study(st, "paper", tmp_path / "results", names={"Breakout-PAAC-s0"})
     table = metricstore.read(b)
@@ -673,7 +676,8 @@ def test_one_paper_cell_shows_beside_the_thesis_with_how_few_cells_it_is(tmp_pat
     metricstore.write_record(b, table.filter(pc.invert(pc.is_in(
         table["key"], pa.array(["episode/return", "episode/length"])))))
     build_report(st, "paper", tmp_path / "results", tmp_path / "reports")
-    assert said["Breakout"] == ["no episode ended in its runs"] and said["Pong"] == []
+    assert "no episode ended in its runs: Breakout" in said["title"] and "Breakout" not in {
+        k for k in said if k != "title"}
 
 
 def _tree(folder) -> dict:

@@ -16,47 +16,79 @@ from mbpaac.report import metrics as M  # noqa: E402
 from mbpaac.report.atari.tables import curve  # noqa: E402
 
 
-def _save(fig, path: Path) -> None:
-    fig.tight_layout()
+def _save(fig, path: Path, rect=None) -> None:
+    """rect: the part of the figure tight_layout fills (a legend below it keeps the rest)."""
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
+PANELS_A_ROW = 3  # learning-curve panels per row: a page's width at a legible size
+
+
 def learning_curves(points, done, games, variants, window, out, title) -> str | None:
+    """Figs. 6.6/6.9: one panel per game that has a curve, PANELS_A_ROW to a row, one colour
+    per variant in every panel and one legend below them all (each entry: its seeds a game);
+    a game with no curve yet gets no panel, and the figure names it."""
     if done.empty:
         return None
-    fig, axes = plt.subplots(1, len(games), figsize=(max(6.0, 4.2 * len(games)), 3.6), squeeze=False)
-    for ax, game in zip(axes[0], games):
-        drawn = 0
+    curves_of = {}
+    for game in games:
         for v in variants:
             rows = done[(done["game"] == game) & (done["variant"] == v)]
-            curves = [c for c in (curve(points, d, window) for d in rows["dir"]) if c is not None]
+            got = [c for c in (curve(points, d, window) for d in rows["dir"]) if c is not None]
+            if got:
+                curves_of[(game, v)] = got
+    drawn = [g for g in games if any((g, v) in curves_of for v in variants)]
+    if not drawn:
+        return None
+    cols = min(PANELS_A_ROW, len(drawn))
+    nrows = -(-len(drawn) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(max(8.0, 4.4 * cols), 3.2 * nrows + 0.9),
+                             squeeze=False)
+    colours = {v: f"C{i}" for i, v in enumerate(variants)}
+    seeds: dict[str, set[int]] = {}
+    for ax, game in zip(axes.flat, drawn):
+        for v in variants:
+            curves = curves_of.get((game, v))
             if not curves:
                 continue
-            drawn += 1
-            hi = min(c[0].max() for c in curves)
-            grid = np.linspace(0, hi, 200)
-            ys = np.stack([M.on_grid(s, y, grid) for s, y in curves])
-            lo, hi, band = M.curve_band(ys)
-            # each game its own legend: a variant's seeds (and so its band) differ by game
-            line, = ax.plot(grid, ys.mean(0), label=f"{v} ({len(ys)} seeds, band {band})"
-                            if len(ys) > 1 else f"{v} (1 seed)", lw=1.3)
+            seeds.setdefault(v, set()).add(len(curves))
+            end = min(c[0].max() for c in curves)
+            grid = np.linspace(0, end, 200)
+            ys = np.stack([M.on_grid(st, y, grid) for st, y in curves])
+            lo, hi, _ = M.curve_band(ys)
+            ax.plot(grid, ys.mean(0), color=colours[v], lw=1.4, label=v)
             if len(ys) > 1:
-                ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
-        if not drawn:  # a game of the grid with no curve: said why, not an empty frame
-            why = ("no episode ended in its runs" if (done["game"] == game).any()
-                   else "no COMPLETED run yet")
-            ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center", va="center",
-                    color="grey")
+                ax.fill_between(grid, lo, hi, color=colours[v], alpha=0.18, lw=0)
         if game in RANDOM_SCORES:
-            ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1, label="random (thesis)")
-        ax.set_title(game)
-        ax.set_xlabel("agent steps")
+            ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1)
+        ax.set_title(game, fontsize=11)
+        ax.set_xlabel("agent steps", fontsize=9)
+        ax.tick_params(labelsize=8)
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
-        ax.legend(fontsize=6)
-    axes[0][0].set_ylabel(f"raw return (moving avg, {window} ep.)")
-    fig.suptitle(title)
-    _save(fig, out / "fig_learning_curves.png")
+    for ax in list(axes.flat)[len(drawn):]:
+        ax.set_visible(False)
+    for row in axes:
+        row[0].set_ylabel(f"return (moving avg, {window} ep.)", fontsize=9)
+
+    def runs_label(v: str) -> str:
+        k = sorted(seeds[v])
+        n = f"{k[0]}" if len(k) == 1 else f"{k[0]}-{k[-1]}"
+        return f"{v} ({n} seed{'s' if k[-1] > 1 else ''} a game)"
+
+    handles = [plt.Line2D([], [], color=colours[v], lw=2) for v in variants if v in seeds]
+    labels = [runs_label(v) for v in variants if v in seeds]
+    handles.append(plt.Line2D([], [], color="grey", ls=":", lw=1))
+    labels.append("random (thesis)")
+    fig.legend(handles, labels, loc="lower center", ncols=min(len(labels), 4), fontsize=9,
+               frameon=False)
+    ran = set(done["game"])
+    why = {"no COMPLETED run yet": [g for g in games if g not in drawn and g not in ran],
+           "no episode ended in its runs": [g for g in games if g not in drawn and g in ran]}
+    notes = "; ".join(f"{w}: {', '.join(gs)}" for w, gs in why.items() if gs)
+    fig.suptitle(title + (f"\n({notes})" if notes else ""), fontsize=12)
+    _save(fig, out / "fig_learning_curves.png", rect=(0, 0.9 / (3.2 * nrows + 0.9), 1, 1))
     return "fig_learning_curves.png"
 
 
