@@ -92,17 +92,34 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
     return "fig_learning_curves.png"
 
 
-def auc_figure(table: pd.DataFrame, per_run: pd.DataFrame, path: Path) -> None:
-    """Fig. 6.7: per game, each bonus's ratio of mean AUCs to PAAC's, whiskers at the min..max
-    of its seeds' own ratios; a game whose ratio is undefined is labelled so, not left as an
-    empty slot."""
+def auc_figure(table: pd.DataFrame, intervals: pd.DataFrame, path: Path) -> None:
+    """Fig. 6.7: per game, each bonus's ratio of mean AUCs to PAAC's; whiskers its 95%
+    interval (intervals: claims.measurements, the interval the report's measurements give)
+    where the game has 2 runs a side or more; a bar of one run a side is hatched and has no
+    whisker (one run has no spread to draw); a game whose ratio is undefined is labelled so,
+    not left as an empty slot."""
     means = table.apply(pd.to_numeric, errors="coerce")
-    runs = per_run["auc_ratio_random_shifted"].groupby(["game", "variant"])
-    lo = (means - runs.min().unstack().reindex_like(means)).clip(lower=0)
-    hi = (runs.max().unstack().reindex_like(means) - means).clip(lower=0)
-    yerr = np.stack([np.stack([lo[v], hi[v]]) for v in means.columns])  # (variants, 2, games)
-    fig, ax = plt.subplots(figsize=(7, 3.4))
+    iv = (intervals.set_index(["game", "variant"]) if len(intervals)
+          else pd.DataFrame(columns=["unpaired_low", "unpaired_high", "runs_a_side"]))
+
+    def cell(g, v, col, default=np.nan):
+        return iv.loc[(g, v), col] if (g, v) in iv.index else default
+
+    lo = pd.DataFrame({v: [means.loc[g, v] - cell(g, v, "unpaired_low") for g in means.index]
+                       for v in means.columns}, index=means.index).clip(lower=0)  # nan kept
+    hi = pd.DataFrame({v: [cell(g, v, "unpaired_high") - means.loc[g, v] for g in means.index]
+                       for v in means.columns}, index=means.index).clip(lower=0)
+    yerr = np.stack([np.stack([lo[v], hi[v]]) for v in means.columns])  # nan: no whisker
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
     means.plot.bar(ax=ax, yerr=yerr, capsize=2, rot=0, width=0.8)
+    from matplotlib.container import BarContainer
+
+    bar_sets = [c for c in ax.containers if isinstance(c, BarContainer)]
+    for v, bars in zip(means.columns, bar_sets):
+        for g, bar in zip(means.index, bars):
+            if cell(g, v, "runs_a_side", 0) == 1:  # one run a side: no spread, said so
+                bar.set_hatch("///")
+                bar.set_edgecolor("white")
     ax.axhline(1.0, color="black", lw=0.8)
     for i, g in enumerate(means.index):
         if means.loc[g].isna().all():
@@ -113,6 +130,8 @@ def auc_figure(table: pd.DataFrame, per_run: pd.DataFrame, path: Path) -> None:
     ax.set_title("Fig. 6.7: data efficiency relative to PAAC")
     ax.legend(ncols=len(means.columns), fontsize=8, loc="upper center",
               bbox_to_anchor=(0.5, -0.1), frameon=False)
+    if any(cell(g, v, "runs_a_side", 0) == 1 for g in means.index for v in means.columns):
+        fig.text(0.99, 0.01, "hatched: one run a side (no interval)", ha="right", fontsize=7)
     _save(fig, path)
 
 

@@ -112,9 +112,13 @@ def _auc_section(t: AtariTables, out: Path) -> list[str]:
                      + " (auc_paac_seeds.csv): how far one run's ratio strays. The yardstick "
                      "of an average row is its own interval, which shrinks with the seeds and "
                      "games it averages.", ""]
-        F.auc_figure(table, per_run, out / "fig_6_7_auc.png")
-        text += ["Fig. 6.7: bars are the ratios of the mean AUCs (the table), whiskers the "
-                 "min..max of the seeds' own ratios to the PAAC run of their seed.", "",
+        from mbpaac.report import claims as C
+
+        F.auc_figure(table, C.measurements(t.evidence()), out / "fig_6_7_auc.png")
+        text += ["Fig. 6.7: bars are the ratios of the mean AUCs (the table), whiskers their "
+                 "95% interval (Welch on the runs' log AUCs, as the claims' measurements) where "
+                 "a game has two runs a side or more; a hatched bar has one run a side and no "
+                 "interval.", "",
                  "![AUC bars](fig_6_7_auc.png)", ""]
     return text
 
