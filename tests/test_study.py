@@ -961,3 +961,19 @@ def test_study_show_gives_each_runs_status_and_counts_only_the_work_left(
     assert "COMPLETED, ~0m00s left" in lines[runs[0].dirname]
     assert "left" not in lines[runs[1].dirname]               # not started: its estimate only
     assert re.search(r"2 runs; estimated \S+ in all, \S+ of it left", out)
+
+
+def test_study_status_says_how_many_episodes_a_completed_runs_resumes_cut(
+        tmp_path, tiny_regression_study, capsys):
+    res = tmp_path / "results"
+    runs = expand(load_study(str(tiny_regression_study)), "smoke")
+    launch_local("appendix_c", runs, res, workers=1)
+    d = run_dir_of(runs[0], res)
+    run = json.loads((d / "run.json").read_text())
+    run["result"]["episodes_cut"] = 32
+    (d / "run.json").write_text(json.dumps(run))
+    code, out, err = cli(capsys, "study", "status", tiny_regression_study, "--scale", "smoke",
+                         "--results", res)
+    lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
+    assert "(32 episodes cut by resumes)" in lines[runs[0].dirname]
+    assert "cut by resumes" not in lines[runs[1].dirname]

@@ -3,6 +3,7 @@ wrappers over the study layer."""
 from __future__ import annotations
 
 import fnmatch
+import json
 import os
 import re
 import sys
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from mbpaac.study.cost import estimate_seconds, fmt_duration as _fmt, measured_rates
 from mbpaac.study.spec import (RunSpec, StudyError, expand, list_studies, load_study,
-                               study_results)
+                               run_dir_of, study_results)
 
 
 def _load(name: str):
@@ -270,6 +271,16 @@ def _rows(st, scale: str, results: Path, rates) -> list[RunRow]:
     return rows
 
 
+def _episodes_cut(run_dir: Path) -> int:
+    """The episodes a COMPLETED run's resumes cut (its result's episodes_cut; 0 for runs
+    recorded before it was kept)."""
+    try:
+        result = json.loads((Path(run_dir) / "run.json").read_text()).get("result") or {}
+        return int(result.get("episodes_cut") or 0)
+    except (OSError, ValueError, AttributeError, TypeError):
+        return 0
+
+
 def _status_one(st, scale: str, results: Path, rates, source) -> list[RunRow]:
     """Print one study's table; returns its rows (`_rows`)."""
     rows = _rows(st, scale, results, rates)
@@ -280,8 +291,10 @@ def _status_one(st, scale: str, results: Path, rates, source) -> list[RunRow]:
         sps, eta, pid, reuse, problem = w.sps, w.eta, w.pid, w.reuse, w.problem
         rate = f"{sps:7,.0f}/s" if sps and w.status != "COMPLETED" else " " * 9
         own = f" pid {pid}" if pid else ""
+        cut = _episodes_cut(run_dir_of(w.spec, results)) if w.status == "COMPLETED" else 0
         print(f"  {w.spec.dirname:44s} {w.status:11s} {w.step:>12,}/{w.total:<12,} "
               f"{rate}  eta {_fmt(eta) if eta else '-':>7s}{own}"
+              + (f"  ({cut:,} episodes cut by resumes)" if cut else "")
               + (f"  ({problem})" if problem else "")
               + (f"  (COMPLETED in {reuse.relative_to(results)}: `study run` reuses it)"
                  if reuse else ""))
