@@ -246,3 +246,43 @@ def test_power_fails_loudly_and_holds_where_scipys_noncentral_t_does_not():
     assert powers == sorted(powers) and powers[-1] == 1.0
     with pytest.raises(M.PowerError, match="sd_a=\\[nan\\]"):
         M.welch_power(3, 0.1, [float("nan")])
+
+
+# --- seeds added in planned looks (report.sequential, `mbpaac study decide`) ----------------
+def test_the_spending_functions_by_hand_and_their_levels_sum_to_alpha():
+    from scipy import stats
+
+    from mbpaac.report import sequential as S
+
+    # O'Brien-Fleming-like at t = 1/4: 2 - 2 Phi(1.959964 / 0.5) = 2 - 2 Phi(3.919928)
+    assert S.obrien_fleming(0.25, 0.05) == pytest.approx(2 - 2 * stats.norm.cdf(3.919928),
+                                                         rel=1e-5)
+    assert S.obrien_fleming(1.0, 0.05) == pytest.approx(0.05)
+    assert S.pocock(1.0, 0.05) == pytest.approx(0.05) and S.pocock(0.0, 0.05) == 0.0
+    assert S.looks(3, 12, 3) == [3, 8, 12] and S.looks(1, 2, 3) == [2] and S.looks(5, 5, 3) == [5]
+    for spend in S.SPENDING:
+        lv = S.levels([3, 8, 12], 0.05, spend)
+        assert sum(lv) == pytest.approx(0.05) and all(x >= 0 for x in lv)
+    assert S.levels([3, 8, 12], 0.05, "obrien-fleming")[0] < 1e-3   # little spent early
+
+
+@pytest.mark.parametrize("spending", ["obrien-fleming", "pocock"])
+def test_planned_looks_hold_the_error_at_alpha_and_naive_looks_do_not(spending):
+    """Under no effect (two sides of one skewed shape), campaigns that add seeds and look at 3,
+    6 and 10 a side: deciding at each look's spent share errs at most alpha (0.05) of the
+    time over the whole campaign; deciding at 95% at every look errs about twice as often."""
+    from mbpaac.report import sequential as S
+
+    ns, rng = [3, 6, 10], np.random.default_rng(7)
+    levels = S.levels(ns, 0.05, spending)
+    planned = naive = 0
+    for _ in range(DRAWS):
+        a, b = rng.lognormal(0, 1, ns[-1]), rng.lognormal(0, 1, ns[-1])
+
+        def decided(n, confidence):
+            _, lo, hi, _ = M.ratio_gap_with_ci({"g": a[:n]}, {"g": b[:n]}, confidence=confidence)
+            return lo > 0 or hi < 0
+
+        planned += any(decided(n, 1 - lv) for n, lv in zip(ns, levels))
+        naive += any(decided(n, 0.95) for n in ns)
+    assert planned / DRAWS <= 0.05 < 0.07 < naive / DRAWS

@@ -977,3 +977,55 @@ def test_study_status_says_how_many_episodes_a_completed_runs_resumes_cut(
     lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ")}
     assert "(32 episodes cut by resumes)" in lines[runs[0].dirname]
     assert "cut by resumes" not in lines[runs[1].dirname]
+
+
+def test_a_design_is_made_once_and_each_look_spends_its_share_until_a_claim_is_decided():
+    import pandas as pd
+
+    from mbpaac.cli import decide as D
+    from mbpaac.report import claims as C
+
+    plan = pd.DataFrame({"claim": ["x: a", "x: b"], "seeds_a_side": [9, float("inf")],
+                         "runs_now": ["3", "1..3"]})
+    settings = {"alpha": 0.05, "looks": 3, "spending": "obrien-fleming", "hours": 24.0}
+    made = D.design(plan, settings, {"x: a": 3600.0})       # one seed a side costs an hour
+    assert set(made["claims"]) == {"x: a"}                  # an infinite plan is not designed
+    a = made["claims"]["x: a"]
+    assert a["looks"] == [3, 6, 9] and sum(a["levels"]) == pytest.approx(0.05)
+    capped = D.design(plan, {**settings, "hours": 2.0}, {"x: a": 3600.0})["claims"]["x: a"]
+    assert capped["n_max"] == 5 and capped["looks"] == [3, 4, 5]   # the hours cap the seeds
+    seen = []
+
+    def check(runs, supported_from):
+        def f(claim, confidence):
+            seen.append(confidence)
+            verdict = C.SUPPORTED if runs >= supported_from else C.UNTESTABLE + " (spans 0)"
+            return {"verdict": verdict, "n": str(runs), "evidence": "e"}
+        return f
+
+    D.look(made, check(3, 6))                               # look 1 at 3 a side
+    assert a["history"][-1]["looks"] == [0] and a["state"] == "open"
+    assert a["history"][-1]["confidence"] == pytest.approx(1 - a["levels"][0])
+    D.look(made, check(3, 6))                               # no new runs: no new look
+    assert len(a["history"]) == 1
+    D.look(made, check(9, 6))                               # looks 2 and 3 reached at once
+    last = a["history"][-1]
+    assert last["looks"] == [1, 2] and last["confidence"] == pytest.approx(
+        1 - a["levels"][1] - a["levels"][2]) and a["state"] == "decided"
+
+
+def test_study_decide_refuses_a_changed_design_unless_asked(tmp_path, capsys):
+    from synthetic import fabricate_study
+
+    st = load_study("ae_architectures")
+    fabricate_study(st, "cpu", tmp_path / "results")
+    args = ["study", "decide", "ae_architectures", "--scale", "cpu", "--results",
+            str(tmp_path / "results")]
+    code, out, err = cli(capsys, *args)
+    assert code == 0, err
+    design = tmp_path / "results" / "ae_architectures" / "cpu" / "decide.json"
+    assert json.loads(design.read_text())["settings"]["looks"] == 3
+    code, out, err = cli(capsys, *args, "--looks", "4")
+    assert code == 2 and "a changed design is refused" in err
+    code, out, err = cli(capsys, *args, "--looks", "4", "--redesign")
+    assert code == 0 and json.loads(design.read_text())["settings"]["looks"] == 4

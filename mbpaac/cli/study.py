@@ -336,12 +336,7 @@ def cmd_plan(args) -> int:
           f"{args.alpha} ({effect}); n (its range from the spread's own uncertainty), runs "
           "now, runs to add, their hours here")
     for _, r in plan.iterrows():
-        seconds = 0.0
-        for (variant, game), k in r["add"].items():
-            like = done[(done["variant"] == variant) & (done["game"] == game)]
-            cfg = ({"bonus": like["cfg.bonus"].iloc[0], "heads": int(like["cfg.heads"].iloc[0]),
-                    "total_steps": int(like["cfg.total_steps"].iloc[0])} if len(like) else None)
-            seconds += k * estimate_seconds(st.experiment, cfg, rates) if cfg else float("nan")
+        seconds = _seconds_to_add(r["add"], done, st.experiment, rates)
         n = r["seeds_a_side"]
         size = (f"{r['effect']:+.3f} ({r['effect_from']})" if np.isfinite(r["effect"])
                 else r["effect_from"])
@@ -356,6 +351,88 @@ def cmd_plan(args) -> int:
         if r["note"]:
             print(f"  {r['note']}")
     print(f"\nhours: one run at a time, at rates from {source}")
+    return 0
+
+
+def _seconds_to_add(add: dict, done, experiment: str, rates) -> float:
+    """The seconds on this machine of the runs `add` ((variant, game) -> how many), each at
+    the config of that variant's COMPLETED run on that game (nan where there is none)."""
+    seconds = 0.0
+    for (variant, game), k in add.items():
+        like = done[(done["variant"] == variant) & (done["game"] == game)]
+        cfg = ({"bonus": like["cfg.bonus"].iloc[0], "heads": int(like["cfg.heads"].iloc[0]),
+                "total_steps": int(like["cfg.total_steps"].iloc[0])} if len(like) else None)
+        seconds += k * estimate_seconds(experiment, cfg, rates) if cfg else float("nan")
+    return seconds
+
+
+def cmd_decide(args) -> int:
+    """`mbpaac study decide`: the registered claims decided in planned looks (mbpaac.cli.decide,
+    mbpaac.report.sequential): the design made once, each look taken as the runs reach it."""
+    import numpy as np
+
+    from mbpaac.cli import decide as D
+    from mbpaac.report import atari
+    from mbpaac.report import claims as C
+    from mbpaac.report import power as P
+    from mbpaac.report.load import load_runs
+    from mbpaac.report.sequential import SPENDING
+
+    if not (0 < args.alpha < 1 and args.looks >= 1 and args.hours > 0):
+        raise UsageError(f"--alpha {args.alpha} in (0, 1), --looks {args.looks} >= 1, "
+                         f"--hours {args.hours} > 0")
+    st = _load(args.study)
+    if st.experiment != "atari":
+        raise UsageError(f"study {st.name}: no claims over seeds (a {st.experiment} study)")
+    results = Path(args.results)
+    if not study_results(results, st.name, args.scale).is_dir():
+        raise UsageError(f"{study_results(results, st.name, args.scale)}: no run of {st.name} "
+                         "at that scale: a design starts from the runs there are")
+    runs, _, points = load_runs(st, args.scale, results)
+    ev, register = atari.claims_evidence(st, runs, points)
+    settings = {"alpha": args.alpha, "looks": args.looks, "spending": args.spending,
+                "hours": args.hours}
+    path = study_results(results, st.name, args.scale) / D.DESIGN
+    try:
+        made = D.load(path)
+    except D.DesignError as e:
+        raise UsageError(str(e)) from None
+    if made is not None and made["settings"] != settings and not args.redesign:
+        raise UsageError(f"{path}: the design under way has {made['settings']}; a changed "
+                         "design is refused (--redesign replaces it, its looks kept only in "
+                         "git history)")
+    if made is None or args.redesign:
+        plan = P.plan(register, ev, None, 0.8, args.alpha)
+        rates, _ = measured_rates(results)
+        seconds = {}
+        for _, r in plan.iterrows():
+            n, now = r["seeds_a_side"], D._runs_now(r["runs_now"])
+            if r["add"] and np.isfinite(n) and n > now:
+                seconds[r["claim"]] = _seconds_to_add(r["add"], ev.done, st.experiment,
+                                                      rates) / (n - now)
+        made = D.design(plan, settings, seconds)
+        assert settings["spending"] in SPENDING
+    specs = {c["id"]: c for c in register}
+
+    def check(claim: str, confidence: float) -> dict:
+        ev.confidence = confidence
+        try:
+            table = C.check([specs[claim.split(":")[0]]], ev)
+        finally:
+            ev.confidence = 0.95
+        row = table[table["claim"] == claim]
+        return (row.iloc[0].to_dict() if len(row) else
+                {"verdict": C.UNTESTABLE + " (no such row now)", "n": "0", "evidence": ""})
+
+    lines = D.look(made, check)
+    D.save(path, made)
+    print(f"{st.title}  scale={args.scale}: claims decided in at most {args.looks} looks, "
+          f"alpha {args.alpha} spent by {args.spending} (each look's intervals at 1 - its "
+          f"share; design {path}, made {made['made']})")
+    for line in lines:
+        print(f"  {line}")
+    if not made["claims"]:
+        print("  (no claim has a finite plan: nothing to design)")
     return 0
 
 
@@ -617,7 +694,10 @@ def add_study_parser(sub) -> None:
                              "in the report) from its policy.pt"),
                             ("plan", cmd_plan, "the seeds a side that would decide each claim "
                              "(80%% power for the thesis's effect), the runs to add and their "
-                             "hours on this machine")):
+                             "hours on this machine"),
+                            ("decide", cmd_decide, "decide the claims in planned looks as seeds "
+                             "are added: the design fixed once (results/<study>/<scale>/"
+                             "decide.json), alpha spent across the looks")):
         q = ssub.add_parser(name, help=hlp)
         if name == "run":
             q.add_argument("study", nargs="+", help="study names or paths, run in this order; "
@@ -655,6 +735,15 @@ def add_study_parser(sub) -> None:
                            "final scores); default: the thesis's own")
             q.add_argument("--power", type=float, default=0.8)
             q.add_argument("--alpha", type=float, default=0.05)
+        if name == "decide":
+            q.add_argument("--hours", type=float, default=24.0, help="the budget of new runs "
+                           "on this machine that caps each claim's seeds (default 24)")
+            q.add_argument("--looks", type=int, default=3, help="looks at most (default 3)")
+            q.add_argument("--spending", choices=("obrien-fleming", "pocock"),
+                           default="obrien-fleming", help="how alpha is spent over the looks")
+            q.add_argument("--alpha", type=float, default=0.05)
+            q.add_argument("--redesign", action="store_true", help="replace a design under "
+                           "way whose settings differ")
         if name == "rehearse":
             q.add_argument("--steps", type=int, default=3200, help="agent steps per run")
             q.add_argument("--scratch", default=None, help="folder for the runs (default: a "

@@ -66,6 +66,7 @@ class Evidence:
     pending: pd.DataFrame | None = None
     thesis: dict = field(default_factory=dict)   # the study's [thesis] table (its effects)
     paired: bool = False                         # the study's [design] paired
+    confidence: float = 0.95                     # of every interval (a planned look's: lower)
 
 
 def _pending(ev: Evidence, variants=None, game: str | None = None) -> pd.DataFrame | None:
@@ -118,6 +119,11 @@ def _few(n: int, pairs, names=None) -> str:
     return f"{RUNS_TEXT.get(n, f'{n} runs')}{who}{where}"
 
 
+def _ci(confidence: float) -> str:
+    """'95% CI', '98.33% CI': the level an interval was computed at."""
+    return f"{confidence * 100:.4g}% CI"
+
+
 def _judge(lo: float, hi: float, effect: float | None = None) -> tuple[str, str | None]:
     """(verdict, why) of a difference whose thesis direction is > 0, from its interval."""
     if lo > 0:
@@ -131,7 +137,7 @@ def _judge(lo: float, hi: float, effect: float | None = None) -> tuple[str, str 
 
 def _by_interval(spec: dict, claim: str, d: float, lo: float, hi: float, n: int, text: str,
                  pairs=(), effect: float | None = None, test: str = T_WELCH,
-                 comparator: str = "-") -> dict:
+                 comparator: str = "-", confidence: float = 0.95) -> dict:
     """A claim that a difference d is > 0, decided by its 95% interval over seeds (_judge);
     under RUNS_FOR_INTERVAL runs a side there is no interval and the verdict says how many
     (and on which games, of the `pairs` compared, where only some are thin)."""
@@ -139,7 +145,7 @@ def _by_interval(spec: dict, claim: str, d: float, lo: float, hi: float, n: int,
         return _row(spec, claim, UNTESTABLE, text + ": no interval from so few runs",
                     _few(n, pairs) if pairs else RUNS_TEXT.get(n, f"{n} runs"), test, n,
                     comparator)
-    text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
+    text += f" [{_ci(confidence)} {lo:+.3f}, {hi:+.3f}]"
     verdict, why = _judge(lo, hi, effect)
     if verdict == SIZE_EXCLUDED:
         text += f": the interval spans 0 and lies below the thesis's {effect:+.3f}"
@@ -150,14 +156,14 @@ def _by_interval(spec: dict, claim: str, d: float, lo: float, hi: float, n: int,
 
 def _both(spec: dict, claim: str, primary: tuple, other: tuple | None, text: str,
           effect: float | None, comparator: str, pairs, paired: bool,
-          tests: tuple[str, str]) -> dict:
+          tests: tuple[str, str], confidence: float = 0.95) -> dict:
     """A comparison decided by the design's primary interval (paired or unpaired), the other
     printed beside it; where both have intervals and their verdicts differ, not decided."""
     d, lo, hi, n = primary
     test_primary, test_other = tests if not paired else tests[::-1]
     text += f" = {d:+.3f}, {'paired' if paired else 'unpaired'} (primary)"
     row = _by_interval(spec, claim, d, lo, hi, n, text, pairs, effect, test_primary,
-                       comparator)
+                       comparator, confidence)
     if other is None or not np.isfinite(other[1]):
         row["evidence"] += (f"; {'unpaired' if paired else 'paired'}: none"
                             + (" (the sides' seeds differ)" if other is None else
@@ -165,7 +171,8 @@ def _both(spec: dict, claim: str, primary: tuple, other: tuple | None, text: str
         return row
     od, olo, ohi, on = other
     row["evidence"] += (f"; {'unpaired' if paired else 'paired'} ({test_other}) "
-                        f"{od:+.3f} [95% CI {olo:+.3f}, {ohi:+.3f}] over {on} a side")
+                        f"{od:+.3f} [{_ci(confidence)} {olo:+.3f}, {ohi:+.3f}] over {on} "
+                        "a side")
     if n >= M.RUNS_FOR_INTERVAL:
         mine, theirs = _judge(lo, hi, effect)[0], _judge(olo, ohi, effect)[0]
         if mine != theirs:
@@ -281,9 +288,10 @@ def raises_average(ev: Evidence, spec: dict) -> list[dict]:
             continue
         games = _games_of(ev, row)
         a, base = _aucs(ev, v, games), _aucs(ev, paac, games)
-        unpaired = M.ratio_gap_with_ci(_arrays(a), _arrays(base))
+        conf = ev.confidence
+        unpaired = M.ratio_gap_with_ci(_arrays(a), _arrays(base), confidence=conf)
         pairs = _paired(a, base)
-        paired = M.paired_log_ratio_with_ci(*pairs) if pairs else None
+        paired = M.paired_log_ratio_with_ci(*pairs, confidence=conf) if pairs else None
         text = f"ratio {1 + unpaired[0]:.3f} over {len(games)} games (thesis {ref})"
         effect = None if ref is None else ref - 1
         primary, other = (paired, unpaired) if ev.paired else (unpaired, paired)
@@ -291,7 +299,7 @@ def raises_average(ev: Evidence, spec: dict) -> list[dict]:
             primary, other = unpaired, None
         rows.append(_both(spec, claim, primary, other, text + "; ratio - 1", effect,
                           comparator, [(_arrays(a), _arrays(base))], ev.paired,
-                          (T_RATIO, T_PAIRED)))
+                          (T_RATIO, T_PAIRED), conf))
         rows[-1]["evidence"] += _so_far(ev, [v, paac])
     return rows
 
@@ -330,19 +338,20 @@ def leads_on_auc(ev: Evidence, spec: dict) -> list[dict]:
         gaps, lines = {}, []
         for label, rival in zip(labels, [r for r in others if _label(ev, r) is not None]):
             b = _aucs(ev, label, games)
-            unpaired = M.ratio_gap_with_ci(_arrays(a), _arrays(base), _arrays(b))
+            unpaired = M.ratio_gap_with_ci(_arrays(a), _arrays(base), _arrays(b),
+                                           confidence=ev.confidence)
             pairs = _paired(a, base, b)
             paired = None
             if pairs:
                 gap = {g: pairs[0][g] / pairs[1][g] - pairs[2][g] / pairs[1][g] for g in pairs[0]}
-                paired = M.difference_with_ci(gap)
+                paired = M.difference_with_ci(gap, confidence=ev.confidence)
             primary, other = (paired, unpaired) if ev.paired and paired else (unpaired, paired)
             effect = (None if ref[bonus] is None or ref[rival] is None
                       else ref[bonus] - ref[rival])
             gaps[label] = _both(spec, "", primary, other, f"{name} - {label}", effect,
                                 comparator,
                                 [(_arrays(a), _arrays(b))], ev.paired and bool(paired),
-                                (T_RATIO, T_PAIRED_GAP))
+                                (T_RATIO, T_PAIRED_GAP), ev.confidence)
             gaps[label]["d"], gaps[label]["n_"] = primary[0], primary[3]
             lines.append(gaps[label]["evidence"])
         verdicts = {lab: g["verdict"] for lab, g in gaps.items()}
@@ -412,7 +421,7 @@ def mixed_per_game(ev: Evidence, spec: dict) -> list[dict]:
                      f"{M.RUNS_FOR_INTERVAL} runs a side" + _so_far(ev), "one run a side",
                      T_RATIO_ONE, 1, comparator)]
     m = len(ready)
-    level = 1 - 0.05 / m
+    level = 1 - (1 - ev.confidence) / m
     adj = measurements(ev, spec["bonuses"], confidence=level)
     adj = adj[adj["runs_a_side"] >= M.RUNS_FOR_INTERVAL]
     lo_col, hi_col = (("paired_low", "paired_high") if ev.paired
@@ -438,7 +447,8 @@ def mixed_per_game(ev: Evidence, spec: dict) -> list[dict]:
 
 # --- best of all methods ----------------------------------------------------------------------
 def _lead(spec: dict, claim: str, mine: str, values: dict[str, dict[str, np.ndarray]],
-          fmt: str, so_far: str, unrun: list[str] = (), comparator: str = "-") -> dict:
+          fmt: str, so_far: str, unrun: list[str] = (), comparator: str = "-",
+          confidence: float = 0.95) -> dict:
     """`mine` beats every other variant: values variant -> game -> per-seed values. Supported
     when every gap's Welch interval lies above 0 and no rival is `unrun` (none of its runs
     done yet), contradicted when one lies below (a rival clearly ahead: this needs only that
@@ -454,7 +464,9 @@ def _lead(spec: dict, claim: str, mine: str, values: dict[str, dict[str, np.ndar
     if set.union(*games.values()) != set(common):
         text += (f" (means on {', '.join(common)}, the games every method has run)" if common
                  else " (no game that every method has run)")
-    gaps = {v: M.difference_with_ci(values[mine], values[v]) for v in values if v != mine}
+    gaps = {v: M.difference_with_ci(values[mine], values[v], confidence)
+            for v in values if v != mine}
+    ci = _ci(confidence)
     n = min(g[3] for g in gaps.values())
     below = [v for v, g in gaps.items() if g[2] < 0]   # clearly ahead (an interval: enough runs)
     rival = min(below or gaps, key=lambda v: gaps[v][0])  # the one most ahead, or the closest
@@ -467,7 +479,7 @@ def _lead(spec: dict, claim: str, mine: str, values: dict[str, dict[str, np.ndar
         return _row(spec, claim, verdict, evidence, why, T_WELCH, n, comparator)
 
     if below:  # one rival clearly ahead refutes "best of all", however thin the others are
-        return row(CONTRADICTED, text + f" [95% CI {lo:+.3f}, {hi:+.3f}]: "
+        return row(CONTRADICTED, text + f" [{ci} {lo:+.3f}, {hi:+.3f}]: "
                    f"{', '.join(below)} clearly ahead" + so_far)
     thin = (_few(n, [(values[mine], values[v]) for v in gaps], [(mine, v) for v in gaps])
             if n < M.RUNS_FOR_INTERVAL else None)
@@ -479,12 +491,12 @@ def _lead(spec: dict, claim: str, mine: str, values: dict[str, dict[str, np.ndar
     if thin:
         if gaps[rival][3] >= M.RUNS_FOR_INTERVAL:  # the gap that decides has its interval: show it
             few = sorted(v for v, g in gaps.items() if g[3] < M.RUNS_FOR_INTERVAL)
-            text += (f" [95% CI {lo:+.3f}, {hi:+.3f}]" + (": the interval spans 0" if lo <= 0
+            text += (f" [{ci} {lo:+.3f}, {hi:+.3f}]" + (": the interval spans 0" if lo <= 0
                      else "") + f"; no interval against {', '.join(few)} from so few runs")
         else:
             text += ": no interval from so few runs"
         return row(UNTESTABLE, text + so_far, thin)
-    text += f" [95% CI {lo:+.3f}, {hi:+.3f}]"
+    text += f" [{ci} {lo:+.3f}, {hi:+.3f}]"
     if all(g[1] > 0 for g in gaps.values()):
         if unrun:  # ahead of every rival run so far; "best of all" waits for the others
             return row(UNTESTABLE, text + f": ahead of {', '.join(sorted(gaps))}, "
@@ -540,7 +552,7 @@ def best_final(ev: Evidence, spec: dict) -> list[dict]:
                          sorted(finals.items(), key=lambda kv: -max(kv[1])))
         values = {v: {game: np.asarray(x)} for v, x in finals.items()}
         row = _lead(spec, claim, mine, values, "{:.2f}", _so_far(ev, game=game),
-                    _unrun(ev, finals, game=game), comparator)
+                    _unrun(ev, finals, game=game), comparator, ev.confidence)
         row["evidence"] = f"best runs: {best}; means over seeds: " + row["evidence"]
         rows.append(row)
     return rows
@@ -568,12 +580,13 @@ def converges_prematurely(ev: Evidence, spec: dict) -> list[dict]:
             if v not in finals or paac not in finals:
                 continue
             d, lo, hi, n = M.difference_with_ci({game: np.asarray(finals[v])},
-                                                {game: np.asarray(finals[paac])})
+                                                {game: np.asarray(finals[paac])},
+                                                ev.confidence)
             if n < M.RUNS_FOR_INTERVAL:
                 thin.append(game)
                 lines.append(f"{game} {d:+.2f} (one run a side)")
                 continue
-            lines.append(f"{game} {d:+.2f} [95% CI {lo:+.2f}, {hi:+.2f}]")
+            lines.append(f"{game} {d:+.2f} [{_ci(ev.confidence)} {lo:+.2f}, {hi:+.2f}]")
             (below if hi < 0 else above if lo > 0 else open_).append(game)
         text = f"{v} - PAAC final score: " + ("; ".join(lines) or "no game with both")
         games_total = len(_study_games(ev))
@@ -620,11 +633,12 @@ def beats_random(ev: Evidence, spec: dict) -> list[dict]:
                      "method's)" if np.isfinite(lo) else ""))
             rows.append(_row(spec, claim, UNTESTABLE, text, "one run", T_ONE, 1, comparator))
             continue
-        d, lo, hi, n = M.difference_with_ci({game: np.asarray(means) - rand})
+        d, lo, hi, n = M.difference_with_ci({game: np.asarray(means) - rand},
+                                            confidence=ev.confidence)
         text = (f"runs' mean final evaluation {np.mean(means):.2f} "
                 f"(runs {min(means):.2f}..{max(means):.2f}) - random {rand} = {d:+.2f}")
         rows.append(_by_interval(spec, claim, d, lo, hi, n, text, test=T_ONE,
-                                 comparator=comparator))
+                                 comparator=comparator, confidence=ev.confidence))
     return rows
 
 
@@ -668,11 +682,12 @@ def paddle_by(ev: Evidence, spec: dict) -> list[dict]:
             text += f" < {step // 1000}k"
         return [_row(spec, claim, UNTESTABLE, text, "one run", T_ONE, 1, comparator)]
     firsts = np.asarray([f if f is not None else last for f, last in seen.values()], float)
-    d, lo, hi, n = M.difference_with_ci({"Breakout": step - firsts})
+    d, lo, hi, n = M.difference_with_ci({"Breakout": step - firsts},
+                                        confidence=ev.confidence)
     scaled = (d / 1000, lo / 1000, hi / 1000)
     return [_by_interval(spec, claim, scaled[0], scaled[1], scaled[2], n,
                          text + f"; {step // 1000}k - first step = {scaled[0]:+.1f}k steps",
-                         test=T_ONE, comparator=comparator)]
+                         test=T_ONE, comparator=comparator, confidence=ev.confidence)]
 
 
 def _contrast_at(ev: Evidence, run: str, step: int) -> tuple[float, int] | None:
@@ -712,7 +727,8 @@ def cd_best(ev: Evidence, spec: dict) -> list[dict]:
         return [_row(spec, claim, UNTESTABLE, f"at {step:,}: no contrast for CD or its rivals",
                      "no contrast", comparator=comparator)]
     values = {a: {"Breakout": np.asarray(c)} for a, c in per_arch.items()}
-    row = _lead(spec, claim, "cd", values, "{:.2f}", _so_far(ev), comparator=comparator)
+    row = _lead(spec, claim, "cd", values, "{:.2f}", _so_far(ev), comparator=comparator,
+                confidence=ev.confidence)
     row["evidence"] = f"at {step:,}: " + row["evidence"]
     return [row]
 
@@ -745,11 +761,12 @@ def ball_earlier_with_attention(ev: Evidence, spec: dict) -> list[dict]:
                      + _so_far(ev), "no ball yet" if n_side > 1 else "one run a side, no ball yet",
                      T_WELCH, n_side, comparator)]
     step = [np.asarray([f if f is not None else la for f, la in side], float) for side in firsts]
-    d, lo, hi, n = M.difference_with_ci({"Breakout": step[1]}, {"Breakout": step[0]})
+    d, lo, hi, n = M.difference_with_ci({"Breakout": step[1]}, {"Breakout": step[0]},
+                                        ev.confidence)
     row = _by_interval(spec, claim, d / 1000, lo / 1000, hi / 1000, n,
                        text + f"; MSE - attention = {d / 1000:+,.0f}k steps",
                        [({"Breakout": step[1]}, {"Breakout": step[0]})],
-                       comparator=comparator)
+                       comparator=comparator, confidence=ev.confidence)
     row["evidence"] += _so_far(ev)
     return [row]
 
@@ -809,9 +826,10 @@ def sharper_with_attention(ev: Evidence, spec: dict) -> list[dict]:
                  + ", ".join(f"{a:.2f} (at {s:,})" for a, s in at[0]) + ", MSE "
                  + ", ".join(f"{a:.2f} (at {s:,})" for a, s in at[1]))
     c = [{"Breakout": np.asarray([o["mean"] for o in side])} for side in over]
-    d, lo, hi, n = M.difference_with_ci(c[0], c[1])
+    d, lo, hi, n = M.difference_with_ci(c[0], c[1], ev.confidence)
     row = _by_interval(spec, claim, d, lo, hi, n, text + f"; over the run attention - MSE = "
-                       f"{d:+.2f}", [(c[0], c[1])], comparator=comparator)
+                       f"{d:+.2f}", [(c[0], c[1])], comparator=comparator,
+                       confidence=ev.confidence)
     row["evidence"] += _so_far(ev)
     return [row]
 

@@ -336,6 +336,7 @@ def _claims_section(t: AtariTables, out: Path, table: pd.DataFrame | None = None
              md_table(table.drop(columns=["id"]).set_index("claim")), "",
              "Verdicts: " + (C.verdict_counts(table) or "none (no COMPLETED run to check)") + ".",
              ""]
+    text += _looks_section(t)
     if any(c["check"] in ("raises_average", "leads_on_auc", "mixed_per_game") for c in register):
         m = C.measurements(ev)
         if not m.empty:
@@ -353,6 +354,37 @@ def _claims_section(t: AtariTables, out: Path, table: pd.DataFrame | None = None
                          ["game", "variant", "runs_a_side", "ratio", "unpaired 95% CI",
                           "paired 95% CI"]].set_index("game"), "{:.3f}"), ""]
     return text
+
+
+def _looks_section(t: AtariTables) -> list[str]:
+    """The planned looks of `mbpaac study decide` (its decide.json beside the runs), if any:
+    the design and every look taken, so a verdict says how it was reached."""
+    import json
+
+    dirs = t.runs["dir"].dropna()
+    path = Path(dirs.iloc[0]).parent / "decide.json" if len(dirs) else None
+    if path is None or not path.exists():
+        return []
+    try:
+        made = json.loads(path.read_text())
+        settings = made["settings"]
+    except (OSError, ValueError, KeyError):
+        return [f"Planned looks: {path.name} is unreadable (not shown).", ""]
+    rows = []
+    for claim, c in made.get("claims", {}).items():
+        taken = "; ".join(f"look {', '.join(str(k + 1) for k in h['looks'])} at {h['n']} a side "
+                          f"({h['confidence']:.4%}): {h['verdict']}" for h in c.get("history", []))
+        rows.append({"claim": claim, "state": c.get("state", "-"),
+                     "n_max": c.get("n_max", "-"),
+                     "looks (runs a side)": ", ".join(map(str, c.get("looks", []))) or "-",
+                     "looks taken": taken or "none yet"})
+    if not rows:
+        return []
+    return [f"Planned looks (`mbpaac study decide`, {path.name}, made {made.get('made', '?')}): "
+            f"at most {settings['looks']} looks a claim, alpha {settings['alpha']} spent by "
+            f"{settings['spending']}, each look's intervals at 1 minus its share (a claim decided "
+            "at a look stops there; the chance of any wrong decision over the looks stays "
+            "under alpha).", "", md_table(pd.DataFrame(rows).set_index("claim")), ""]
 
 
 def _power_line(plan: pd.DataFrame, claim: str) -> str:
