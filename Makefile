@@ -74,6 +74,7 @@ train-smoke: setup
 	$(VENV)/bin/mbpaac train with game=Breakout total_steps=200000
 
 study-%: setup
+	@echo "study $(subst -,_,$*) at scale $(SCALE) (SCALE=smoke|cpu|paper), launcher $(LAUNCHER)"
 	$(VENV)/bin/mbpaac study run $(subst -,_,$*) --scale $(SCALE) --launcher $(LAUNCHER)
 
 # Live view of a study's runs (loopback only): make tensorboard STUDY=foundation SCALE=cpu

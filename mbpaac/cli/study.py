@@ -25,9 +25,13 @@ def _load(name: str):
 
 
 def cmd_list(args) -> int:
-    for name in list_studies():
-        st = _load(name)
-        print(f"{name:20s} {st.data.get('thesis_section', ''):28s} scales: {', '.join(st.scales)}")
+    """Each study: its name, its scales and its thesis section (last: it may be long)."""
+    studies = [_load(name) for name in list_studies()]
+    width = max((len(st.name) for st in studies), default=0)
+    scales = max((len(", ".join(st.scales)) for st in studies), default=0)
+    for st in studies:
+        print(f"{st.name:{width}s}  {', '.join(st.scales):{scales}s}  "
+              f"{st.data.get('thesis_section', '')}")
     return 0
 
 
