@@ -775,3 +775,31 @@ def test_a_run_whose_resumes_cut_over_1_percent_of_its_episodes_is_flagged(tmp_p
     text = build_report(st, "cpu", res, tmp_path / "reports").read_text()
     assert "resumes cut more than 1% of their episodes" in text
     assert "Breakout-DU-s0 (5 of 105 episodes cut)." in text and "(0 of 100" not in text
+
+
+def test_a_run_not_completed_yet_is_drawn_dashed_as_provisional(tmp_path, monkeypatch):
+    from mbpaac.report.atari import figures
+    from synthetic import fabricate_study
+
+    seen, save = {}, figures._save
+
+    def spy(fig, path, **kw):
+        if path.name == "fig_learning_curves.png":
+            seen.clear()
+            for ax in fig.axes:
+                if ax.get_title():
+                    seen[ax.get_title()] = ([ln.get_linestyle() for ln in ax.lines],
+                                            [t.get_text() for t in ax.texts])
+        save(fig, path, **kw)
+
+    monkeypatch.setattr(figures, "_save", spy)
+    st = load_study("bonus_comparison")
+    fabricate_study(st, "paper", tmp_path / "results", names={"Pong-PAAC-s0"})
+    (b,) = fabricate_study(st, "paper", tmp_path / "results", names={"Breakout-PAAC-s0"})
+    run = json.loads((b / "run.json").read_text())
+    (b / "run.json").write_text(json.dumps({**run, "status": "INTERRUPTED"}))
+    text = build_report(st, "paper", tmp_path / "results", tmp_path / "reports").read_text()
+    styles, notes = seen["Breakout"]
+    assert "--" in styles and any(n.startswith("INTERRUPTED at ") for n in notes)
+    assert "--" not in seen["Pong"][0]
+    assert "runs found / expected: 1 / 60" in text          # provisional: counted nowhere

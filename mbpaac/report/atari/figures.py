@@ -26,11 +26,13 @@ def _save(fig, path: Path, rect=None) -> None:
 PANELS_A_ROW = 3  # learning-curve panels per row: a page's width at a legible size
 
 
-def learning_curves(points, done, games, variants, window, out, title) -> str | None:
+def learning_curves(points, done, games, variants, window, out, title,
+                    provisional: dict | None = None) -> str | None:
     """Figs. 6.6/6.9: one panel per game that has a curve, PANELS_A_ROW to a row, one colour
     per variant in every panel and one legend below them all (each entry: its seeds a game);
     a game with no curve yet gets no panel, and the figure names it."""
-    if done.empty:
+    provisional = provisional or {}
+    if done.empty and not provisional:
         return None
     curves_of = {}
     for game in games:
@@ -39,7 +41,8 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
             got = [c for c in (curve(points, d, window) for d in rows["dir"]) if c is not None]
             if got:
                 curves_of[(game, v)] = got
-    drawn = [g for g in games if any((g, v) in curves_of for v in variants)]
+    drawn = [g for g in games if any((g, v) in curves_of or (g, v) in provisional
+                                     for v in variants)]
     if not drawn:
         return None
     cols = min(PANELS_A_ROW, len(drawn))
@@ -61,6 +64,13 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
             ax.plot(grid, ys.mean(0), color=colours[v], lw=1.4, label=v)
             if len(ys) > 1:
                 ax.fill_between(grid, lo, hi, color=colours[v], alpha=0.18, lw=0)
+        for v in variants:  # runs not COMPLETED yet: what they show so far, dashed
+            for st, y, reached, status in provisional.get((game, v), []):
+                seeds.setdefault(v, set())
+                ax.plot(st, y, color=colours[v], lw=1.2, ls="--")
+                ax.annotate(f"{status} at {reached / 1e6:.1f}M", (st[-1], y[-1]), fontsize=7,
+                            color=colours[v], xytext=(-4, 4), textcoords="offset points",
+                            ha="right")
         if game in RANDOM_SCORES:
             ax.axhline(RANDOM_SCORES[game], color="grey", ls=":", lw=1)
         ax.set_title(game, fontsize=11)
@@ -74,16 +84,21 @@ def learning_curves(points, done, games, variants, window, out, title) -> str | 
 
     def runs_label(v: str) -> str:
         k = sorted(seeds[v])
+        if not k:
+            return f"{v} (none COMPLETED yet)"
         n = f"{k[0]}" if len(k) == 1 else f"{k[0]}-{k[-1]}"
-        return f"{v} ({n} seed{'s' if k[-1] > 1 else ''} a game)"
+        return f"{v} ({n} COMPLETED seed{'s' if k[-1] > 1 else ''} a game)"
 
     handles = [plt.Line2D([], [], color=colours[v], lw=2) for v in variants if v in seeds]
     labels = [runs_label(v) for v in variants if v in seeds]
     handles.append(plt.Line2D([], [], color="grey", ls=":", lw=1))
     labels.append("random (thesis)")
+    if provisional:
+        handles.append(plt.Line2D([], [], color="grey", ls="--", lw=1.2))
+        labels.append("dashed: a run not COMPLETED, so far (provisional)")
     fig.legend(handles, labels, loc="lower center", ncols=min(len(labels), 4), fontsize=9,
                frameon=False)
-    ran = set(done["game"])
+    ran = set(done["game"]) | {g for g, _ in provisional}
     why = {"no COMPLETED run yet": [g for g in games if g not in drawn and g not in ran],
            "no episode ended in its runs": [g for g in games if g not in drawn and g in ran]}
     notes = "; ".join(f"{w}: {', '.join(gs)}" for w, gs in why.items() if gs)

@@ -542,6 +542,28 @@ class AtariTables:
         return timing_table(self.points, self.done, self.variants)
 
     @cached_property
+    def provisional(self) -> dict:
+        """(game, variant) -> [(steps, smoothed return, the step reached, status)] of the runs
+        not COMPLETED yet that hold a record (drawn dashed: what they show so far)."""
+        from mbpaac.run import metricstore
+        from mbpaac.run.status import run_progress
+
+        out: dict = {}
+        for _, r in self.pending.iterrows():
+            if r["status"] in ("MISSING", "CORRUPT", "MISMATCH", "LINK") or not r.get("dir"):
+                continue
+            try:
+                steps, returns = metricstore.series(r["dir"], "episode/return")
+            except (metricstore.MetricsDamaged, OSError):
+                continue
+            if len(steps) < 2:
+                continue
+            s, y = M.moving_average(np.asarray(steps), np.asarray(returns), self.window)
+            out.setdefault((r["game"], r["variant"]), []).append(
+                (s, y, run_progress(r["dir"])[0], r["status"]))
+        return out
+
+    @cached_property
     def objects(self) -> pd.DataFrame | None:
         return breakout_objects(self.done)
 

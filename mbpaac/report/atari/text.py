@@ -65,15 +65,17 @@ def _curves_section(t: AtariTables, out: Path) -> list[str]:
     """Figs. 6.6 and 6.9: learning curves."""
     window = t.window
     text: list[str] = []
-    fig = F.learning_curves(t.points, t.done, t.games, t.variants, window, out, t.study.title)
+    fig = F.learning_curves(t.points, t.done, t.games, t.variants, window, out, t.study.title,
+                            t.provisional)
     if fig:
         text += ["## Learning curves (Figs. 6.6, 6.9)", "",
                  f"Moving average of the raw episode return over {window} episodes; mean over "
                  "seeds; band = a 95% Student t interval of that mean where a game has 3 seeds "
                  "or more, the min..max where it has 2 (a range: a t interval on one degree of "
                  "freedom spans 12.7 standard errors), none for 1 (the legend gives each "
-                 "variant's seeds a game); dotted = the thesis's random score. A game with no "
-                 "curve yet has no panel; the title names it.", "",
+                 "variant's seeds a game); dotted = the thesis's random score; dashed = a run not "
+                 "COMPLETED yet, as far as it has got (provisional: counted in no table). A "
+                 "game with no curve yet has no panel; the title names it.", "",
                  f"![learning curves]({fig})", ""]
     return text
 
