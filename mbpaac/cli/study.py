@@ -708,11 +708,13 @@ def add_study_parser(sub) -> None:
                            "'all': every study with the scale, least work left first")
         else:
             q.add_argument("study", help="a study name under studies/ or a path to a .toml file")
-        q.add_argument("--scale", default="smoke")
-        q.add_argument("--results", default="results")
-        q.add_argument("--reports", default="reports")
+        q.add_argument("--scale", default="smoke", help="smoke, cpu or paper (default smoke)")
+        q.add_argument("--results", default="results", help="the runs' folder (default results)")
+        q.add_argument("--reports", default="reports", help="the reports' folder (default "
+                       "reports)")
         if name == "run":
-            q.add_argument("--launcher", choices=("local", "ray"), default="local")
+            q.add_argument("--launcher", choices=("local", "ray"), default="local",
+                           help="processes on this machine, or tasks on a Ray cluster")
             local = q.add_argument_group("--launcher local (processes on this machine)")
             local.add_argument("--workers", type=int, default=None,
                                help="processes (default: cores)")
@@ -726,7 +728,8 @@ def add_study_parser(sub) -> None:
             ray.add_argument("--cpus-per-run", type=float, default=1, help="CPUs per run task")
             ray.add_argument("--gpus-per-run", type=float, default=0, help="GPUs per run task "
                              "(fractions share a GPU)")
-            q.add_argument("--no-report", action="store_true")
+            q.add_argument("--no-report", action="store_true", help="train only; build no "
+                           "report")
             q.add_argument("--no-reuse", action="store_true",
                            help="train even where another study holds a COMPLETED run of "
                                 "the same config (by default its record is copied in)")
@@ -737,15 +740,18 @@ def add_study_parser(sub) -> None:
             q.add_argument("--effect", type=float, default=None, help="the effect to detect, "
                            "as a share (0.11 = an 11%% AUC gain; of PAAC's gain over random for "
                            "final scores); default: the thesis's own")
-            q.add_argument("--power", type=float, default=0.8)
-            q.add_argument("--alpha", type=float, default=0.05)
+            q.add_argument("--power", type=float, default=0.8, help="the power to plan for "
+                           "(default 0.8)")
+            q.add_argument("--alpha", type=float, default=0.05, help="the two-sided error "
+                           "(default 0.05)")
         if name == "decide":
             q.add_argument("--hours", type=float, default=24.0, help="the budget of new runs "
                            "on this machine that caps each claim's seeds (default 24)")
             q.add_argument("--looks", type=int, default=3, help="looks at most (default 3)")
             q.add_argument("--spending", choices=("obrien-fleming", "pocock"),
                            default="obrien-fleming", help="how alpha is spent over the looks")
-            q.add_argument("--alpha", type=float, default=0.05)
+            q.add_argument("--alpha", type=float, default=0.05, help="the two-sided error of "
+                           "all the looks together (default 0.05)")
             q.add_argument("--redesign", action="store_true", help="replace a design under "
                            "way whose settings differ")
         if name == "rehearse":
@@ -754,17 +760,17 @@ def add_study_parser(sub) -> None:
                            "temporary one, removed after)")
         q.set_defaults(func=_guard(func))
     p = sub.add_parser("tensorboard", help="serve a study's live scalars and DDM images")
-    p.add_argument("study")
-    p.add_argument("--scale", default="smoke")
-    p.add_argument("--results", default="results")
-    p.add_argument("--port", type=int, default=6006)
+    p.add_argument("study", help="a study name or path")
+    p.add_argument("--scale", default="smoke", help="smoke, cpu or paper (default smoke)")
+    p.add_argument("--results", default="results", help="the runs' folder (default results)")
+    p.add_argument("--port", type=int, default=6006, help="on loopback (default 6006)")
     p.set_defaults(func=_guard(cmd_tensorboard))
     p = sub.add_parser("report", help="build a study's report from results/ ('all': every "
                        "study and scale that has results)")
     p.add_argument("study", help="a study name or path, or 'all'")
     p.add_argument("--scale", default="smoke", help="ignored with 'all'")
-    p.add_argument("--results", default="results")
-    p.add_argument("--reports", default="reports")
+    p.add_argument("--results", default="results", help="the runs' folder (default results)")
+    p.add_argument("--reports", default="reports", help="the reports' folder (default reports)")
     p.add_argument("--allow-empty", action="store_true", help="build the report even where "
                    "no run of the study is under --results (it replaces the one on disk)")
     p.set_defaults(func=_guard(cmd_report))
