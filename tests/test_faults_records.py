@@ -657,3 +657,16 @@ def test_a_record_file_overwritten_by_another_runs_is_refused_by_the_key_it_carr
     metricstore.write_record(d, _record([5.0, 6.0, 7.0, 8.0]), seq=0, key="ffffffffff")
     status, problem = run_status(d, metrics=False)
     assert status == "CORRUPT" and "written by run ffffffffff, not this run" in problem
+
+
+def test_train_without_a_terminal_prints_a_line_a_log_window(tmp_path, tiny, capsys):
+    from mbpaac.run.runtime import Runtime
+
+    run = run_training({**tiny, "eval_episodes": 0}, tmp_path / "run", Runtime())
+    out = capsys.readouterr().out
+    lines = [ln for ln in out.splitlines() if ln.startswith("step ")]
+    assert run.status == "COMPLETED" and len(lines) == tiny["total_steps"] // tiny["log_every"]
+    assert lines[-1].startswith(f"step {tiny['total_steps']:,}/{tiny['total_steps']:,}: ")
+    capsys.readouterr()
+    run_training({**tiny, "eval_episodes": 0}, tmp_path / "quiet", Runtime(progress=False))
+    assert "step " not in capsys.readouterr().out              # a study's worker: no lines

@@ -406,6 +406,8 @@ def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> di
     off = None if runtime.progress is None else not runtime.progress  # None: a terminal's
     bar = tqdm(total=cfg["total_steps"], initial=run.step, disable=off, unit="step",
                unit_scale=True, dynamic_ncols=True, mininterval=2.0)
+    # no terminal for the bar (train piped to a file): one line a log window instead
+    lines = runtime.progress is None and bool(bar.disable)
     try:
         while run.step < cfg["total_steps"]:
             collect(run, roll, to_device, clock)
@@ -416,6 +418,10 @@ def _train(cfg: dict, run_dir: Path, runtime: Runtime, record_flush, stop) -> di
                 flush(run, record_flush)
                 recent = np.mean(run.episodes.recent) if run.episodes.recent else float("nan")
                 bar.set_postfix(sps=f"{sps:,.0f}", ret100=f"{recent:.1f}", refresh=False)
+                if lines:
+                    ret = f"{recent:.1f}" if run.episodes.recent else "- (no episode ended)"
+                    print(f"step {run.step:,}/{cfg['total_steps']:,}: {sps:,.0f} steps/s, "
+                          f"last-100 return {ret}", flush=True)
             if due("eval", run.step):
                 periodic_evaluation(run)
             if due("checkpoint", run.step):
