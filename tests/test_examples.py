@@ -71,3 +71,38 @@ def test_a_two_method_bonus_trains_in_observe_without_a_preceding_intrinsic_rewa
     with pytest.raises(NotImplementedError, match="neither score and loss nor forward"):
         Neither(cfg, 4, torch.device("cpu"), np.random.default_rng(0)).intrinsic_reward(
             roll, 0, None)
+
+
+COUNT = ROOT / "examples" / "count_plugin"
+
+
+def test_the_docs_quote_the_untrained_count_bonus_and_it_counts_and_trains(tmp_path, tiny,
+                                                                          monkeypatch):
+    import numpy as np
+
+    from mbpaac.run.train import Rollout
+
+    readme = (ROOT / "docs" / "extending.md").read_text()
+    source = (COUNT / "count_bonus.py").read_text()
+    assert source[source.index("import torch"):] in readme, "docs/extending.md: count bonus"
+    monkeypatch.syspath_prepend(str(COUNT))
+    from count_bonus import SimHashCount
+
+    cfg = C.resolve({"n_envs": 2, "device": "cpu"})
+    bonus = SimHashCount(cfg, 4, torch.device("cpu"), np.random.default_rng(0))
+    roll = Rollout(5, 2, torch.device("cpu"))              # every frame black: one code
+    first = bonus.intrinsic_reward(roll, 0, None) / bonus.beta(0)
+    second = bonus.intrinsic_reward(roll, 0, None) / bonus.beta(0)
+    # the same state seen 10 times, then 20: 1/sqrt(10), 1/sqrt(20) (before the clip)
+    assert bonus.counts.sum() == 20 and torch.allclose(first, torch.full((5, 2), 10 ** -0.5))
+    assert torch.allclose(second, torch.full((5, 2), 20 ** -0.5))
+    # registered from its entry point, it trains and resumes like any bonus
+    meta = tomllib.loads((COUNT / "pyproject.toml").read_text())
+    (name, target), = meta["project"]["entry-points"]["mbpaac.bonus"].items()
+    monkeypatch.setattr(R.BONUSES, "_entries", dict(R.BONUSES._entries))
+    R.BONUSES.register(name, target, "examples/count_plugin")
+    run = run_training({**tiny, "bonus": name, "eval_episodes": 0}, tmp_path / "run")
+    assert run.status == "COMPLETED"
+    counts = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["bonus"]["counts"]
+    assert counts.sum() == tiny["total_steps"]            # one count per transition seen
+    assert len(records.load(tmp_path / "run")["count/bonus_mean"]["steps"]) >= 2
