@@ -169,3 +169,29 @@ def test_a_stale_cluster_record_is_passed_over_at_once(tmp_path, monkeypatch):
     assert ray_launcher._recorded_cluster() is None
     record.unlink()
     assert ray_launcher._recorded_cluster() is None
+
+
+@pytest.mark.skipif(not _netns_ok(), reason="needs root and `unshare --net` for a loopback-only "
+                    "network namespace; TensorBoard is never served on the machine's address")
+@pytest.mark.slow
+@pytest.mark.parametrize("signal_name", ["TERM", "INT"])
+def test_mbpaac_tensorboard_stops_its_child_on_sigterm_and_sigint(tmp_path, signal_name):
+    port = 16000 + os.getpid() % 1000 + (signal_name == "INT")   # a mark of this test's child
+    # a background job of a script starts with SIGINT ignored: give it Python's own back, as
+    # a terminal's process has it
+    driver = (f"import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+              f"from mbpaac.cli import main; main(['tensorboard', 'foundation', '--scale', "
+              f"'cpu', '--port', '{port}'])")
+    child = f"'[t]ensorboard.main.*--port {port}'"   # [t]: not this command line itself
+    cmd = (f'ip link set lo up; {sys.executable} -c "{driver}" > {tmp_path}/tb.log 2>&1 & P=$!; '
+           f"for i in $(seq 60); do pgrep -f {child} > /dev/null && echo seen && break; "
+           f"sleep 0.5; done; "
+           f"sleep 2; kill -{signal_name} $P; wait $P; echo rc=$?; "
+           f"for i in $(seq 20); do pgrep -f {child} > /dev/null || break; sleep 0.5; done; "
+           f"pgrep -af {child} || true")
+    out = subprocess.run(["unshare", "--net", "bash", "-c", cmd], capture_output=True, text=True,
+                         timeout=120)
+    assert "seen" in out.stdout and "rc=0" in out.stdout, (
+        out.stdout + out.stderr + (tmp_path / "tb.log").read_text())
+    left = [ln for ln in out.stdout.splitlines() if "tensorboard.main" in ln]
+    assert left == [], f"TensorBoard outlived `mbpaac tensorboard`: {left}"

@@ -469,16 +469,31 @@ def cmd_agent(args) -> int:
 
 def cmd_tensorboard(args) -> int:
     """Serve a study's runs (each run's tb/ directory) in TensorBoard, on loopback only."""
+    import signal
     import subprocess
 
     st = _load(args.study)
     logdir = study_results(args.results, st.name, args.scale)
     print(f"TensorBoard on http://127.0.0.1:{args.port} for {logdir} (Ctrl-C to stop)")
+    child = subprocess.Popen([sys.executable, "-m", "tensorboard.main", "--logdir", str(logdir),
+                              "--host", "127.0.0.1", "--port", str(args.port)])
+
+    def stop(signum, frame):  # SIGTERM reaches this process only: the child must go too
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, stop)
     try:
-        return subprocess.call([sys.executable, "-m", "tensorboard.main", "--logdir",
-                                str(logdir), "--host", "127.0.0.1", "--port", str(args.port)])
+        return child.wait()
     except KeyboardInterrupt:
+        child.terminate()
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
         return 0
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _studies_to_run(args, results: Path) -> list:
