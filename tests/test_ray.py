@@ -195,3 +195,17 @@ def test_mbpaac_tensorboard_stops_its_child_on_sigterm_and_sigint(tmp_path, sign
         out.stdout + out.stderr + (tmp_path / "tb.log").read_text())
     left = [ln for ln in out.stdout.splitlines() if "tensorboard.main" in ln]
     assert left == [], f"TensorBoard outlived `mbpaac tensorboard`: {left}"
+
+
+def test_a_ray_task_that_asked_for_no_gpu_sees_none():
+    from mbpaac.study.ray_launcher import hide_gpus_unless_asked
+
+    env = {"CUDA_VISIBLE_DEVICES": "0,1"}        # what a GPU node's worker may inherit
+    hide_gpus_unless_asked(0, env)
+    assert env["CUDA_VISIBLE_DEVICES"] == ""
+    env = {"CUDA_VISIBLE_DEVICES": "3"}          # Ray's assignment to a task given a GPU
+    hide_gpus_unless_asked(1, env)
+    assert env["CUDA_VISIBLE_DEVICES"] == "3"
+    env = {"CUDA_VISIBLE_DEVICES": "3"}
+    hide_gpus_unless_asked(0.5, env)             # a share of a GPU is a GPU asked for
+    assert env["CUDA_VISIBLE_DEVICES"] == "3"

@@ -51,8 +51,18 @@ def unpack(blob: bytes, run_dir: Path) -> None:
         tar.extractall(run_dir, filter="data")
 
 
-def _remote_run(experiment: str, spec: RunSpec, sink, threads: int) -> tuple[str, bytes]:
+def hide_gpus_unless_asked(gpus: float, environ=os.environ) -> None:
+    """A task that asked for no GPU sees none: Ray 2.x no longer blanks CUDA_VISIBLE_DEVICES
+    for such tasks, so with device=auto every one of them would land on GPU 0, unaccounted.
+    (A task given GPUs keeps the devices Ray assigned it.)"""
+    if not gpus:
+        environ["CUDA_VISIBLE_DEVICES"] = ""
+
+
+def _remote_run(experiment: str, spec: RunSpec, sink, threads: int,
+                gpus: float = 0) -> tuple[str, bytes]:
     """Body of the Ray task: train in scratch space, ship checkpoints and the result home."""
+    hide_gpus_unless_asked(gpus)  # before torch first looks for CUDA in this task
     import ray
 
     from mbpaac.study.launch import execute
@@ -180,7 +190,7 @@ def launch_ray(experiment: str, runs: list[RunSpec], results: Path, cpus_per_run
         task = ray.remote(num_cpus=cpus_per_run, num_gpus=gpus_per_run,
                           max_retries=max_retries, retry_exceptions=False)(_remote_run)
         threads = max(1, int(cpus_per_run))
-        refs = {task.remote(experiment, s, sink, threads): s for s in todo}
+        refs = {task.remote(experiment, s, sink, threads, gpus_per_run): s for s in todo}
         with tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run",
                   desc="study (ray)") as bar:
             out.update(_collect(refs, sink, results, bar))
