@@ -9,6 +9,7 @@ study layer can check a study file cheaply.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,6 +100,16 @@ PRECISIONS = ("auto", "fp32", "bf16")
 OPTIMIZERS = R.OPTIMIZERS.names
 
 MAX_THREADS = 256             # torch_threads / env_threads: beyond any CPU this runs on
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity: a scheduler's or taskset's
+    limit), which "0 = one per core" and the launchers' defaults mean; os.cpu_count() counts
+    the machine's, which a job confined to 2 of 64 cores would oversubscribe 32 times."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):   # no affinity on this platform (macOS)
+        return os.cpu_count() or 1
 SEED_LIMIT = 2**31 - 1        # the ALE vector env's seeds are 32-bit signed
 EVAL_SEED_OFFSET = 2_000_000  # periodic evaluations seed their envs seed + 2M + step
 

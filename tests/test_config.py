@@ -83,3 +83,15 @@ def test_train_print_config_prints_the_resolved_config_and_trains_nothing(tmp_pa
     with pytest.raises(SystemExit) as e:
         main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.startswith("mbpaac ")
+
+
+def test_one_per_core_means_the_cores_this_process_may_use(monkeypatch):
+    import os
+
+    from mbpaac import config as C
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3}, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    assert C.usable_cores() == 2                           # a job confined to 2 of 64
+    monkeypatch.delattr(os, "sched_getaffinity")
+    assert C.usable_cores() == 64                          # no affinity here: the machine's

@@ -13,7 +13,7 @@ import os
 import numpy as np
 from ale_py.vector_env import AtariVectorEnv
 
-from mbpaac.config import rom_id
+from mbpaac.config import rom_id, usable_cores
 
 
 def env_settings(cfg: dict) -> dict:
@@ -50,7 +50,7 @@ class AtariVec:
         settings = env_settings(cfg)
         if max_frames is not None:
             settings["max_num_frames_per_episode"] = max_frames
-        threads = cfg["env_threads"] or min(os.cpu_count() or 1, self.n_envs)
+        threads = cfg["env_threads"] or min(usable_cores(), self.n_envs)
         game = settings.pop("game")
         self.env = AtariVectorEnv(game, self.n_envs, num_threads=threads, **settings)
         self.n_actions = int(self.env.single_action_space.n)

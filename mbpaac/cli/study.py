@@ -10,6 +10,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from mbpaac.config import usable_cores
 from mbpaac.study.cost import estimate_seconds, fmt_duration as _fmt, measured_rates
 from mbpaac.study.spec import (RunSpec, StudyError, expand, list_studies, load_study,
                                run_dir_of, study_results)
@@ -608,7 +609,7 @@ def _run_study(st, args, results: Path) -> int:
     else:
         gpus = args.gpus.split(",") if args.gpus else None
         workers, threads = args.workers, args.threads
-        side_by_side = workers or os.cpu_count() or 1
+        side_by_side = workers or usable_cores()
         asked = ([f"{side_by_side} side by side"] if side_by_side > 1 else []) + (
                  [f"{threads} thread(s) a run"] if threads else [])
         if st.timed and not gpus and asked:

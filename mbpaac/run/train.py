@@ -23,7 +23,7 @@ import psutil
 import torch
 from tqdm import tqdm
 
-from mbpaac.config import EVAL_SEED_OFFSET, PHASES, run_key
+from mbpaac.config import EVAL_SEED_OFFSET, PHASES, run_key, usable_cores
 from mbpaac.run.cpu import tune_allocator
 from mbpaac.agent.envs import AtariVec
 from mbpaac.registry import BONUSES, NETWORKS
@@ -469,7 +469,7 @@ def build(cfg: dict, run_dir: Path) -> Run:
     device = pick_device(cfg["device"])
     if device.type == "cpu":
         tune_allocator()  # large tensors from the heap, not fresh pages (mbpaac/run/cpu.py)
-        torch.set_num_threads(cfg["torch_threads"] or os.cpu_count() or 1)
+        torch.set_num_threads(cfg["torch_threads"] or usable_cores())
     rng = seed_everything(cfg["seed"])
     envs = AtariVec(cfg)
     net = NETWORKS[cfg["network"]](envs.n_actions, cfg["init"]).to(device)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from mbpaac.config import usable_cores
 from mbpaac.run.rundir import LockBusy, RunDirError, RunLock
 from mbpaac.run.runtime import Runtime, StopRequest
 from mbpaac.study.spec import RunSpec, experiments, run_dir_of
@@ -170,7 +171,7 @@ def launch_local(experiment: str, runs: list[RunSpec], results: Path = RESULTS,
     for p in problems:
         print(f"warning: {p}" + ("" if "skipped" in p else "; treated as not done (left in place)"),
               file=sys.stderr)
-    cores = os.cpu_count() or 1
+    cores = usable_cores()
     slots = gpu_slots(gpus, runs_per_gpu) if gpus else None
     if slots:
         workers = len(slots)

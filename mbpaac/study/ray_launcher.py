@@ -18,6 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from mbpaac.config import usable_cores
 from mbpaac.study.plan import TRAIN, plan, to_train
 from mbpaac.study.spec import run_dir_of
 from mbpaac.study.spec import RunSpec
@@ -137,7 +138,7 @@ def _connect() -> bool:
         except ConnectionError as e:
             print(f"ray: {recorded} ({RAY_RECORD}) did not take this driver ({e}); starting "
                   "a cluster here", file=sys.stderr)
-    ray.init(address="local", num_cpus=os.cpu_count(), **quiet)
+    ray.init(address="local", num_cpus=usable_cores(), **quiet)
     from mbpaac.study import ray_reaper
 
     ray_reaper.start(os.getpid())

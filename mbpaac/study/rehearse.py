@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from mbpaac.run import metricstore
-from mbpaac.config import is_ddm_bonus
+from mbpaac.config import is_ddm_bonus, usable_cores
 from mbpaac.study.spec import RunSpec
 from mbpaac.run.status import run_status
 
@@ -160,7 +160,7 @@ def _load_of(run_dir: Path, cfg: dict, steady: list[int]) -> tuple[int, float, s
     run: a rate measured beside other work is too low and its hours too high."""
     from mbpaac.study.cost import busy_windows
 
-    cores = os.cpu_count() or 1
+    cores = usable_cores()
     threads = int(cfg.get("torch_threads") or cores)
     o_steps, others = metricstore.series(run_dir, "perf/others_cpu_percent")
     seen = [o for s, o in zip(o_steps, others) if s in steady]
