@@ -223,11 +223,17 @@ def test_thread_settings_do_not_change_a_runs_identity():
 def test_gpu_slots_place_k_runs_per_gpu():
     from mbpaac.study.launch import gpu_slots
 
-    assert gpu_slots(["0", "1"], 2) == ["0", "0", "1", "1"]
-    assert gpu_slots(["3"], 1) == ["3"]
+    assert gpu_slots(["0", "1"], 2, None) == ["0", "0", "1", "1"]
+    assert gpu_slots(["3"], 1, None) == ["3"]
     for bad in ((["0"], 0), (["a"], 1), ([], 1)):
         with pytest.raises(ValueError):
-            gpu_slots(*bad)
+            gpu_slots(*bad, None)
+    # under a scheduler's CUDA_VISIBLE_DEVICES=4,5, --gpus 0,1 are GPUs 4 and 5
+    assert gpu_slots(["0", "1"], 1, "4,5") == ["4", "5"]
+    with pytest.raises(ValueError, match="GPU 2 is not among the 2 this process sees"):
+        gpu_slots(["2"], 1, "4,5")
+    with pytest.raises(ValueError, match="not among the 0"):
+        gpu_slots(["0"], 1, "")                              # none visible
 
 
 def test_workers_starting_together_each_draw_a_distinct_gpu_slot():

@@ -35,13 +35,28 @@ _STOP = StopRequest()          # in a pool worker: the stop request of the run i
 _busy = threading.Event()      # in a pool worker: a run is in flight
 
 
-def gpu_slots(gpus: list[str], runs_per_gpu: int) -> list[str]:
-    """One CUDA_VISIBLE_DEVICES value per worker: ['0', '1'] x 2 -> ['0', '0', '1', '1']."""
+_FROM_ENV = object()
+
+
+def gpu_slots(gpus: list[str], runs_per_gpu: int, visible=_FROM_ENV) -> list[str]:
+    """One CUDA_VISIBLE_DEVICES value per worker: ['0', '1'] x 2 -> ['0', '0', '1', '1'].
+    `--gpus` indexes the GPUs this process may see: under a scheduler that set
+    CUDA_VISIBLE_DEVICES=4,5 (`visible`, the environment's by default; None: unset, every GPU
+    by its own index), 0,1 are 4 and 5."""
     if runs_per_gpu < 1:
         raise ValueError(f"--runs-per-gpu must be >= 1, got {runs_per_gpu}")
     if not gpus or any(not g.strip().isdigit() for g in gpus):
         raise ValueError(f"--gpus takes GPU indices like 0,1; got {','.join(gpus)!r}")
-    return [g.strip() for g in gpus for _ in range(runs_per_gpu)]
+    visible = os.environ.get("CUDA_VISIBLE_DEVICES") if visible is _FROM_ENV else visible
+    seen = None if visible is None else [v.strip() for v in visible.split(",") if v.strip()]
+    picked = []
+    for g in gpus:
+        i = int(g.strip())
+        if seen is not None and i >= len(seen):
+            raise ValueError(f"--gpus {','.join(gpus)}: GPU {i} is not among the "
+                             f"{len(seen)} this process sees (CUDA_VISIBLE_DEVICES={visible})")
+        picked.append(seen[i] if seen is not None else g.strip())
+    return [g for g in picked for _ in range(runs_per_gpu)]
 
 
 SLOT_WAIT_S = 120.0
