@@ -626,3 +626,27 @@ def test_the_cpu_allocator_setting_is_taken_where_glibc_runs():
     if platform.libc_ver()[0] != "glibc":
         pytest.skip("mallopt is glibc's")
     assert tune_allocator() is True  # both mallopt calls accepted (a value out of range is not)
+
+
+def test_bf16_on_cuda_is_native_bf16_on_the_runs_own_device(monkeypatch):
+    import contextlib
+
+    from mbpaac.bonus.ddm import model
+
+    asked = {}
+
+    @contextlib.contextmanager
+    def on(device):
+        asked["device"] = device
+        yield
+
+    def supported(including_emulation=True):   # a V100/T4: bf16 only when emulation counts
+        asked["emulation"] = including_emulation
+        return including_emulation
+
+    monkeypatch.setattr(torch.cuda, "device", on)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", supported)
+    dev = torch.device("cuda:1")
+    assert model.bf16_supported(dev) is False                # emulated bf16: fp32 instead
+    assert asked == {"device": dev, "emulation": False}
+    assert model.resolve_precision("auto", dev) == torch.float32

@@ -30,8 +30,11 @@ from mbpaac.bonus.ddm.tpm import TPM
 
 
 def bf16_supported(device: torch.device) -> bool:
+    """Native bf16 on the run's own device: on CUDA, not the emulated bf16 of a V100 or T4
+    (torch's default `including_emulation=True` says yes there) and not the current device's."""
     if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
+        with torch.cuda.device(device):
+            return torch.cuda.is_bf16_supported(including_emulation=False)
     return bool(getattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)()
                 or getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
 
