@@ -670,3 +670,20 @@ def test_train_without_a_terminal_prints_a_line_a_log_window(tmp_path, tiny, cap
     capsys.readouterr()
     run_training({**tiny, "eval_episodes": 0}, tmp_path / "quiet", Runtime(progress=False))
     assert "step " not in capsys.readouterr().out              # a study's worker: no lines
+
+
+def test_on_cuda_the_precision_flags_are_set_for_the_run_and_none_on_a_cpu(monkeypatch):
+    from mbpaac.run.train import cuda_flags
+
+    before = (torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32,
+              torch.backends.cudnn.benchmark)
+    try:
+        fp32 = cuda_flags({"ddm_precision": "fp32"}, torch.device("cuda"))
+        assert fp32 == {"tf32_conv": False, "tf32_matmul": False, "cudnn_benchmark": True}
+        assert torch.backends.cudnn.allow_tf32 is False     # thesis_code's fp32 convs: fp32
+        auto = cuda_flags({"ddm_precision": "auto"}, torch.device("cuda"))
+        assert auto["tf32_conv"] and torch.backends.cuda.matmul.allow_tf32
+        assert cuda_flags({"ddm_precision": "fp32"}, torch.device("cpu")) is None
+    finally:
+        (torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32,
+         torch.backends.cudnn.benchmark) = before

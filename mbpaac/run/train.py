@@ -458,15 +458,31 @@ class Run:
     step: int = 0
     resumed: bool = False
     episodes_cut: int = 0         # episodes in progress at a resume's checkpoint, never ended
+    cuda_flags: dict | None = None  # the precision flags set on CUDA (cuda_flags)
     store: MetricStore | None = None
     live: LiveScalars | None = None
     log: LogFn | None = None      # into the metric store and TensorBoard
+
+
+def cuda_flags(cfg: dict, device: torch.device) -> dict | None:
+    """On CUDA, the precision flags set explicitly for the run (and kept in its result):
+    ddm_precision = fp32 means fp32, so TF32 is off for convolutions (torch's own default
+    turns it on there, on Ampere and newer) and for matmuls; otherwise TF32 is allowed for
+    both. cudnn.benchmark is on: every shape of a run is fixed. None on a CPU."""
+    if device.type != "cuda":
+        return None
+    tf32 = cfg["ddm_precision"] != "fp32"
+    torch.backends.cudnn.allow_tf32 = tf32
+    torch.backends.cuda.matmul.allow_tf32 = tf32
+    torch.backends.cudnn.benchmark = True
+    return {"tf32_conv": tf32, "tf32_matmul": tf32, "cudnn_benchmark": True}
 
 
 def build(cfg: dict, run_dir: Path) -> Run:
     """The device, envs, network, learner and bonus of a run, from step 0."""
     run_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(cfg["device"])
+    flags = cuda_flags(cfg, device)
     if device.type == "cpu":
         tune_allocator()  # large tensors from the heap, not fresh pages (mbpaac/run/cpu.py)
         torch.set_num_threads(cfg["torch_threads"] or usable_cores())
@@ -477,8 +493,10 @@ def build(cfg: dict, run_dir: Path) -> Run:
     bonus = None
     if cfg["bonus"] != "none":  # the registry imports the bonus's module: PAAC pays nothing
         bonus = BONUSES[cfg["bonus"]](cfg, envs.n_actions, device, rng, run_dir)
-    return Run(cfg, run_dir, device, rng, envs, net, learner, bonus,
-               EpisodeLog(cfg["max_episodes_per_log"], rng))
+    run = Run(cfg, run_dir, device, rng, envs, net, learner, bonus,
+              EpisodeLog(cfg["max_episodes_per_log"], rng))
+    run.cuda_flags = flags
+    return run
 
 
 def restore(run: Run, runtime: Runtime, stop) -> None:
@@ -695,4 +713,5 @@ def result(run: Run, eval_returns: list[float]) -> dict:
         "device_name": (torch.cuda.get_device_name(device) if device.type == "cuda"
                         else "cpu"),
         "ddm_dtype": str(run.bonus.dtype).replace("torch.", "") if run.bonus else None,
+        **({"cuda_flags": run.cuda_flags} if run.cuda_flags else {}),
     }
