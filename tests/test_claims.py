@@ -26,9 +26,17 @@ THESIS = {"auc_ratio": {"all_games": {"DU": 1.111, "DL": 1.032, "AL": 1.021},
 ONE_SIDE = " (one run a side)"
 
 
-def test_every_registered_check_has_its_function():
-    assert set(C.FUNCTIONS) == set(C.CHECKS)
-    assert all(callable(f) for f in C.FUNCTIONS.values())
+def test_every_check_is_registered_by_a_shipped_study_and_every_registered_check_exists():
+    """No check without a claim of the thesis that uses it, and no claim naming a check that
+    is not there (report.checks refuses those at load; this covers every shipped study)."""
+    from mbpaac.report.appendix_c import CHECKS as APPENDIX_C
+    from mbpaac.study.spec import list_studies, load_study
+
+    used = {st.experiment: set() for st in map(load_study, list_studies())}
+    for st in map(load_study, list_studies()):
+        used[st.experiment] |= {c["check"] for c in st.data.get("claims", [])}
+    assert used["atari"] == set(C.CHECKS), set(C.CHECKS) ^ used["atari"]
+    assert used["appendix_c"] == set(APPENDIX_C)
 
 
 def _ev(aucs: dict, undefined=(), pending=None, paired=False, thesis=THESIS):

@@ -39,7 +39,7 @@ def design(plan_rows, settings: dict, seconds_a_seed: dict) -> dict:
         n_max, cost = int(n_plan), seconds_a_seed.get(r["claim"], float("nan"))
         if math.isfinite(cost) and cost > 0:
             n_max = min(n_max, n_now + int(settings["hours"] * 3600 // cost))
-        if n_max < 2 or n_max <= n_now and n_now < 2:
+        if n_max < 2:  # no interval at any look the budget buys
             claims[r["claim"]] = {"state": "futile", "n_max": n_max, "looks": [], "levels": [],
                                   "history": [], "why": f"{settings['hours']} h buy no seed "
                                   "beyond the runs there are"}

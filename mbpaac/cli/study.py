@@ -381,7 +381,6 @@ def cmd_decide(args) -> int:
     from mbpaac.report import claims as C
     from mbpaac.report import power as P
     from mbpaac.report.load import load_runs
-    from mbpaac.report.sequential import SPENDING
 
     if not (0 < args.alpha < 1 and args.looks >= 1 and args.hours > 0):
         raise UsageError(f"--alpha {args.alpha} in (0, 1), --looks {args.looks} >= 1, "
@@ -416,7 +415,6 @@ def cmd_decide(args) -> int:
                 seconds[r["claim"]] = _seconds_to_add(r["add"], ev.done, st.experiment,
                                                       rates) / (n - now)
         made = D.design(plan, settings, seconds)
-        assert settings["spending"] in SPENDING
     specs = {c["id"]: c for c in register}
 
     def check(claim: str, confidence: float) -> dict:

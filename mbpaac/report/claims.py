@@ -238,6 +238,22 @@ def _thesis_ratio(ev: Evidence, row: str, bonus: str) -> float | None:
 ROW_NAMES = {"all_games": "All 5 games", "without_montezuma": "All, except Montezuma's Revenge"}
 
 
+# The words of the rows a planner (report.power) plans too: one definition, so the power
+# column finds each claim's row by its text
+def raises_claim(spec: dict, name: str) -> str:
+    row = ROW_NAMES[spec["comparator"]]
+    return f"{spec['id']}: {name} raises the AUC ratio averaged over {row}"
+
+
+def leads_claim(spec: dict, name: str, others: list[str]) -> str:
+    return (f"{spec['id']}: {name} has a higher AUC ratio than "
+            f"{', '.join(r.upper() for r in others)} ({ROW_NAMES[spec['comparator']]})")
+
+
+def best_final_claim(spec: dict, name: str, game: str) -> str:
+    return f"{spec['id']}: {name}'s final score is the best of all methods on {game}"
+
+
 def _games_of(ev: Evidence, row: str) -> list[str]:
     games = _study_games(ev)
     return [g for g in games if g != MONTEZUMA] if row == "without_montezuma" else games
@@ -273,7 +289,7 @@ def raises_average(ev: Evidence, spec: dict) -> list[dict]:
     for bonus in spec["bonuses"]:
         v = _label(ev, bonus)
         name = v or bonus.upper()
-        claim = f"{spec['id']}: {name} raises the AUC ratio averaged over {ROW_NAMES[row]}"
+        claim = raises_claim(spec, name)
         ref = _thesis_ratio(ev, row, bonus)
         comparator = f"Table 6.1 '{ROW_NAMES[row]}': {bonus.upper()} {ref}"
         if v is None or paac is None:
@@ -315,8 +331,7 @@ def leads_on_auc(ev: Evidence, spec: dict) -> list[dict]:
         mine = _label(ev, bonus)
         name = mine or bonus.upper()
         others = [r for r in rivals if r != bonus]
-        claim = (f"{spec['id']}: {name} has a higher AUC ratio than "
-                 f"{', '.join(r.upper() for r in others)} ({ROW_NAMES[row]})")
+        claim = leads_claim(spec, name, others)
         ref = {b: _thesis_ratio(ev, row, b) for b in [bonus, *others]}
         comparator = f"Table 6.1 '{ROW_NAMES[row]}': " + ", ".join(
             f"{b.upper()} {r}" for b, r in ref.items())
@@ -536,7 +551,7 @@ def best_final(ev: Evidence, spec: dict) -> list[dict]:
     mine = _label(ev, bonus)
     ref = ev.thesis.get("final_score", {})
     for game, g in ev.done.groupby("game"):
-        claim = f"{spec['id']}: {mine or bonus.upper()}'s final score is the best of all methods on {game}"
+        claim = best_final_claim(spec, mine or bonus.upper(), game)
         t = ref.get(game, {})
         comparator = "Table 6.2: " + (", ".join(f"{k} {x}" for k, x in t.items()
                                                 if k != "Random") or "-")

@@ -158,16 +158,17 @@ def performance_profile(scores: dict[str, np.ndarray], taus: np.ndarray, seed: i
     return point, np.asarray(lo), np.asarray(hi)
 
 
-# Interval methods, one for each quantity (tests/test_stats.py shows each covers at 3 runs a
-# side, by simulation, and what the percentile bootstrap covered there):
-# - a difference of means over seeds on one game, or a mean: Welch / Student t;
-# - an average over games of such per-game terms: t with Satterthwaite's degrees of freedom;
+# Interval methods, one for each quantity (tests/test_stats.py shows each covers, by
+# simulation on normal and skewed runs; docs/statistics.md has the table):
+# - an AUC ratio of one game: Welch on the runs' log AUCs; averaged over games, or the gap of
+#   two bonuses' ratios: the delta method (ratio_gap_with_ci); seed-paired: t on log ratios;
+# - a difference of means over seeds on one game, or a mean: Welch / Student t; an average
+#   over games of such per-game terms: t with Satterthwaite's degrees of freedom;
 # - the aggregates over runs (IQM, median, mean of normalised scores, probability of
 #   improvement, performance profiles): the stratified percentile bootstrap, only where every
 #   cell has BOOTSTRAP_MIN_RUNS runs (at 3 runs a cell it covered ~75% for a nominal 95%).
 RUNS_FOR_INTERVAL = 2   # runs a side in every task below which there is no t interval
 BOOTSTRAP_MIN_RUNS = 30  # runs a cell from which the stratified percentile bootstrap covers
-INTERVAL_METHOD = "Welch t interval; over games, t with Satterthwaite's degrees of freedom"
 
 
 def runs_per_task(a: dict[str, np.ndarray], b: dict[str, np.ndarray] | None = None
@@ -291,16 +292,10 @@ def ratio_gap_with_ci(a: dict[str, np.ndarray], base: dict[str, np.ndarray],
 
 
 def _log_welch(xa: np.ndarray, xb: np.ndarray, confidence: float) -> tuple[float, float]:
-    """exp of Welch's interval of mean(log a) - mean(log b): the ratio of the two sides'
-    geometric means (for runs of one shape at two scales, the ratio of their means)."""
-    la, lb = np.log(xa), np.log(xb)
-    v, df = satterthwaite([la.var(ddof=1), lb.var(ddof=1)], [len(la), len(lb)], [1.0, 1.0])
-    centre = la.mean() - lb.mean()
-    if v == 0:
-        return float(np.exp(centre)), float(np.exp(centre))
-    half = float(stats.t.ppf(0.5 + confidence / 2, df)) * np.sqrt(v)
-    return float(np.exp(centre - half)), float(np.exp(centre + half))
-    return d, d - half, d + half, n
+    """exp of Welch's interval (difference_with_ci) of mean(log a) - mean(log b): the ratio
+    of the two sides' geometric means (for runs of one shape at two scales, of their means)."""
+    _, lo, hi, _ = difference_with_ci({"t": np.log(xa)}, {"t": np.log(xb)}, confidence)
+    return float(np.exp(lo)), float(np.exp(hi))
 
 
 def paired_log_ratio_with_ci(a: dict[str, np.ndarray], base: dict[str, np.ndarray],
@@ -393,13 +388,15 @@ def welch_power(n: int, delta: float, sd_a, sd_b=None, alpha: float = 0.05,
     k = games or len(sds[0])
     var = np.concatenate([s ** 2 for s in sds])
     v, df = satterthwaite(var, np.full(len(var), n), np.full(len(var), 1.0 / k))
-    def listed(x) -> str:
-        return "[" + ", ".join(repr(float(v)) for v in np.ravel(x)) + "]"
+    def inputs() -> str:  # named only where the power fails (the bisection calls this often)
+        def listed(x) -> str:
+            return "[" + ", ".join(repr(float(y)) for y in np.ravel(x)) + "]"
+        return (f"n={n}, delta={delta!r}, sd_a={listed(sd_a)}, sd_b="
+                + (listed(sd_b) if sd_b is not None else "None"))
 
-    inputs = (f"n={n}, delta={delta!r}, sd_a={listed(sd_a)}, sd_b="
-              + (listed(sd_b) if sd_b is not None else "None"))
     if not (np.isfinite(v) and np.isfinite(delta)):
-        raise PowerError(f"power undefined for {inputs}: a spread or the effect is not finite")
+        raise PowerError(f"power undefined for {inputs()}: a spread or the effect is not "
+                         "finite")
     if v == 0:
         return 1.0 if delta != 0 else alpha
     lam = abs(delta) / np.sqrt(v)
@@ -413,7 +410,7 @@ def welch_power(n: int, delta: float, sd_a, sd_b=None, alpha: float = 0.05,
     if not np.isfinite(p):
         p = _power_by_integration(crit, df, lam)
     if not (np.isfinite(p) and 0 <= p <= 1 + 1e-9):
-        raise PowerError(f"power undefined for {inputs} (df {df}, noncentrality {lam}): "
+        raise PowerError(f"power undefined for {inputs()} (df {df}, noncentrality {lam}): "
                          f"the noncentral t gave {p}")
     return min(p, 1.0)
 

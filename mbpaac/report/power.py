@@ -127,7 +127,7 @@ def _raises_average(ev, spec, effect, power, alpha) -> list[dict]:
         v = C._label(ev, bonus)
         if v is None or paac is None:
             continue
-        claim = f"{spec['id']}: {v} raises the AUC ratio averaged over {C.ROW_NAMES[row]}"
+        claim = C.raises_claim(spec, v)
         ref = C._thesis_ratio(ev, row, bonus)
         gain = effect if effect is not None else (None if ref is None else ref - 1)
         source = "--effect" if effect is not None else f"thesis Table 6.1 '{C.ROW_NAMES[row]}'"
@@ -174,8 +174,7 @@ def _leads_on_auc(ev, spec, effect, power, alpha) -> list[dict]:
         labels = {r: C._label(ev, r) for r in others if C._label(ev, r) is not None}
         if mine is None or paac is None or not labels:
             continue
-        claim = (f"{spec['id']}: {mine} has a higher AUC ratio than "
-                 f"{', '.join(r.upper() for r in others)} ({C.ROW_NAMES[row]})")
+        claim = C.leads_claim(spec, mine, others)
         source = "--effect" if effect is not None else f"thesis Table 6.1 '{C.ROW_NAMES[row]}'"
         why = C._row_blocker(ev, row, [mine, *labels.values()])
         if why:
@@ -250,7 +249,7 @@ def _best_final(ev, spec, effect, power, alpha) -> list[dict]:
     du, paac = C._label(ev, spec["leader"]), variant_with(ev.done, "none")
     ref = ev.thesis.get("final_score", {})
     for game, g in ev.done.groupby("game"):
-        claim = f"{spec['id']}: {du}'s final score is the best of all methods on {game}"
+        claim = C.best_final_claim(spec, du, game)
         finals = C._finals(ev, g)
         if du not in finals or paac not in finals or len(finals) < 2:
             continue

@@ -457,6 +457,7 @@ class Run:
     episodes: EpisodeLog
     step: int = 0
     resumed: bool = False
+    key: str = ""                 # the run key (config.run_key): in every checkpoint and file
     episodes_cut: int = 0         # episodes in progress at a resume's checkpoint, never ended
     cuda_flags: dict | None = None  # the precision flags set on CUDA (cuda_flags)
     store: MetricStore | None = None
@@ -493,10 +494,8 @@ def build(cfg: dict, run_dir: Path) -> Run:
     bonus = None
     if cfg["bonus"] != "none":  # the registry imports the bonus's module: PAAC pays nothing
         bonus = BONUSES[cfg["bonus"]](cfg, envs.n_actions, device, rng, run_dir)
-    run = Run(cfg, run_dir, device, rng, envs, net, learner, bonus,
-              EpisodeLog(cfg["max_episodes_per_log"], rng))
-    run.cuda_flags = flags
-    return run
+    return Run(cfg, run_dir, device, rng, envs, net, learner, bonus,
+               EpisodeLog(cfg["max_episodes_per_log"], rng), key=run_key(cfg), cuda_flags=flags)
 
 
 def restore(run: Run, runtime: Runtime, stop) -> None:
@@ -525,7 +524,7 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
         # the episodes the checkpoint held pending are logged again: a record cut back to
         # this step must not keep the copy a later window logged (each point once)
         run.store = open_metrics(run.run_dir, run.step, run.episodes.pending_points(),
-                                 state.get("metrics"), run_key(run.cfg))
+                                 state.get("metrics"), run.key)
         print(f"resumed from {ckpt_path} at step {run.step:,}")
     else:
         logged = metricstore.last_step(run.run_dir)
@@ -533,7 +532,7 @@ def restore(run: Run, runtime: Runtime, stop) -> None:
             print(f"warning: {run.run_dir} has no checkpoint; restarting from step 0 (its "
                   f"metrics up to step {logged:,} are dropped)", flush=True)
         metricstore.clear(run.run_dir)  # nothing is kept behind no checkpoint
-        run.store = MetricStore(run.run_dir, run_key(run.cfg))
+        run.store = MetricStore(run.run_dir, run.key)
     run.live = LiveScalars(run.run_dir, run.step if run.resumed else None)
     run.log = run.live.wrap(run.store.log)
     if run.bonus is not None:  # TensorBoard's images; a stop cuts a DDM round short
@@ -545,8 +544,7 @@ def _check_owner(state: dict, run: Run, path: Path) -> None:
     """A checkpoint names the run it was written by (its run key): a resume from another
     run's (a copied checkpoint) is refused. One written before checkpoints named their run is
     accepted on the run directory's config.json, which the start compared already, once."""
-    mine = run_key(run.cfg)
-    theirs = state.get("run_key")
+    mine, theirs = run.key, state.get("run_key")
     if theirs is None:
         print(f"note: {path} was written before checkpoints named their run; resumed as "
               f"{mine}, the run its directory's config.json names", flush=True)
@@ -679,7 +677,7 @@ def save(run: Run, runtime: Runtime, record_flush) -> None:
         "episodes": run.episodes.state(),
         "bonus": bonus.state_dict() if bonus is not None else None,
         "metrics": run.store.manifest(),  # the folder a resume holds the metrics to
-        "run_key": run_key(run.cfg),      # whose checkpoint it is (restore refuses another's)
+        "run_key": run.key,               # whose checkpoint it is (restore refuses another's)
         "episodes_cut": run.episodes_cut,
     })
     save_policy(run.run_dir / POLICY, run.net, run.cfg, run.envs.n_actions, run.step)

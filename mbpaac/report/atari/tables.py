@@ -568,8 +568,22 @@ class AtariTables:
         return breakout_objects(self.done)
 
     def evidence(self):
-        """What the claims read (claims.Evidence), each input by name."""
+        """What the claims read (claims.Evidence), each input by name: built once (the final
+        evaluations are read from every run's record); a caller that changes its confidence
+        sets it back (`study decide`)."""
+        return self._evidence
+
+    @cached_property
+    def _evidence(self):
         from mbpaac.report import claims as C
 
         return C.Evidence(self.done, self.auc.runs if self.auc else None, self.objects,
                           eval_returns(self.done), self.pending, self.thesis, self.paired)
+
+    @cached_property
+    def measurements(self) -> pd.DataFrame:
+        """Each game's AUC ratio with both intervals (claims.measurements): what the claims
+        section tabulates and Fig. 6.7's whiskers draw, computed once."""
+        from mbpaac.report import claims as C
+
+        return C.measurements(self.evidence())

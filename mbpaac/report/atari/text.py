@@ -114,9 +114,7 @@ def _auc_section(t: AtariTables, out: Path) -> list[str]:
                      + " (auc_paac_seeds.csv): how far one run's ratio strays. The yardstick "
                      "of an average row is its own interval, which shrinks with the seeds and "
                      "games it averages.", ""]
-        from mbpaac.report import claims as C
-
-        F.auc_figure(table, C.measurements(t.evidence()), out / "fig_6_7_auc.png")
+        F.auc_figure(table, t.measurements, out / "fig_6_7_auc.png")
         text += ["Fig. 6.7: bars are the ratios of the mean AUCs (the table), whiskers their "
                  "95% interval (Welch on the runs' log AUCs, as the claims' measurements) where "
                  "a game has two runs a side or more; a hatched bar has one run a side and no "
@@ -312,10 +310,11 @@ def _claims_section(t: AtariTables, out: Path, table: pd.DataFrame | None = None
             "(trapezoid, return - random score) of a bonus's runs and PAAC's per game, averaged "
             "over games, with a delta-method t interval (one game: Welch on the runs' log "
             "AUCs); a game whose PAAC is at random level has no ratio, so a row that averages "
-            "it is not testable. A final-score gap is a Welch t interval over seeds; on "
-            "skewed runs whose spreads differ 3x it covers 87-91% at 3-5 runs a side, and a "
-            "one-sample t over runs (beats random, the paddle's first step) 83-88% on skewed "
-            "runs (tests/test_stats.py), so read those verdicts as weaker than 95%. An object "
+            "it is not testable. A final-score gap is a Welch t interval over seeds, and beats "
+            "random or the paddle's first step a one-sample t over runs: on skewed runs (spreads "
+            "3x apart, or one skewed side) these cover under 93% of a nominal 95% "
+            "(tests/test_stats.py pins it; docs/statistics.md has the numbers), so read those "
+            "verdicts as weaker than 95%. An object "
             f"counts as reconstructed once its contrast exceeds {C.VISIBLE} "
             "(breakout_objects.csv).", ""]
     if design:
@@ -340,7 +339,7 @@ def _claims_section(t: AtariTables, out: Path, table: pd.DataFrame | None = None
              ""]
     text += _looks_section(t)
     if any(c["check"] in ("raises_average", "leads_on_auc", "mixed_per_game") for c in register):
-        m = C.measurements(ev)
+        m = t.measurements
         if not m.empty:
             write_table(m.set_index(["game", "variant"]), out / "auc_ratio_measurements.csv")
             shown = m.assign(**{
