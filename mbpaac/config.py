@@ -120,6 +120,10 @@ SCHEMA: dict[str, Key] = {
     "n_envs": Key(32, "number of parallel environments n_e", low=1),
     "env_threads": Key(0, "C++ threads stepping the envs (0 = one per core)",
                        low=0, high=MAX_THREADS),
+    "env_overlap": Key(False, "step the envs as two halves, each half's step overlapped with the "
+                       "policy acting for the other and the next rollout's first step with the "
+                       "bonus model's round (the same envs, seeds and policy; the random draws "
+                       "come in another order, so not the same run as False)", neutral=False),
     "frame_skip": Key(4, "action repeat, max over the last 2 frames [frames]", low=1),
     "noop_max": Key(30, "random no-ops at each reset, at most [actions]", low=0),
     "repeat_action_probability": Key(0.0, "sticky actions; thesis code 0.0, ALE v5 uses 0.25",
@@ -340,6 +344,9 @@ def _check_together(cfg: dict) -> None:
     if cfg["log_every"] > cfg["total_steps"]:
         raise ConfigError("log_every", f"{cfg['log_every']} is more than total_steps "
                           f"({cfg['total_steps']}): the run would log nothing")
+    if cfg["env_overlap"] and (cfg["n_envs"] < 2 or cfg["n_envs"] % 2):
+        raise ConfigError("env_overlap", f"True needs an even n_envs of at least 2 (two halves), "
+                          f"got n_envs={cfg['n_envs']}")
     # the envs are seeded with seed + step (and + 1M, + 2M + step for evaluations): int32
     top = SEED_LIMIT - EVAL_SEED_OFFSET - cfg["total_steps"] - cfg["n_envs"]
     if cfg["seed"] > top:

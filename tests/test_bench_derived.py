@@ -12,6 +12,11 @@ def test_the_ceiling_and_slowdowns_come_from_the_benchmarks_own_records():
     assert out["ceiling_steps_per_s"] == pytest.approx(1000.0)
     assert out["paac_share_of_ceiling"] == pytest.approx(0.8)
     assert out["slowdown_vs_paac"] == pytest.approx({"du": 4.0, "bdu": 5.0})
+    assert "env_overlap_speedup" not in out  # no overlap benchmark ran
+    both = derived([rec("test_P_end_to_end_paac", 800.0), rec("test_mbpaac_per_bonus[du]", 200.0),
+                    rec("test_P_end_to_end_paac_env_overlap", 880.0),
+                    rec("test_mbpaac_du_env_overlap", 190.0)])
+    assert both["env_overlap_speedup"] == pytest.approx({"paac": 1.1, "du": 0.95})
     # a benchmark run alone derives what it can and nothing else
     assert derived([rec("test_mbpaac_per_bonus[du]", 200.0)]) == {}
 

@@ -63,3 +63,70 @@ def test_unknown_game_names_allowed_values():
     with pytest.raises(C.ConfigError, match="game.*Pong, Breakout"):
         C.rom_id("Breakut")
     assert C.rom_id("space_invaders") == "space_invaders"
+
+
+def test_env_halves_step_the_same_envs_as_one_vector_env():
+    # env_overlap's two half vector envs: each env seeded as in the single one, so the same
+    # actions give the same frames, rewards, dones and finished episodes (global indices)
+    from mbpaac.agent.envs import EnvHalves
+
+    cfg = {**C.DEFAULTS, "game": "Pong", "n_envs": 4, "seed": 3, "max_episode_frames": 300,
+           "env_threads": 2}
+    one, two = AtariVec(cfg), EnvHalves(cfg)
+    assert [two.rows(h) for h in (0, 1)] == [slice(0, 2), slice(2, 4)]
+    assert np.array_equal(one.reset(seed=7), two.reset(seed=7))
+    rng = np.random.default_rng(0)
+    for _ in range(90):  # 300 frames = 75 steps: every env is truncated once
+        a = rng.integers(0, one.n_actions, 4)
+        want = one.step(a)
+        for h in (0, 1):  # both halves in flight at once, received in either order
+            two.send(h, a[two.rows(h)])
+        got = [two.recv(h) for h in (1, 0)][::-1]
+        for w, g in zip(want, zip(*got)):
+            assert np.array_equal(w, np.concatenate(g))
+    ended = one.pop_finished()
+    assert len(ended) >= 4 and two.pop_finished() == ended
+    two.send(0, np.zeros(2, np.int64))  # a step in flight at close is waited out
+    one.close()
+    two.close()
+
+
+def test_env_overlap_needs_an_even_number_of_envs():
+    with pytest.raises(C.ConfigError, match="env_overlap.*even n_envs"):
+        C.resolve({"env_overlap": True, "n_envs": 5})
+    assert not C.counts_in_key(C.resolve({}), "env_overlap")  # off: the runs recorded before it
+
+
+def test_pipelined_rollout_holds_what_the_plain_rollout_holds(tmp_path, monkeypatch):
+    # with a policy that is a fixed function of the frames (so no random draw can differ),
+    # collect_halves + update's early send fill the rollout exactly as collect does: the same
+    # observations, actions, rewards, dones, steps and episodes, rollout after rollout
+    import torch
+    from mbpaac.agent.paac import PAAC
+    from mbpaac.run import train as T
+
+    def act(self, obs):
+        actions = obs.flatten(1).long().sum(1) % 4
+        return actions, torch.zeros(len(obs))
+
+    monkeypatch.setattr(PAAC, "act", act)
+    runs = []
+    for overlap in (False, True):
+        cfg = C.resolve({"game": "Breakout", "n_envs": 4, "total_steps": 400, "device": "cpu",
+                         "torch_threads": 1, "env_threads": 2, "max_episode_frames": 200,
+                         "env_overlap": overlap})
+        run = T.build(cfg, tmp_path / str(overlap))
+        roll, up = T.start_episodes(run)
+        clock, seen = T.PhaseClock(), []
+        while run.step < cfg["total_steps"]:
+            T.collect(run, roll, up, clock)
+            seen.append([x.clone() for x in (roll.obs, roll.actions, roll.rewards, roll.dones)])
+            T.update(run, roll, clock)
+        run.envs.close()
+        runs.append((seen, run.step, run.episodes.pending))
+    (plain, steps, episodes), (piped, steps2, episodes2) = runs
+    assert steps == steps2 == 400 and len(plain) == len(piped) == 20
+    for a, b in zip(plain, piped):
+        for x, y in zip(a, b):
+            assert torch.equal(x, y)
+    assert len(episodes) >= 4 and episodes == episodes2

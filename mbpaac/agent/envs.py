@@ -4,7 +4,8 @@
 no-op starts, no sticky actions, the minimal action set, no episode end on life loss.
 `AtariVectorEnv` is built directly: `gymnasium.make_vec("ALE/...-v5")` would bring sticky
 actions (0.25). Rewards come back raw; `AtariVec` clips them for learning and keeps the raw
-episode returns for reporting.
+episode returns for reporting. `EnvHalves` steps the same envs as two vector envs of n_envs/2,
+so that one half steps while the policy acts for the other (config `env_overlap`).
 """
 from __future__ import annotations
 
@@ -45,12 +46,12 @@ class AtariVec:
     """
 
     def __init__(self, cfg: dict, n_envs: int | None = None, seed: int | None = None,
-                 max_frames: int | None = None):
+                 max_frames: int | None = None, threads: int | None = None):
         self.n_envs = n_envs or cfg["n_envs"]
         settings = env_settings(cfg)
         if max_frames is not None:
             settings["max_num_frames_per_episode"] = max_frames
-        threads = cfg["env_threads"] or min(usable_cores(), self.n_envs)
+        threads = threads or cfg["env_threads"] or min(usable_cores(), self.n_envs)
         game = settings.pop("game")
         self.env = AtariVectorEnv(game, self.n_envs, num_threads=threads, **settings)
         self.n_actions = int(self.env.single_action_space.n)
@@ -67,7 +68,15 @@ class AtariVec:
         return obs
 
     def step(self, actions: np.ndarray):
-        obs, reward, term, trunc, info = self.env.step(actions.astype(np.int32, copy=False))
+        self.send(actions)
+        return self.recv()
+
+    def send(self, actions: np.ndarray) -> None:
+        """Start every env's step (C++ threads); `recv` waits for them."""
+        self.env.send(actions.astype(np.int32, copy=False))
+
+    def recv(self):
+        obs, reward, term, trunc, info = self.env.recv()
         if not np.array_equal(info["env_id"], self._ids):  # rows must be env 0..N-1 in order
             order = np.argsort(info["env_id"])
             obs, reward, term, trunc = obs[order], reward[order], term[order], trunc[order]
@@ -87,3 +96,55 @@ class AtariVec:
 
     def close(self) -> None:
         self.env.close()
+
+
+class EnvHalves:
+    """The n_envs of `AtariVec(cfg)` as two vector envs of n_envs/2 (envs 0..h-1 and h..n-1),
+    for a pipelined rollout: `send(half, actions)` starts a half's step and returns at once,
+    `recv(half)` waits for it, so the policy acts for one half while the other steps. Each env
+    gets the seed it gets in the single vector env (reset seed + its index), so the same
+    actions give the same frames, rewards and episodes; finished episodes carry the global
+    env index. Each half steps on half of the env threads."""
+
+    def __init__(self, cfg: dict):
+        n = cfg["n_envs"]
+        if n < 2 or n % 2:
+            raise ValueError(f"env_overlap needs an even n_envs of at least 2, got {n}")
+        self.n_envs, self.h = n, n // 2
+        threads = cfg["env_threads"] or min(usable_cores(), n)
+        self.halves = (AtariVec(cfg, self.h, threads=max(1, threads // 2)),
+                       AtariVec(cfg, self.h, threads=max(1, threads - threads // 2)))
+        self.n_actions = self.halves[0].n_actions
+        self.in_flight = [False, False]
+
+    def rows(self, half: int) -> slice:
+        """The rows of a (n_envs, ...) batch that belong to `half` (0 or 1)."""
+        return slice(half * self.h, (half + 1) * self.h)
+
+    def reset(self, seed: int) -> np.ndarray:
+        self.drain()
+        return np.concatenate([self.halves[0].reset(seed), self.halves[1].reset(seed + self.h)])
+
+    def send(self, half: int, actions: np.ndarray) -> None:
+        self.halves[half].send(actions)
+        self.in_flight[half] = True
+
+    def recv(self, half: int):
+        self.in_flight[half] = False
+        return self.halves[half].recv()
+
+    def drain(self) -> None:
+        """Wait out any step in flight (before a reset or close: its result is dropped)."""
+        for half in (0, 1):
+            if self.in_flight[half]:
+                self.recv(half)
+                self.halves[half].pop_finished()
+
+    def pop_finished(self) -> list[tuple[int, float, int]]:
+        first, second = (half.pop_finished() for half in self.halves)
+        return first + [(i + self.h, ret, length) for i, ret, length in second]
+
+    def close(self) -> None:
+        self.drain()
+        for half in self.halves:
+            half.close()

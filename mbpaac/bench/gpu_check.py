@@ -10,7 +10,9 @@ every CUDA path the harness has, each a pass/fail with what it saw, written as o
 3. placement: `study run --gpus 0` of a smoke study (each worker sees its GPU alone);
 4. Ray: a local cluster runs a smoke study with `--gpus-per-run 0.5`, each task on the GPU,
    and one with no GPU asked, each task on the CPU (it sees no GPU);
-5. rates: the device check's settings at 5,120 steps each (`study show` estimates from them).
+5. rates: the device check's settings at 5,120 steps each (`study show` estimates from them);
+6. overlap: PAAC and DU with env_overlap off and on (the envs' halves pipelined with the
+   policy's forwards and the DDM round), each run's steps/s and the ratio on/off.
 
 On a machine without CUDA it says so and checks only what runs there (a dry run of the
 plumbing: `--cpu`). Exit 0 when every check it ran passed.
@@ -106,7 +108,29 @@ def _rates(device: str, out: Path) -> dict:
     return {"ok": code == 0, "json": str(path)}
 
 
-CHECKS = ("precision", "resume", "placement", "ray", "rates")
+def _overlap(device: str, work: Path) -> dict:
+    from statistics import harmonic_mean
+
+    from mbpaac.run import metricstore
+    from mbpaac.run.experiment import run_training
+
+    out: dict = {}
+    for bonus in ("none", "du"):
+        rates = {}
+        for overlap in (False, True):
+            d = work / f"{bonus}-{overlap}"
+            run = run_training({**SMOKE, "n_envs": 32, "total_steps": 10_240, "log_every": 1280,
+                                "ddm_warmup": 0, "ddm_every": 5120, "bonus": bonus,
+                                "device": device, "env_overlap": overlap}, d)
+            sps = metricstore.series(d, "perf/sps")[1][1:]  # the first window holds start-up
+            rates[f"overlap_{overlap}".lower()] = (harmonic_mean(sps) if run.status ==
+                                                   "COMPLETED" and len(sps) else None)
+        on, off = rates["overlap_true"], rates["overlap_false"]
+        out[bonus] = {**rates, "ratio": on / off if on and off else None}
+    return {"ok": all(v["ratio"] for v in out.values()), **out}
+
+
+CHECKS = ("precision", "resume", "placement", "ray", "rates", "overlap")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
                  "resume": lambda: _resume(device, work / "resume"),
                  "placement": lambda: _placement(cuda, work / "placement"),
                  "ray": lambda: _ray(cuda, work / "ray"),
-                 "rates": lambda: _rates(device, args.out)}
+                 "rates": lambda: _rates(device, args.out),
+                 "overlap": lambda: _overlap(device, work / "overlap")}
         for name, run in steps.items():
             if name not in only:
                 continue

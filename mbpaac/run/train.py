@@ -27,7 +27,7 @@ from mbpaac.config import EVAL_SEED_OFFSET, PHASES, run_key, usable_cores
 from mbpaac.run import checkpoint
 from mbpaac.run.cpu import tune_allocator
 from mbpaac.run.machine import torch_mismatch
-from mbpaac.agent.envs import AtariVec
+from mbpaac.agent.envs import AtariVec, EnvHalves
 from mbpaac.registry import BONUSES, NETWORKS
 from mbpaac.agent.paac import PAAC, n_step_returns
 from mbpaac.run import metricstore
@@ -226,20 +226,22 @@ def open_metrics(run_dir: Path, step: int, pending=(), counted: dict | None = No
 class HostToDevice:
     """numpy (N, ...) -> a device tensor: on CUDA through one pinned buffer with a
     non_blocking copy. Safe to reuse the buffer: the next env step waits for the action copy,
-    which synchronises the stream after this copy was consumed."""
+    which synchronises the stream after this copy was consumed. A half's rows (`rows`, the
+    pipelined rollout) go through their own rows of the buffer, so one half's upload never
+    overwrites the other's copy still in flight."""
 
     def __init__(self, shape: tuple, dtype: torch.dtype, device: torch.device):
         self.device = device
         self.pinned = (torch.empty(shape, dtype=dtype, pin_memory=True)
                        if device.type == "cuda" else None)
 
-    def __call__(self, array: np.ndarray, out: torch.Tensor) -> None:
+    def __call__(self, array: np.ndarray, out: torch.Tensor, rows: slice = slice(None)) -> None:
         src = torch.from_numpy(array)
         if self.pinned is None:
             out.copy_(src)
             return
-        self.pinned.copy_(src)
-        out.copy_(self.pinned, non_blocking=True)
+        self.pinned[rows].copy_(src)
+        out.copy_(self.pinned[rows], non_blocking=True)
 
 
 @dataclass
@@ -266,6 +268,9 @@ class Rollout:
         self.actions = torch.zeros((t_max, n_envs), dtype=torch.long, device=device)
         self.rewards = torch.zeros((t_max, n_envs), device=device)
         self.dones = torch.zeros((t_max, n_envs), dtype=torch.bool, device=device)
+        # env_overlap: the next rollout's first actions, sent to the envs before the bonus
+        # model's round (they become actions[0] when the next rollout starts)
+        self.sent = torch.zeros(n_envs, dtype=torch.long, device=device)
 
 
 def _gpu_stats(device: torch.device) -> dict[str, float]:
@@ -470,7 +475,7 @@ class Run:
     run_dir: Path
     device: torch.device
     rng: np.random.Generator
-    envs: AtariVec
+    envs: AtariVec | EnvHalves    # EnvHalves: cfg env_overlap (the pipelined rollout)
     net: torch.nn.Module
     learner: PAAC
     bonus: object | None          # a Bonus (mbpaac/bonus/base.py), or None
@@ -508,7 +513,7 @@ def build(cfg: dict, run_dir: Path) -> Run:
         tune_allocator()  # large tensors from the heap, not fresh pages (mbpaac/run/cpu.py)
         torch.set_num_threads(cfg["torch_threads"] or usable_cores())
     rng = seed_everything(cfg["seed"])
-    envs = AtariVec(cfg)
+    envs = EnvHalves(cfg) if cfg["env_overlap"] else AtariVec(cfg)
     net = NETWORKS[cfg["network"]](envs.n_actions, cfg["init"]).to(device)
     learner = PAAC(net, cfg)
     bonus = None
@@ -582,11 +587,25 @@ def start_episodes(run: Run) -> tuple[Rollout, Uploads]:
     to_device.obs(run.envs.reset(seed=cfg["seed"] + run.step), roll.obs[0])
     if run.bonus is not None:
         run.bonus.begin(roll.obs[0])
+    if cfg["env_overlap"] and run.step < cfg["total_steps"]:
+        send_first(run, roll, roll.obs[0])
     return roll, to_device
+
+
+def send_first(run: Run, roll: Rollout, obs: torch.Tensor) -> None:
+    """env_overlap: act for a rollout's first step and start it, half by half, into
+    `roll.sent`; the envs step while the caller goes on (the bonus model's round)."""
+    for half in (0, 1):
+        rows = run.envs.rows(half)
+        actions, _ = run.learner.act(obs[rows])
+        roll.sent[rows] = actions
+        run.envs.send(half, actions.cpu().numpy())
 
 
 def collect(run: Run, roll: Rollout, to_device: Uploads, clock: PhaseClock) -> None:
     """t_max steps of every env into `roll` (phases act, env)."""
+    if run.cfg["env_overlap"]:
+        return collect_halves(run, roll, to_device, clock)
     for t in range(run.cfg["t_max"]):
         with clock.phase("act"):
             actions, _ = run.learner.act(roll.obs[t])
@@ -598,6 +617,29 @@ def collect(run: Run, roll: Rollout, to_device: Uploads, clock: PhaseClock) -> N
             to_device.dones(done, roll.dones[t])
             run.step += run.cfg["n_envs"]
             run.episodes.add(run.step, run.envs.pop_finished())
+
+
+def collect_halves(run: Run, roll: Rollout, to_device: Uploads, clock: PhaseClock) -> None:
+    """`collect` pipelined over the two halves of EnvHalves (env_overlap): each half's step is
+    received, then acted on and sent again, while the other half steps. The first step's
+    actions were sent by `send_first`; the last step's observations wait for the update."""
+    envs, T = run.envs, run.cfg["t_max"]
+    roll.actions[0] = roll.sent
+    for t in range(T):
+        for half in (0, 1):
+            rows = envs.rows(half)
+            with clock.phase("env"):
+                obs, reward, done = envs.recv(half)
+                to_device.obs(obs, roll.obs[t + 1, rows], rows)
+                to_device.rewards(reward, roll.rewards[t, rows], rows)
+                to_device.dones(done, roll.dones[t, rows], rows)
+            if t + 1 < T:
+                with clock.phase("act"):
+                    actions, _ = run.learner.act(roll.obs[t + 1, rows])
+                    roll.actions[t + 1, rows] = actions
+                    envs.send(half, actions.cpu().numpy())
+        run.step += run.cfg["n_envs"]
+        run.episodes.add(run.step, envs.pop_finished())
 
 
 def update(run: Run, roll: Rollout, clock: PhaseClock) -> dict[str, float]:
@@ -615,6 +657,9 @@ def update(run: Run, roll: Rollout, clock: PhaseClock) -> dict[str, float]:
         stats = run.learner.update(roll.obs[:T], roll.actions, returns, run.step)
     if not math.isfinite(stats["loss"]):
         raise TrainingError(f"non-finite PAAC loss ({stats['loss']}) at step {run.step}")
+    if cfg["env_overlap"] and run.step < cfg["total_steps"]:
+        with clock.phase("act"):  # the next rollout's first step runs during the DDM round
+            send_first(run, roll, roll.obs[T])
     if run.bonus is not None:
         with clock.phase("ddm"):  # replay + the DDM's training rounds
             run.bonus.observe(roll, run.step, run.log)

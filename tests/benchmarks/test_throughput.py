@@ -5,7 +5,8 @@
 E: AtariVectorEnv alone, random actions. L: the learner alone (t_max forwards of n_envs
 observations + one update of t_max*n_envs, synthetic data). P: end-to-end PAAC. On one machine
 env and learner share the cores, so 1/(1/E + 1/L) is P's ceiling. MB-PAAC: P with each bonus.
-DDM: achieved FLOP/s of the DDM's forward and training work against the best matmul in its
+The _env_overlap variants: P and DU with
+the envs stepped as two pipelined halves (config env_overlap). DDM: achieved FLOP/s of the DDM's forward and training work against the best matmul in its
 dtype measured in the same process, and the chip's nominal peak. Each benchmark stands alone:
 its rate lands in its own extra_info (pytest-benchmark's record), and what several give
 together (P's ceiling, each bonus's slowdown against P) is derived from those records at the
@@ -93,6 +94,13 @@ def test_P_end_to_end_paac(benchmark, tmp_path):
     print(f"\nP={sps:.0f} steps/s")
 
 
+def test_P_end_to_end_paac_env_overlap(benchmark, tmp_path):
+    """P with env_overlap: each half of the envs steps while the policy acts for the other."""
+    sps = benchmark.pedantic(lambda: _run_sps(tmp_path, "paac", env_overlap=True), rounds=1)
+    _rate(benchmark, sps)
+    print(f"\nP (env_overlap)={sps:.0f} steps/s")
+
+
 # every registered bonus but "mix" (a sum of the DDM's, priced by its parts)
 @pytest.mark.parametrize("bonus", [b for b in C.BONUSES() if b not in ("none", "mix")])
 def test_mbpaac_per_bonus(benchmark, tmp_path, bonus):
@@ -102,6 +110,15 @@ def test_mbpaac_per_bonus(benchmark, tmp_path, bonus):
                                               total_steps=20_480, **kw), rounds=1)
     _rate(benchmark, sps)
     print(f"\n{bonus}: {sps:.0f} steps/s")
+
+
+def test_mbpaac_du_env_overlap(benchmark, tmp_path):
+    """DU with env_overlap: the halves pipelined, and the next rollout's first step taken
+    during each DDM round (against test_mbpaac_per_bonus[du])."""
+    sps = benchmark.pedantic(lambda: _run_sps(tmp_path, "du", bonus="du", ddm_warmup=0,
+                                              total_steps=20_480, env_overlap=True), rounds=1)
+    _rate(benchmark, sps)
+    print(f"\ndu (env_overlap): {sps:.0f} steps/s")
 
 
 def test_ddm_achieved_flops_vs_best_matmul(benchmark):
