@@ -104,16 +104,18 @@ class EnvHalves:
     `recv(half)` waits for it, so the policy acts for one half while the other steps. Each env
     gets the seed it gets in the single vector env (reset seed + its index), so the same
     actions give the same frames, rewards and episodes; finished episodes carry the global
-    env index. Each half steps on half of the env threads."""
+    env index. Each half has the env threads a single vector env would have: the half that
+    steps while the other waits on the policy gets every core (halving the threads cost P 15%
+    on 2 cores, docs/performance.md). ale-py's own send/recv with batch_size cannot do this:
+    its send acts on the batch last received, and a recv of half the envs may mix both halves."""
 
     def __init__(self, cfg: dict):
         n = cfg["n_envs"]
         if n < 2 or n % 2:
             raise ValueError(f"env_overlap needs an even n_envs of at least 2, got {n}")
         self.n_envs, self.h = n, n // 2
-        threads = cfg["env_threads"] or min(usable_cores(), n)
-        self.halves = (AtariVec(cfg, self.h, threads=max(1, threads // 2)),
-                       AtariVec(cfg, self.h, threads=max(1, threads - threads // 2)))
+        threads = cfg["env_threads"] or min(usable_cores(), self.h)
+        self.halves = (AtariVec(cfg, self.h, threads=threads), AtariVec(cfg, self.h, threads=threads))
         self.n_actions = self.halves[0].n_actions
         self.in_flight = [False, False]
 
