@@ -76,3 +76,18 @@ def test_the_prepared_gpu_check_runs_its_plumbing_on_a_cpu(tmp_path):
     assert report["checks"]["precision"]["fp32"]["ddm_dtype"] == "float32"
     # no CUDA here: the GPU placement is said to be skipped, not passed off as checked
     assert report["checks"]["placement"]["gpus_0"] == "skipped (no CUDA)"
+
+
+@pytest.mark.slow
+def test_the_gpu_checks_overlap_row_times_both_loops_of_paac_and_du(tmp_path):
+    """gpu_check's overlap row, shortened: PAAC and DU each trained with env_overlap off and
+    on, each rate a positive steps/s and the ratio theirs (the GPU's answer, here a CPU's)."""
+    from mbpaac.bench.gpu_check import _overlap
+
+    got = _overlap("cpu", tmp_path, steps=1280)
+    assert got["ok"]
+    for bonus in ("none", "du"):
+        row = got[bonus]
+        assert row["overlap_false"] > 0 and row["overlap_true"] > 0
+        assert row["ratio"] == pytest.approx(row["overlap_true"] / row["overlap_false"])
+    assert (tmp_path / "du-True" / "config.json").exists()

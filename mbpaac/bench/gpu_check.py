@@ -108,7 +108,7 @@ def _rates(device: str, out: Path) -> dict:
     return {"ok": code == 0, "json": str(path)}
 
 
-def _overlap(device: str, work: Path) -> dict:
+def _overlap(device: str, work: Path, steps: int = 10_240) -> dict:
     from statistics import harmonic_mean
 
     from mbpaac.run import metricstore
@@ -119,8 +119,9 @@ def _overlap(device: str, work: Path) -> dict:
         rates = {}
         for overlap in (False, True):
             d = work / f"{bonus}-{overlap}"
-            run = run_training({**SMOKE, "n_envs": 32, "total_steps": 10_240, "log_every": 1280,
-                                "ddm_warmup": 0, "ddm_every": 5120, "bonus": bonus,
+            run = run_training({**SMOKE, "n_envs": 32, "total_steps": steps,
+                                "log_every": steps // 8, "checkpoint_every": steps,
+                                "ddm_warmup": 0, "ddm_every": steps // 2, "bonus": bonus,
                                 "device": device, "env_overlap": overlap}, d)
             sps = metricstore.series(d, "perf/sps")[1][1:]  # the first window holds start-up
             rates[f"overlap_{overlap}".lower()] = (harmonic_mean(sps) if run.status ==
