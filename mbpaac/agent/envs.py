@@ -105,8 +105,8 @@ class EnvHalves:
     gets the seed it gets in the single vector env (reset seed + its index), so the same
     actions give the same frames, rewards and episodes; finished episodes carry the global
     env index. Each half has the env threads a single vector env would have: the half that
-    steps while the other waits on the policy gets every core (halving the threads cost P 15%
-    on 2 cores, docs/performance.md). ale-py's own send/recv with batch_size cannot do this:
+    steps while the other waits on the policy gets every core (half the threads each gave PAAC
+    0.85x in one bench run on 2 cores; docs/performance.md). ale-py's own send/recv with batch_size cannot do this:
     its send acts on the batch last received, and a recv of half the envs may mix both halves."""
 
     def __init__(self, cfg: dict):
