@@ -90,4 +90,6 @@ def test_the_gpu_checks_overlap_row_times_both_loops_of_paac_and_du(tmp_path):
         row = got[bonus]
         assert row["overlap_false"] > 0 and row["overlap_true"] > 0
         assert row["ratio"] == pytest.approx(row["overlap_true"] / row["overlap_false"])
-    assert (tmp_path / "du-True" / "config.json").exists()
+    for overlap in (False, True):  # each pair's runs really ran the loop they are named for
+        cfg = json.loads((tmp_path / f"du-{overlap}" / "config.json").read_text())
+        assert cfg["env_overlap"] is overlap

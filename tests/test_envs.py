@@ -95,6 +95,8 @@ def test_env_overlap_needs_an_even_number_of_envs():
     with pytest.raises(C.ConfigError, match="env_overlap.*even n_envs"):
         C.resolve({"env_overlap": True, "n_envs": 5})
     assert not C.counts_in_key(C.resolve({}), "env_overlap")  # off: the runs recorded before it
+    on = C.resolve({"env_overlap": True})  # on: another run, with its own key
+    assert C.counts_in_key(on, "env_overlap") and C.run_key(on) != C.run_key(C.resolve({}))
 
 
 def test_pipelined_rollout_holds_what_the_plain_rollout_holds(tmp_path, monkeypatch):

@@ -110,10 +110,7 @@ class EnvHalves:
     its send acts on the batch last received, and a recv of half the envs may mix both halves."""
 
     def __init__(self, cfg: dict):
-        n = cfg["n_envs"]
-        if n < 2 or n % 2:
-            raise ValueError(f"env_overlap needs an even n_envs of at least 2, got {n}")
-        self.n_envs, self.h = n, n // 2
+        self.h = cfg["n_envs"] // 2  # even: config's rule for env_overlap
         threads = cfg["env_threads"] or min(usable_cores(), self.h)
         self.halves = (AtariVec(cfg, self.h, threads=threads), AtariVec(cfg, self.h, threads=threads))
         self.n_actions = self.halves[0].n_actions

@@ -109,23 +109,22 @@ def _rates(device: str, out: Path) -> dict:
 
 
 def _overlap(device: str, work: Path, steps: int = 10_240) -> dict:
-    from statistics import harmonic_mean
-
     from mbpaac.run import metricstore
     from mbpaac.run.experiment import run_training
+    from mbpaac.run.rates import steady_sps
 
     out: dict = {}
     for bonus in ("none", "du"):
         rates = {}
         for overlap in (False, True):
             d = work / f"{bonus}-{overlap}"
-            run = run_training({**SMOKE, "n_envs": 32, "total_steps": steps,
-                                "log_every": steps // 8, "checkpoint_every": steps,
-                                "ddm_warmup": 0, "ddm_every": steps // 2, "bonus": bonus,
-                                "device": device, "env_overlap": overlap}, d)
-            sps = metricstore.series(d, "perf/sps")[1][1:]  # the first window holds start-up
-            rates[f"overlap_{overlap}".lower()] = (harmonic_mean(sps) if run.status ==
-                                                   "COMPLETED" and len(sps) else None)
+            cfg = {**SMOKE, "n_envs": 32, "total_steps": steps, "log_every": steps // 8,
+                   "checkpoint_every": steps, "ddm_warmup": 0, "ddm_every": steps // 2,
+                   "bonus": bonus, "device": device, "env_overlap": overlap}
+            run = run_training(cfg, d)
+            rates[f"overlap_{overlap}".lower()] = (
+                steady_sps(*metricstore.series(d, "perf/sps"), cfg)
+                if run.status == "COMPLETED" else None)
         on, off = rates["overlap_true"], rates["overlap_false"]
         out[bonus] = {**rates, "ratio": on / off if on and off else None}
     return {"ok": all(v["ratio"] for v in out.values()), **out}

@@ -5,9 +5,10 @@
 E: AtariVectorEnv alone, random actions. L: the learner alone (t_max forwards of n_envs
 observations + one update of t_max*n_envs, synthetic data). P: end-to-end PAAC. On one machine
 env and learner share the cores, so 1/(1/E + 1/L) is P's ceiling. MB-PAAC: P with each bonus.
-The _env_overlap variants: P and DU with
-the envs stepped as two pipelined halves (config env_overlap). DDM: achieved FLOP/s of the DDM's forward and training work against the best matmul in its
-dtype measured in the same process, and the chip's nominal peak. Each benchmark stands alone:
+The _env_overlap variants: P and DU with the
+envs stepped as two pipelined halves (config env_overlap). DDM: achieved FLOP/s of the DDM's
+forward and training work against the best matmul in its dtype measured in the same process,
+and the chip's nominal peak. Each benchmark stands alone:
 its rate lands in its own extra_info (pytest-benchmark's record), and what several give
 together (P's ceiling, each bonus's slowdown against P) is derived from those records at the
 end of the session (tests/benchmarks/conftest.py).
