@@ -351,6 +351,13 @@ def test_paddle_by_200k_is_per_run_and_cd_best_needs_seeds():
                             (600_000, 0.9, 0.0)] for s in range(3)}
         row = C.check([PADDLE], C.Evidence(cds, objects=_objects(pts))).iloc[0]
         assert row["verdict"] == verdict and row["test"] == C.T_ONE and row["n"] == "3"
+    # a CD run still to come makes the CD verdict provisional; another architecture's does not
+    pending = pd.DataFrame({"name": ["cd-s3", "fc-s3"], "cfg.ae_arch": ["cd", "fc"]})
+    row = C.check([PADDLE], C.Evidence(cds, objects=_objects(pts), pending=pending)).iloc[0]
+    assert row["evidence"].endswith("; provisional: cd-s3 not COMPLETED yet")
+    row = C.check([PADDLE], C.Evidence(done, objects=objects, pending=pending)).iloc[0]
+    assert row["verdict"] == C.UNTESTABLE + " (one run)"
+    assert row["evidence"].endswith("; provisional: cd-s3 not COMPLETED yet")
     short = _objects({"cd-s0": [(960, 0.0, 0.0)], "fc-s0": [(960, 0.0, 0.0)]})
     v = C.check([PADDLE, CD], C.Evidence(done, objects=short))
     assert v["verdict"].tolist() == [C.UNTESTABLE + " (one run)", C.UNTESTABLE + " (too short)"]

@@ -69,20 +69,25 @@ class Evidence:
     confidence: float = 0.95                     # of every interval (a planned look's: lower)
 
 
-def _pending(ev: Evidence, variants=None, game: str | None = None) -> pd.DataFrame | None:
-    """The study's runs not COMPLETED yet (of `variants`, on `game`)."""
+def _pending(ev: Evidence, variants=None, game: str | None = None,
+             where: tuple[str, object] | None = None) -> pd.DataFrame | None:
+    """The study's runs not COMPLETED yet (of `variants`, on `game`, with config key
+    where[0] set to where[1])."""
     p = ev.pending
     if p is not None and variants is not None and "variant" in p:
         p = p[p["variant"].isin(list(variants))]
     if p is not None and game is not None and "game" in p:
         p = p[p["game"] == game]
+    if p is not None and where is not None and f"cfg.{where[0]}" in p:
+        p = p[p[f"cfg.{where[0]}"] == where[1]]
     return p
 
 
-def _so_far(ev: Evidence, variants=None, game: str | None = None) -> str:
+def _so_far(ev: Evidence, variants=None, game: str | None = None,
+            where: tuple[str, object] | None = None) -> str:
     """'; provisional: ... not COMPLETED yet' for the pending runs (of `variants`, on
-    `game`), else ''."""
-    p = _pending(ev, variants, game)
+    `game`, with config `where`), else ''."""
+    p = _pending(ev, variants, game, where)
     if p is None or p.empty:
         return ""
     return f"; provisional: {', '.join(p['name'])} not COMPLETED yet"
@@ -684,10 +689,11 @@ def paddle_by(ev: Evidence, spec: dict) -> list[dict]:
     claim = f"{spec['id']}: CD reconstructs the paddle by {step // 1000}k steps"
     comparator = f"Fig. 6.1: the paddle in every architecture at {step // 1000}k"
     runs = _runs_where(ev, "ae_arch", "cd")
+    so_far = _so_far(ev, where=("ae_arch", "cd"))  # only a CD run still to come counts here
     seen = {r: _first_visible(ev, r, "paddle") for r in runs}
     seen = {r: fl for r, fl in seen.items() if fl[1] is not None}
     if not seen:
-        return [_row(spec, claim, UNTESTABLE, "no CD run with reconstruction samples",
+        return [_row(spec, claim, UNTESTABLE, "no CD run with reconstruction samples" + so_far,
                      "no run", comparator=comparator)]
     text = "; ".join(f"{r}: paddle contrast > {VISIBLE} " + (f"first at {f:,}" if f is not None
                      else f"never (samples to {last:,})") for r, (f, last) in seen.items())
@@ -695,14 +701,16 @@ def paddle_by(ev: Evidence, spec: dict) -> list[dict]:
         (f, last), = seen.values()
         if f is None and last < step:
             text += f" < {step // 1000}k"
-        return [_row(spec, claim, UNTESTABLE, text, "one run", T_ONE, 1, comparator)]
+        return [_row(spec, claim, UNTESTABLE, text + so_far, "one run", T_ONE, 1, comparator)]
     firsts = np.asarray([f if f is not None else last for f, last in seen.values()], float)
     d, lo, hi, n = M.difference_with_ci({"Breakout": step - firsts},
                                         confidence=ev.confidence)
     scaled = (d / 1000, lo / 1000, hi / 1000)
-    return [_by_interval(spec, claim, scaled[0], scaled[1], scaled[2], n,
-                         text + f"; {step // 1000}k - first step = {scaled[0]:+.1f}k steps",
-                         test=T_ONE, comparator=comparator, confidence=ev.confidence)]
+    row = _by_interval(spec, claim, scaled[0], scaled[1], scaled[2], n,
+                       text + f"; {step // 1000}k - first step = {scaled[0]:+.1f}k steps",
+                       test=T_ONE, comparator=comparator, confidence=ev.confidence)
+    row["evidence"] += so_far
+    return [row]
 
 
 def _contrast_at(ev: Evidence, run: str, step: int) -> tuple[float, int] | None:
