@@ -19,10 +19,10 @@ import os
 import numpy as np
 import pytest
 import torch
-from scipy import stats
 
 from mbpaac import config as C
 from mbpaac.run import metricstore
+from mbpaac.run.rates import steady_sps
 from mbpaac.agent.envs import AtariVec
 from mbpaac.registry import NETWORKS
 from mbpaac.agent.paac import PAAC, n_step_returns
@@ -39,7 +39,7 @@ def _cfg(**kw):
 def _rate(benchmark, steps_per_s: float) -> float:
     """A benchmark's rate into its record, asserted a rate: finite and positive (a broken
     measurement fails here, not as a number in the table)."""
-    assert np.isfinite(steps_per_s) and steps_per_s > 0, steps_per_s
+    assert steps_per_s is not None and np.isfinite(steps_per_s) and steps_per_s > 0, steps_per_s
     benchmark.extra_info["steps_per_s"] = steps_per_s
     return steps_per_s
 
@@ -79,14 +79,13 @@ def test_L_learner_alone(benchmark):
 
 
 def _run_sps(tmp_path, name, **kw):
-    """Steady-state agent steps/s of a real run (first log window, with start-up, dropped).
-    A DDM round lands in some windows and not others, so the windows' rates are combined as
-    steps over time (harmonic mean), not averaged."""
+    """Steady-state agent steps/s of a real run, by the project's one rule (run.rates:
+    start-up and any DDM warm-up windows dropped; the rest combined as steps over time, since
+    a DDM round lands in some windows and not others)."""
     cfg = _cfg(game="Breakout", total_steps=kw.pop("total_steps", 24_000), log_every=4_000,
                eval_episodes=0, checkpoint_every=10**8, **kw)
     train(cfg, tmp_path / name, Runtime(progress=False))
-    sps = metricstore.series(tmp_path / name, "perf/sps")[1][1:]
-    return float(stats.hmean(sps))  # equal-step windows: total steps / total time
+    return steady_sps(*metricstore.series(tmp_path / name, "perf/sps"), cfg)
 
 
 def test_P_end_to_end_paac(benchmark, tmp_path):
