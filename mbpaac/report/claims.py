@@ -69,6 +69,13 @@ class Evidence:
     confidence: float = 0.95                     # of every interval (a planned look's: lower)
 
 
+def _where(frame: pd.DataFrame, key: str, value) -> pd.DataFrame:
+    """The rows of a run table (done or pending) whose config `key` is `value`; none when the
+    table has no such key."""
+    col = f"cfg.{key}"
+    return frame[frame[col] == value] if col in frame else frame.iloc[0:0]
+
+
 def _pending(ev: Evidence, variants=None, game: str | None = None,
              where: tuple[str, object] | None = None) -> pd.DataFrame | None:
     """The study's runs not COMPLETED yet (of `variants`, on `game`, with config key
@@ -78,8 +85,8 @@ def _pending(ev: Evidence, variants=None, game: str | None = None,
         p = p[p["variant"].isin(list(variants))]
     if p is not None and game is not None and "game" in p:
         p = p[p["game"] == game]
-    if p is not None and where is not None and f"cfg.{where[0]}" in p:
-        p = p[p[f"cfg.{where[0]}"] == where[1]]
+    if p is not None and where is not None:
+        p = _where(p, *where)
     return p
 
 
@@ -675,9 +682,8 @@ def _first_visible(ev: Evidence, run: str, obj: str) -> tuple[int | None, int | 
 
 
 def _runs_where(ev: Evidence, key: str, value) -> list[str]:
-    if f"cfg.{key}" not in ev.done:
-        return []
-    return list(ev.done.loc[ev.done[f"cfg.{key}"] == value, "name"])
+    """The COMPLETED runs' names with config `key` set to `value`."""
+    return list(_where(ev.done, key, value)["name"])
 
 
 def paddle_by(ev: Evidence, spec: dict) -> list[dict]:
