@@ -351,6 +351,12 @@ def test_paddle_by_200k_is_per_run_and_cd_best_needs_seeds():
                             (600_000, 0.9, 0.0)] for s in range(3)}
         row = C.check([PADDLE], C.Evidence(cds, objects=_objects(pts))).iloc[0]
         assert row["verdict"] == verdict and row["test"] == C.T_ONE and row["n"] == "3"
+    # the interval is in the difference's unit, thousands of steps: 200k - (100k, 110k, 120k)
+    # = (100, 90, 80), mean 90, sd 10, t(0.975, 2) 4.3027 x 10 / sqrt(3) = 24.841
+    first100 = {f"cd-s{s}": [(100_000 + 10_000 * s, 0.8, 0.0)] for s in range(3)}
+    row = C.check([PADDLE], C.Evidence(cds, objects=_objects(first100))).iloc[0]
+    assert ("200k - first step, in thousands of steps: +90.0 [95% CI +65.159, +114.841]"
+            in row["evidence"])
     # a CD run still to come makes the CD verdict provisional; another architecture's does not
     pending = pd.DataFrame({"name": ["cd-s3", "fc-s3"], "cfg.ae_arch": ["cd", "fc"]})
     row = C.check([PADDLE], C.Evidence(cds, objects=_objects(pts), pending=pending)).iloc[0]

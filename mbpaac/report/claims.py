@@ -713,7 +713,8 @@ def paddle_by(ev: Evidence, spec: dict) -> list[dict]:
                                         confidence=ev.confidence)
     scaled = (d / 1000, lo / 1000, hi / 1000)
     row = _by_interval(spec, claim, scaled[0], scaled[1], scaled[2], n,
-                       text + f"; {step // 1000}k - first step = {scaled[0]:+.1f}k steps",
+                       text + f"; {step // 1000}k - first step, in thousands of steps: "
+                       f"{scaled[0]:+.1f}",
                        test=T_ONE, comparator=comparator, confidence=ev.confidence)
     row["evidence"] += so_far
     return [row]
