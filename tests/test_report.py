@@ -849,6 +849,13 @@ def test_a_claim_under_planned_looks_shows_the_designs_verdict_not_a_fresh_95_on
         h = c["history"][-1]
         assert row["verdict"].startswith(h["verdict"])
         assert f"(look {max(h['looks']) + 1} of {len(c['looks'])}" in row["verdict"]
+    # the planned looks' table gives the last look's own evidence (its interval at the look's
+    # level, not the claims table's 95%)
+    text = (tmp_path / "reports" / "ae_architectures" / "cpu" / "README.md").read_text()
+    looks_table = text.split("Planned looks (`mbpaac study decide`")[1].split("\n\n")[1]
+    assert "last look's evidence" in looks_table.splitlines()[0]
+    for c in design["claims"].values():
+        assert c["history"][-1]["evidence"] in looks_table
     design_path = tmp_path / "results" / "ae_architectures" / "cpu" / "decide.json"
     for c in design["claims"].values():
         c["history"], c["state"] = [], "open"

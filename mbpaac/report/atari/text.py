@@ -379,7 +379,8 @@ def planned(t: AtariTables, table: pd.DataFrame | None) -> pd.DataFrame | None:
     """The claims table with each claim under a design of planned looks (`study decide`)
     given the design's verdict, not a fresh 95% one: the last look's verdict at its level,
     or 'open' while no look is taken. A 95% interval read at every new seed is the repeated
-    look the design exists to prevent; the evidence column keeps the 95% numbers."""
+    look the design exists to prevent; the evidence column keeps the 95% numbers (the planned
+    looks' table beside it gives the last look's own evidence, at the look's level)."""
     path, made = _design(t)
     if table is None or made is None:
         return table
@@ -416,7 +417,10 @@ def _looks_section(t: AtariTables) -> list[str]:
         rows.append({"claim": claim, "state": c.get("state", "-"),
                      "n_max": c.get("n_max", "-"),
                      "looks (runs a side)": ", ".join(map(str, c.get("looks", []))) or "-",
-                     "looks taken": taken or "none yet"})
+                     "looks taken": taken or "none yet",
+                     # the claims table's evidence is at 95%; this is the interval the verdict read
+                     "last look's evidence": (c["history"][-1].get("evidence", "-")
+                                              if c.get("history") else "-")})
     if not rows:
         return []
     return [f"Planned looks (`mbpaac study decide`, {path.name}, made {made.get('made', '?')}): "
