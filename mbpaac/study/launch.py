@@ -111,6 +111,13 @@ def _worker_init(parent: int, slots=None) -> None:
 KEYS = ".keys"  # results/.keys/<run key>/.lock: held by whichever process trains that config
 
 
+def key_lock(results: Path, key: str) -> RunLock:
+    """Take the lock of one config across studies (results/.keys/<key>), held by whichever
+    process trains it: a local `study run` (execute) and a Ray driver (its lease) alike.
+    Raises LockBusy when another process holds it, RunDirError on a symlinked lock path."""
+    return RunLock(Path(results) / KEYS / key, root=Path(results)).acquire()
+
+
 def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
             shared: Path | None = None, on_checkpoint=()) -> tuple[str, str, float]:
     """Run one spec in this process (a pool worker): returns (name, status, seconds).
@@ -137,11 +144,11 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
     if _stopping.is_set():
         return spec.name, NOT_STARTED, 0.0
     run = kind.run
-    key_lock = None
+    lock = None
     if shared is not None:
         results = Path(shared)
         try:
-            key_lock = RunLock(results / KEYS / spec.key, root=results).acquire()
+            lock = key_lock(results, spec.key)
         except LockBusy:
             return spec.name, f"{SKIPPED} (the same config is training for another study)", 0.0
         except RunDirError as e:  # a symlink on the lock path: refused, and said so
@@ -150,7 +157,7 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
             from mbpaac.study.reuse import reuse_completed
 
             if reuse_completed([spec], results):  # COMPLETED by another study meanwhile
-                key_lock.release()
+                lock.release()
                 return spec.name, "COMPLETED", 0.0
     _busy.set()
     try:
@@ -163,8 +170,8 @@ def execute(experiment: str, spec: RunSpec, run_dir: str, threads: int,
         status = f"FAILED ({e.__class__.__name__}: {e})"
     finally:
         _busy.clear()
-        if key_lock is not None:
-            key_lock.release()
+        if lock is not None:
+            lock.release()
     return spec.name, status, time.perf_counter() - t0
 
 

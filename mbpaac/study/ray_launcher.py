@@ -183,7 +183,7 @@ def _lease(todo: list[RunSpec], results: Path, share: bool) -> tuple[dict, dict[
     driver's PID, as they see a local run (plan: SKIP), and never train it beside it.
     Returns ({key: the locks held}, {name: SKIPPED ... for runs another process holds})."""
     from mbpaac.run.rundir import LockBusy, RunDirError, RunLock, owner
-    from mbpaac.study.launch import KEYS
+    from mbpaac.study.launch import key_lock
     from mbpaac.study.plan import SKIPPED
 
     held, skipped = {}, {}
@@ -191,7 +191,7 @@ def _lease(todo: list[RunSpec], results: Path, share: bool) -> tuple[dict, dict[
         locks = []
         try:
             if share:
-                locks.append(RunLock(results / KEYS / s.key, root=results).acquire())
+                locks.append(key_lock(results, s.key))
             locks.append(RunLock(run_dir_of(s, results)).acquire())
         except LockBusy:
             for lock in locks:
