@@ -412,15 +412,15 @@ def _looks_section(t: AtariTables) -> list[str]:
     settings = made["settings"]
     rows = []
     for claim, c in made.get("claims", {}).items():
+        history = c.get("history", [])
         taken = "; ".join(f"look {', '.join(str(k + 1) for k in h['looks'])} at {h['n']} a side "
-                          f"({h['confidence']:.4%}): {h['verdict']}" for h in c.get("history", []))
+                          f"({h['confidence']:.4%}): {h['verdict']}" for h in history)
         rows.append({"claim": claim, "state": c.get("state", "-"),
                      "n_max": c.get("n_max", "-"),
                      "looks (runs a side)": ", ".join(map(str, c.get("looks", []))) or "-",
                      "looks taken": taken or "none yet",
                      # the claims table's evidence is at 95%; this is the interval the verdict read
-                     "last look's evidence": (c["history"][-1].get("evidence", "-")
-                                              if c.get("history") else "-")})
+                     "last look's evidence": history[-1]["evidence"] if history else "-"})
     if not rows:
         return []
     return [f"Planned looks (`mbpaac study decide`, {path.name}, made {made.get('made', '?')}): "
